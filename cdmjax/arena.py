@@ -1,0 +1,112 @@
+"""Arena floor patterns and initial settings (poses, opinions), with exact mirroring."""
+
+from __future__ import annotations
+
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from cdmjax.config import ModelParams, SimConfig, validate_difficulty
+
+WHITE, BLACK = 1, 0
+
+
+@struct.dataclass
+class Setting:
+    """One initial setting of the collective perception task.
+
+    Attributes:
+        pattern: (G, G) bool, True where the tile is White; pattern[i, j] covers
+            x in [i, i+1) * tile, y in [j, j+1) * tile.
+        position: (N, 2) initial robot centres in metres.
+        heading: (N,) initial headings in radians.
+        opinion: (N,) int32 initial opinions (1 White, 0 Black).
+        dominant: int32 scalar, the more frequent colour (the correct opinion).
+    """
+
+    pattern: jnp.ndarray
+    position: jnp.ndarray
+    heading: jnp.ndarray
+    opinion: jnp.ndarray
+    dominant: jnp.ndarray
+
+
+def minority_tiles(rho: float, n_tiles: int = 400) -> int:
+    """Exact tile count of the minority colour for difficulty rho* = minority/majority."""
+    rho = validate_difficulty(rho)
+    return int(round(n_tiles * rho / (1.0 + rho)))
+
+
+def make_pattern(key: jax.Array, n_minority: int, grid_tiles: int) -> jnp.ndarray:
+    """White-dominant (G, G) pattern with exactly `n_minority` Black tiles, placed uniformly."""
+    n = grid_tiles * grid_tiles
+    rank = jax.random.permutation(key, n)
+    return (rank >= n_minority).reshape(grid_tiles, grid_tiles)
+
+
+def sample_poses(key: jax.Array, config: SimConfig, params: ModelParams, tries: int = 64):
+    """Uniform, non-overlapping robot positions inside the arena and uniform headings.
+
+    Each robot takes the first of `tries` uniform candidates that overlaps no robot
+    placed before it (at 20 robots in 4 m^2 the first candidate almost always fits).
+    """
+    n = config.n_robots
+    k_pos, k_head = jax.random.split(key)
+    r = params.robot_radius
+    lo, hi = r, params.arena_size - r
+    cand = jax.random.uniform(k_pos, (n, tries, 2), minval=lo, maxval=hi)
+
+    def place(i, pos):
+        d2 = jnp.sum((cand[i][:, None, :] - pos[None, :, :]) ** 2, axis=-1)  # (tries, n)
+        placed = jnp.arange(n) < i
+        free = jnp.all((d2 >= (2 * r) ** 2) | ~placed[None, :], axis=1)
+        choice = jnp.argmax(free)  # first free candidate (0 if none, never seen in practice)
+        return pos.at[i].set(cand[i, choice])
+
+    pos = jax.lax.fori_loop(0, n, place, jnp.full((n, 2), -10.0))
+    heading = jax.random.uniform(k_head, (n,), minval=-jnp.pi, maxval=jnp.pi)
+    return pos, heading
+
+
+def make_setting(key: jax.Array, n_minority: int, config: SimConfig, params: ModelParams) -> Setting:
+    """A White-dominant setting: exact-count pattern, poses, and a 50/50 opinion split."""
+    k_pat, k_pose, k_op = jax.random.split(key, 3)
+    pattern = make_pattern(k_pat, n_minority, config.grid_tiles)
+    position, heading = sample_poses(k_pose, config, params)
+    n = config.n_robots
+    opinion = (jax.random.permutation(k_op, n) < n // 2).astype(jnp.int32)
+    return Setting(pattern, position, heading, opinion, jnp.int32(WHITE))
+
+
+def mirror(setting: Setting) -> Setting:
+    """The exact colour inverse: pattern, opinions and dominant colour flipped, same poses."""
+    return setting.replace(
+        pattern=~setting.pattern,
+        opinion=1 - setting.opinion,
+        dominant=1 - setting.dominant,
+    )
+
+
+def make_settings(
+    key: jax.Array, n_settings: int, rho: float, config: SimConfig, params: ModelParams,
+    dominant: str = "White",
+) -> Setting:
+    """A batch of `n_settings` settings (leading axis) for one difficulty and dominant colour.
+
+    Setting i depends only on (key, i), and the Black batch is the exact mirror of the
+    White batch for the same key, so every mechanism and both colours see the same worlds.
+    """
+    config.validate()
+    if dominant not in ("White", "Black"):
+        raise ValueError(f"dominant must be 'White' or 'Black', got {dominant!r}")
+    n_minority = minority_tiles(rho, config.grid_tiles**2)
+    batch = _make_batch(key, n_settings, n_minority, config, params)
+    return batch if dominant == "White" else mirror(batch)
+
+
+@partial(jax.jit, static_argnums=(1, 2, 3))
+def _make_batch(key, n_settings: int, n_minority: int, config: SimConfig, params: ModelParams):
+    keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(jnp.arange(n_settings))
+    return jax.vmap(lambda k: make_setting(k, n_minority, config, params))(keys)

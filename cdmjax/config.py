@@ -1,0 +1,190 @@
+"""Model configuration: static sizes (`SimConfig`), dynamic numbers (`ModelParams`), presets.
+
+Everything that fixes an array shape or a loop count lives in `SimConfig` (hashable,
+passed as a static argument); every number one may want to sweep lives in
+`ModelParams` (a pytree, so it can be vmapped). Defaults follow ``MODEL.md``;
+see ``docs/model.md`` for each choice and the measurement behind it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax.numpy as jnp
+from flax import struct
+
+BODY_MODELS = ("overlap", "contact")
+
+
+@struct.dataclass
+class SimConfig:
+    """Static configuration: counts, step length and sensing schedules.
+
+    Attributes:
+        n_robots: swarm size N.
+        queue_size: message-queue capacity |Q|max (4 in the paper).
+        grid_tiles: tiles per arena side (20 tiles of 10 cm).
+        dt: simulation step in seconds (0.05 s = the paper simulator's 20 Hz).
+        proximity_period: seconds between proximity-sensor polls.
+        ground_period: seconds between ground samples during exploration.
+        broadcast_period: seconds between broadcasts during dissemination
+            (broadcasts happen on a global clock tick; dt means every step).
+        body_model: "overlap" (bodies may overlap, moves leaving the arena are
+            skipped) or "contact" (overlaps resolved, robots stop at walls).
+    """
+
+    n_robots: int = struct.field(pytree_node=False, default=20)
+    queue_size: int = struct.field(pytree_node=False, default=4)
+    grid_tiles: int = struct.field(pytree_node=False, default=20)
+    dt: float = struct.field(pytree_node=False, default=0.05)
+    proximity_period: float = struct.field(pytree_node=False, default=0.15)
+    ground_period: float = struct.field(pytree_node=False, default=0.2)
+    broadcast_period: float = struct.field(pytree_node=False, default=1.0)
+    body_model: str = struct.field(pytree_node=False, default="overlap")
+
+    def every(self, period: float) -> int:
+        """Number of steps between two events of the given period (at least 1)."""
+        return max(1, int(round(period / self.dt)))
+
+    def n_steps(self, duration: float) -> int:
+        """Number of steps that simulate `duration` seconds."""
+        return int(round(duration / self.dt))
+
+    def validate(self) -> "SimConfig":
+        """Raise ValueError on inconsistent static settings; return self."""
+        if self.n_robots < 2:
+            raise ValueError(f"n_robots must be >= 2, got {self.n_robots}")
+        if self.n_robots % 2:
+            raise ValueError(
+                f"n_robots must be even for a 50/50 initial opinion split, got {self.n_robots}"
+            )
+        if self.queue_size < 1:
+            raise ValueError(f"queue_size must be >= 1, got {self.queue_size}")
+        if not self.dt > 0:
+            raise ValueError(f"dt must be positive, got {self.dt}")
+        for name in ("proximity_period", "ground_period", "broadcast_period"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if self.body_model not in BODY_MODELS:
+            raise ValueError(f"body_model must be one of {BODY_MODELS}, got {self.body_model!r}")
+        return self
+
+
+@struct.dataclass
+class ModelParams:
+    """Dynamic model parameters (SI units: metres, seconds, radians).
+
+    Attributes:
+        arena_size: side of the square arena.
+        robot_radius: e-puck body radius (7 cm diameter).
+        speed: forward speed.
+        turn_rate: on-the-spot turning speed (about 160 deg/s).
+        ray_angles: proximity-ray directions relative to the heading.
+        ray_range: proximity range measured from the robot centre.
+        comm_range: broadcast range (70 cm), no occlusion.
+        straight_mean: mean of the Exp-distributed straight-motion time.
+        rotation_max: upper bound of the U[0, rotation_max) rotation time.
+        avoid_offset: half-width of the U[-a, a] offset of the avoidance turn.
+        avoid_tolerance: avoidance ends within this angle of its target.
+        zeta_max: unstuck buffer zeta's start and maximum value.
+        explore_mean: mean exploration time (Exp).
+        send_mean: T_send; the send time is Exp(mean T_send * rho_hat).
+        receive_time: t_receive, the final listening window of dissemination.
+        listen_during_exploration: 1.0 keeps robots listening after their first
+            receive window (the paper simulator's behaviour), 0.0 listens only
+            in receive windows.
+        quality_offset: added to the sample count in rho_hat's denominator
+            (0 in the paper's simulator, 1 in the ARGoS code).
+    """
+
+    arena_size: float = 2.0
+    robot_radius: float = 0.035
+    speed: float = 0.10
+    turn_rate: float = math.radians(160.0)
+    ray_angles: jnp.ndarray = dataclasses.field(
+        default_factory=lambda: jnp.radians(jnp.array([-50.0, -25.0, 0.0, 25.0, 50.0]))
+    )
+    ray_range: float = 0.08
+    comm_range: float = 0.70
+    straight_mean: float = 40.0
+    rotation_max: float = 4.5
+    avoid_offset: float = math.radians(25.0)
+    avoid_tolerance: float = math.radians(5.0)
+    zeta_max: float = 7.5
+    explore_mean: float = 10.0
+    send_mean: float = 10.0
+    receive_time: float = 3.0
+    listen_during_exploration: float = 1.0
+    quality_offset: float = 0.0
+
+
+@dataclasses.dataclass(frozen=True)
+class Preset:
+    """A named pair of static config and dynamic params."""
+
+    name: str
+    description: str
+    config: SimConfig
+    params: ModelParams
+
+
+def _presets() -> dict[str, Preset]:
+    beeground = Preset(
+        "beeground",
+        "The paper's simulator as released: 20 Hz, overlapping bodies, 8 cm rays "
+        "polled every 0.15 s, listening kept on during exploration, 4-entry queue.",
+        SimConfig(),
+        ModelParams(),
+    )
+    argos = Preset(
+        "argos",
+        "Values of the original ARGoS study (Valentini et al. 2016): 10 Hz, rigid "
+        "contact, 2-entry queue, broadcast every step over 0.8 m, listening only "
+        "in the receive window, ground sampled every step, rho_hat denominator from 1, "
+        "1.975 m free arena.",
+        SimConfig(
+            dt=0.1,
+            queue_size=2,
+            body_model="contact",
+            proximity_period=0.1,
+            ground_period=0.1,
+            broadcast_period=0.1,
+        ),
+        ModelParams(
+            arena_size=1.975,
+            ray_range=0.10,
+            comm_range=0.80,
+            listen_during_exploration=0.0,
+            quality_offset=1.0,
+        ),
+    )
+    return {"paper": dataclasses.replace(beeground, name="paper",
+                                          description="Default: " + beeground.description),
+            "beeground": beeground, "argos": argos}
+
+
+PRESETS: dict[str, Preset] = _presets()
+
+
+def get_preset(name: str) -> Preset:
+    """Return the named preset; ValueError listing the known names otherwise."""
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; known presets: {', '.join(PRESETS)}")
+    return PRESETS[name]
+
+
+def validate_difficulty(rho: float) -> float:
+    """Check that a task difficulty rho* lies in (0, 1]; return it as float."""
+    rho = float(rho)
+    if not (0.0 < rho <= 1.0) or math.isnan(rho):
+        raise ValueError(f"task difficulty rho* must lie in (0, 1], got {rho}")
+    return rho
+
+
+def validate_duration(duration: float) -> float:
+    """Check that a duration in seconds is positive; return it as float."""
+    duration = float(duration)
+    if not duration > 0:
+        raise ValueError(f"duration must be positive, got {duration}")
+    return duration

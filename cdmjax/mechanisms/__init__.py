@@ -1,0 +1,49 @@
+"""Decision mechanisms and their registry.
+
+A mechanism is a jnp function ``fn(key, inputs: DecisionInputs, params) -> opinion``
+for ONE robot; the simulator vmaps it over robots and settings. Add a rule with
+``register(Mechanism("name", fn))``; the simulator does not change.
+"""
+
+from __future__ import annotations
+
+from cdmjax.mechanisms.ann import N_GENES, ann
+from cdmjax.mechanisms.base import DecisionInputs, Mechanism, MechanismFn, make_inputs
+from cdmjax.mechanisms.hand_coded import hc1, hc2, majority_rule, voter_model
+
+_REGISTRY: dict[str, Mechanism] = {}
+
+
+def register(mechanism: Mechanism, overwrite: bool = False) -> Mechanism:
+    """Add a mechanism to the registry under its name; return it."""
+    if mechanism.name in _REGISTRY and not overwrite:
+        raise ValueError(f"mechanism {mechanism.name!r} is already registered")
+    _REGISTRY[mechanism.name] = mechanism
+    return mechanism
+
+
+def get(name: str) -> Mechanism:
+    """Look up a mechanism by name; ValueError naming the known ones otherwise."""
+    if name not in _REGISTRY:
+        raise ValueError(f"unknown mechanism {name!r}; known: {', '.join(sorted(_REGISTRY))}")
+    return _REGISTRY[name]
+
+
+def names() -> list[str]:
+    """Registered mechanism names."""
+    return list(_REGISTRY)
+
+
+# A consensus cannot be left under VM, MR or HC2 (every queue entry agrees with o, and
+# an empty queue keeps o). HC1 is not absorbing: an empty queue gives w = 0 and a
+# White robot then turns Black whatever its ground sensor says.
+register(Mechanism("vm", voter_model, absorbing=True))
+register(Mechanism("mr", majority_rule, absorbing=True))
+register(Mechanism("hc1", hc1, absorbing=False))
+register(Mechanism("hc2", hc2, absorbing=True))
+register(Mechanism("ann", ann, absorbing=False))
+
+__all__ = [
+    "DecisionInputs", "Mechanism", "MechanismFn", "make_inputs", "register", "get", "names",
+    "voter_model", "majority_rule", "hc1", "hc2", "ann", "N_GENES",
+]

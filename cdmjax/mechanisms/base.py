@@ -1,0 +1,75 @@
+"""The shared mechanism signature: what a robot knows when it decides."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+
+@struct.dataclass
+class DecisionInputs:
+    """Inputs of one robot's decision at the end of its dissemination phase.
+
+    Attributes:
+        queue: (Q,) int32 opinions in the message queue (1 White, 0 Black); slots
+            at index >= size hold 0. Slots fill 0, 1, ... and then wrap (FIFO).
+        size: int32 |Q|, number of filled slots.
+        w: fraction of White opinions in the queue, w(t) (0 when the queue is empty).
+        l: normalised queue length l(t) = |Q| / Q_max.
+        g: ground sensor g(t), 1 White, 0 Black (float).
+        o: the robot's opinion before the decision, o(t-1) (float).
+    """
+
+    queue: jnp.ndarray
+    size: jnp.ndarray
+    w: jnp.ndarray
+    l: jnp.ndarray
+    g: jnp.ndarray
+    o: jnp.ndarray
+
+    def features(self) -> jnp.ndarray:
+        """The ANN input vector (w, l, g, o)."""
+        return jnp.stack([self.w, self.l, self.g, self.o], axis=-1)
+
+
+# A mechanism maps (key, inputs of ONE robot, params) to the new opinion (int32 0/1).
+MechanismFn = Callable[[jax.Array, DecisionInputs, Any], jnp.ndarray]
+
+
+@dataclasses.dataclass(frozen=True)
+class Mechanism:
+    """A named decision mechanism.
+
+    Attributes:
+        name: registry name.
+        fn: the jnp decision function, signature (key, inputs, params) -> opinion.
+        absorbing: True when a swarm in consensus can never leave it under this
+            mechanism whatever the queue holds (lets benchmarks stop such runs early).
+        default_params: params passed when the caller gives none (None for rules).
+    """
+
+    name: str
+    fn: MechanismFn
+    absorbing: bool = False
+    default_params: Any = dataclasses.field(default=None, compare=False)
+
+    def __call__(self, key, inputs, params=None):
+        return self.fn(key, inputs, params)
+
+
+def make_inputs(queue: jnp.ndarray, size: jnp.ndarray, g, o, queue_max: int | None = None) -> DecisionInputs:
+    """Build DecisionInputs from a queue and the robot's own sensors (virtual sensors w, l)."""
+    queue = jnp.asarray(queue, jnp.int32)
+    size = jnp.asarray(size, jnp.int32)
+    qmax = queue.shape[-1] if queue_max is None else queue_max
+    white = jnp.sum(queue * (jnp.arange(queue.shape[-1]) < size[..., None]), axis=-1)
+    w = jnp.where(size > 0, white / jnp.maximum(size, 1), 0.0)
+    return DecisionInputs(
+        queue=queue, size=size, w=w.astype(jnp.float32),
+        l=(size / qmax).astype(jnp.float32),
+        g=jnp.asarray(g, jnp.float32), o=jnp.asarray(o, jnp.float32),
+    )

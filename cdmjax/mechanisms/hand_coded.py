@@ -1,0 +1,35 @@
+"""Hand-coded decision mechanisms: voter model, majority rule, HC1, HC2 (MODEL.md)."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from cdmjax.mechanisms.base import DecisionInputs
+
+
+def voter_model(key: jax.Array, x: DecisionInputs, params=None) -> jnp.ndarray:
+    """VM: adopt the opinion of a uniformly random queue entry; keep o(t-1) if Q is empty."""
+    idx = jnp.floor(jax.random.uniform(key) * x.size).astype(jnp.int32)
+    picked = x.queue[jnp.clip(idx, 0, x.queue.shape[-1] - 1)]
+    return jnp.where(x.size > 0, picked, x.o.astype(jnp.int32))
+
+
+def majority_rule(key: jax.Array, x: DecisionInputs, params=None) -> jnp.ndarray:
+    """MR: majority over the queue plus the robot's own opinion; a tie keeps o(t-1)."""
+    white = jnp.round(x.w * x.size) + x.o
+    total = x.size + 1.0
+    own = x.o.astype(jnp.int32)
+    return jnp.where(2 * white > total, 1, jnp.where(2 * white < total, 0, own))
+
+
+def hc1(key: jax.Array, x: DecisionInputs, params=None) -> jnp.ndarray:
+    """HC1 (Eq. 7): White iff 0.75 w + 0.25 g >= 0.5."""
+    return (0.75 * x.w + 0.25 * x.g >= 0.5).astype(jnp.int32)
+
+
+def hc2(key: jax.Array, x: DecisionInputs, params=None) -> jnp.ndarray:
+    """HC2 (Alg. 1): keep o if l = 0; White if w >= 0.75; Black if w <= 0.25; else g."""
+    ground = x.g.astype(jnp.int32)
+    by_w = jnp.where(x.w >= 0.75, 1, jnp.where(x.w <= 0.25, 0, ground))
+    return jnp.where(x.size == 0, x.o.astype(jnp.int32), by_w)

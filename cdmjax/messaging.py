@@ -1,0 +1,55 @@
+"""Opinion broadcast within the communication range and the unique-sender FIFO message queue."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+
+def deliver(queue_ids, queue_ops, queue_count, opinion, sender, listener, in_range):
+    """Deliver one broadcast round of a swarm into every listener's queue.
+
+    The queue is a ring buffer of Q slots: `queue_count` counts insertions since the
+    last clear, so slots 0..min(count, Q)-1 are filled and a new sender beyond Q
+    overwrites the oldest. A sender already in the queue is ignored (unique senders,
+    first-heard kept). Several new senders in one round are inserted in index order.
+
+    Args:
+        queue_ids, queue_ops: (N, Q) int32 sender ids (-1 empty) and their opinions.
+        queue_count: (N,) int32 insertions since the last clear.
+        opinion: (N,) int32 current opinions (what a sender broadcasts).
+        sender: (N,) bool, robot broadcasts this round.
+        listener: (N,) bool, robot stores what it receives this round.
+        in_range: (N, N) bool, in_range[i, j]: j is within communication range of i.
+    Returns:
+        (queue_ids, queue_ops, queue_count) updated.
+    """
+    n, q = queue_ids.shape
+    ids = jnp.arange(n, dtype=jnp.int32)
+    filled = jnp.arange(q)[None, :] < jnp.minimum(queue_count, q)[:, None]  # (N, Q)
+    known = jnp.any((queue_ids[:, :, None] == ids[None, None, :]) & filled[:, :, None], axis=1)
+    new = listener[:, None] & sender[None, :] & in_range & (ids[:, None] != ids[None, :]) & ~known
+    rank = jnp.cumsum(new, axis=1) - 1  # order of insertion among this round's new senders
+    n_new = jnp.sum(new, axis=1)
+    keep = new & (rank >= (n_new - q)[:, None])  # only the last Q new ones survive
+    slot = (queue_count[:, None] + rank) % q
+    hit = keep[:, None, :] & (slot[:, None, :] == jnp.arange(q)[None, :, None])  # (N, Q, N)
+    any_hit = jnp.any(hit, axis=-1)
+    new_ids = jnp.sum(jnp.where(hit, ids[None, None, :], 0), axis=-1)
+    new_ops = jnp.sum(jnp.where(hit, opinion[None, None, :], 0), axis=-1)
+    queue_ids = jnp.where(any_hit, new_ids, queue_ids)
+    queue_ops = jnp.where(any_hit, new_ops, queue_ops)
+    return queue_ids, queue_ops, queue_count + n_new.astype(jnp.int32)
+
+
+def clear(queue_ids, queue_ops, queue_count, mask):
+    """Empty the queues of the robots in `mask` (N,)."""
+    return (jnp.where(mask[:, None], -1, queue_ids), jnp.where(mask[:, None], 0, queue_ops),
+            jnp.where(mask, 0, queue_count))
+
+
+def queue_view(queue_ops, queue_count):
+    """(opinions with empty slots zeroed, |Q|) for the decision inputs."""
+    q = queue_ops.shape[-1]
+    size = jnp.minimum(queue_count, q)
+    filled = jnp.arange(q)[None, :] < size[:, None]
+    return jnp.where(filled, queue_ops, 0), size

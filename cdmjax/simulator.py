@@ -1,0 +1,374 @@
+"""The swarm simulator: state, `reset`, the pure `step`, and batched rollouts.
+
+One setting (one swarm in one arena) is simulated by `step`; `simulate` vmaps it
+over a flat leading batch axis (settings x genomes x runs, flattened by the caller)
+and advances time with `lax.scan`, accumulating the metrics in the carry. The step
+index is shared by the whole batch, so the periodic events (proximity polls,
+ground samples, broadcast rounds) are real `lax.cond` branches, skipped on the
+steps where they do not happen.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from cdmjax import messaging, motion, sensors
+from cdmjax.arena import Setting
+from cdmjax.config import ModelParams, SimConfig, validate_duration
+from cdmjax.mechanisms import Mechanism, make_inputs
+
+
+@struct.dataclass
+class SwarmState:
+    """State of one swarm. All arrays have a leading robot axis (N,).
+
+    Attributes:
+        position, heading: pose (m, rad).
+        motion: random-walk state (motion.STRAIGHT/ROTATE/AVOID/UNSTUCK).
+        straight_left, rotate_left: remaining straight / rotation time t_str, t_rot.
+        turn_dir: +1/-1 rotation direction; target: avoidance target heading.
+        zeta: unstuck buffer zeta.
+        detected, nearest: last proximity reading (any hit, index of nearest ray).
+        opinion: 1 White, 0 Black.
+        disseminating: False while exploring, True while disseminating.
+        phase_left: time left in the current exploration / dissemination phase.
+        samples, matches: ground samples this exploration and those equal to opinion.
+        heard_once: has entered a receive window (listening stays on after that
+            when params.listen_during_exploration is set).
+        queue_ids, queue_ops, queue_count: message queue (see messaging.deliver).
+        key: PRNG key of this swarm.
+    """
+
+    position: jnp.ndarray
+    heading: jnp.ndarray
+    motion: jnp.ndarray
+    straight_left: jnp.ndarray
+    rotate_left: jnp.ndarray
+    turn_dir: jnp.ndarray
+    target: jnp.ndarray
+    zeta: jnp.ndarray
+    detected: jnp.ndarray
+    nearest: jnp.ndarray
+    opinion: jnp.ndarray
+    disseminating: jnp.ndarray
+    phase_left: jnp.ndarray
+    samples: jnp.ndarray
+    matches: jnp.ndarray
+    heard_once: jnp.ndarray
+    queue_ids: jnp.ndarray
+    queue_ops: jnp.ndarray
+    queue_count: jnp.ndarray
+    key: jax.Array
+
+
+@struct.dataclass
+class Tracker:
+    """Metrics accumulated during a rollout (steps are 1-based: step k ends at k*dt).
+
+    Attributes:
+        consensus_step: first step at which all robots agree (-1: never), T_N.
+        consensus_opinion: the opinion of that first consensus (-1: none).
+        correct_step: first step at which all robots hold the dominant colour (-1: never).
+    """
+
+    consensus_step: jnp.ndarray
+    consensus_opinion: jnp.ndarray
+    correct_step: jnp.ndarray
+
+
+@struct.dataclass
+class Trace:
+    """Per-step record of a rollout (only when asked for; memory grows with time)."""
+
+    position: jnp.ndarray  # (T, N, 2)
+    heading: jnp.ndarray  # (T, N)
+    opinion: jnp.ndarray  # (T, N)
+    decided: jnp.ndarray  # (T, N) bool: robot applied its mechanism at this step
+    inputs: jnp.ndarray  # (T, N, 4) the (w, l, g, o) it decided on (valid where decided)
+
+
+@struct.dataclass
+class RunResult:
+    """Outcome of each run of a batch (leading batch axis).
+
+    Attributes:
+        consensus_time: T_N in seconds, NaN when no consensus was reached.
+        consensus_opinion: opinion of the first consensus (-1: none).
+        consensus_correct: the first consensus was on the dominant colour.
+        correct_time: first time all robots held the dominant colour (NaN: never).
+        exit: the correct consensus was reached at some time (counts for E_N, also
+            after a first, wrong consensus).
+        final_correct_fraction: fraction of robots holding the dominant colour at the
+            last simulated step (the fitness F of one evaluation).
+        steps: steps simulated (smaller than the duration when stopped early).
+    """
+
+    consensus_time: jnp.ndarray
+    consensus_opinion: jnp.ndarray
+    consensus_correct: jnp.ndarray
+    correct_time: jnp.ndarray
+    exit: jnp.ndarray
+    final_correct_fraction: jnp.ndarray
+    steps: jnp.ndarray
+
+
+def reset(key: jax.Array, setting: Setting, config: SimConfig, params: ModelParams) -> SwarmState:
+    """Initial state of one swarm: straight motion, exploring, empty queues."""
+    n, q = config.n_robots, config.queue_size
+    k_run, k_str, k_exp = jax.random.split(key, 3)
+    zeros = jnp.zeros((n,), jnp.float32)
+    return SwarmState(
+        position=setting.position.astype(jnp.float32),
+        heading=setting.heading.astype(jnp.float32),
+        motion=jnp.zeros((n,), jnp.int32),
+        straight_left=motion.exponential(jax.random.uniform(k_str, (n,)), params.straight_mean),
+        rotate_left=zeros,
+        turn_dir=jnp.ones((n,), jnp.float32),
+        target=zeros,
+        zeta=jnp.full((n,), params.zeta_max, jnp.float32),
+        detected=jnp.zeros((n,), bool),
+        nearest=jnp.zeros((n,), jnp.int32),
+        opinion=setting.opinion.astype(jnp.int32),
+        disseminating=jnp.zeros((n,), bool),
+        phase_left=motion.exponential(jax.random.uniform(k_exp, (n,)), params.explore_mean),
+        samples=zeros,
+        matches=zeros,
+        heard_once=jnp.zeros((n,), bool),
+        queue_ids=jnp.full((n, q), -1, jnp.int32),
+        queue_ops=jnp.zeros((n, q), jnp.int32),
+        queue_count=jnp.zeros((n,), jnp.int32),
+        key=k_run,
+    )
+
+
+def step(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: Mechanism,
+         config: SimConfig, params: ModelParams, with_inputs: bool = False):
+    """Advance one swarm by one step of length config.dt (step index `t`, 0-based).
+
+    Returns the new state (and, when `with_inputs`, the (decided, inputs) of this step).
+    """
+    n = config.n_robots
+    key, k_u, k_mech = jax.random.split(state.key, 3)
+    u_motion, u_decision = jax.random.uniform(k_u, (2, n))
+
+    # Proximity sensors, polled every proximity_period (held in between).
+    def poll(s):
+        _, detected, nearest = sensors.proximity(s.position, s.heading, params)
+        return s.replace(detected=detected, nearest=nearest)
+
+    state = jax.lax.cond(t % config.every(config.proximity_period) == 0, poll, lambda s: s, state)
+
+    # Random walk.
+    m = dict(motion=state.motion, straight_left=state.straight_left, rotate_left=state.rotate_left,
+             turn_dir=state.turn_dir, target=state.target, zeta=state.zeta)
+    m = motion.motion_transition(m, u_motion, state.detected, state.nearest, state.heading, params)
+    m, position, heading = motion.motion_act(m, state.position, state.heading, params, config)
+    state = state.replace(position=position, heading=heading, **m)
+
+    # Exploration: ground samples every ground_period.
+    g = sensors.ground(state.position, setting.pattern, params)
+    exploring = ~state.disseminating
+    sample = exploring & (t % config.every(config.ground_period) == 0)
+    samples = state.samples + sample
+    matches = state.matches + (sample & (g == state.opinion))
+    phase_left = state.phase_left - config.dt
+
+    # Dissemination: broadcasts every broadcast_period; listening in the receive window
+    # (and, with listen_during_exploration, ever after the first one).
+    receiving = state.disseminating & (phase_left <= params.receive_time)
+    heard_once = state.heard_once | receiving
+    listener = jnp.where(params.listen_during_exploration > 0.5, heard_once, receiving)
+
+    def broadcast(queue):
+        in_range = sensors.pairwise_sq_distance(state.position) <= params.comm_range**2
+        return messaging.deliver(*queue, state.opinion, state.disseminating, listener, in_range)
+
+    queue = (state.queue_ids, state.queue_ops, state.queue_count)
+    queue = jax.lax.cond(t % config.every(config.broadcast_period) == 0, broadcast, lambda q: q, queue)
+
+    # Decisions at the end of dissemination; then a new exploration phase.
+    deciding = state.disseminating & (phase_left <= 0)
+    ops, size = messaging.queue_view(queue[1], queue[2])
+    inputs = make_inputs(ops, size, g, state.opinion, config.queue_size)
+    mech_keys = jax.random.split(k_mech, n)
+    decided = jax.vmap(mechanism.fn, in_axes=(0, 0, None))(mech_keys, inputs, mech_params)
+    opinion = jnp.where(deciding, decided.astype(jnp.int32), state.opinion)
+    queue = messaging.clear(*queue, deciding)
+
+    # End of exploration: quality estimate rho_hat and a dissemination of Exp(T_send rho_hat) + t_receive.
+    ending = exploring & (phase_left <= 0)
+    denominator = samples + params.quality_offset
+    rho_hat = jnp.where(denominator > 0, matches / jnp.maximum(denominator, 1e-9), 0.0)
+    send = motion.exponential(u_decision, params.send_mean * rho_hat)
+    explore = motion.exponential(u_decision, params.explore_mean)
+    phase_left = jnp.where(ending, send + params.receive_time, jnp.where(deciding, explore, phase_left))
+    restart = ending | deciding
+    new_state = state.replace(
+        opinion=opinion,
+        disseminating=jnp.where(ending, True, jnp.where(deciding, False, state.disseminating)),
+        phase_left=phase_left,
+        samples=jnp.where(restart, 0.0, samples),
+        matches=jnp.where(restart, 0.0, matches),
+        heard_once=heard_once,
+        queue_ids=queue[0], queue_ops=queue[1], queue_count=queue[2],
+        key=key,
+    )
+    if with_inputs:
+        return new_state, (deciding, inputs.features())
+    return new_state
+
+
+def init_tracker() -> Tracker:
+    """Tracker of one swarm before the first step."""
+    return Tracker(jnp.int32(-1), jnp.int32(-1), jnp.int32(-1))
+
+
+def track(tracker: Tracker, opinion: jnp.ndarray, dominant, step_no) -> Tracker:
+    """Record first consensus and first correct consensus after step `step_no` (1-based)."""
+    agree = jnp.all(opinion == opinion[0])
+    first = agree & (tracker.consensus_step < 0)
+    correct = agree & (opinion[0] == dominant) & (tracker.correct_step < 0)
+    return Tracker(
+        consensus_step=jnp.where(first, step_no, tracker.consensus_step).astype(jnp.int32),
+        consensus_opinion=jnp.where(first, opinion[0], tracker.consensus_opinion).astype(jnp.int32),
+        correct_step=jnp.where(correct, step_no, tracker.correct_step).astype(jnp.int32),
+    )
+
+
+def _finished(tracker: Tracker, absorbing: bool) -> jnp.ndarray:
+    """Both metrics of a run are final: consensus reached, and correct one reached or unleavable."""
+    return (tracker.consensus_step >= 0) & ((tracker.correct_step >= 0) | absorbing)
+
+
+def simulate(
+    mechanism: Mechanism,
+    settings: Setting,
+    keys: jax.Array,
+    config: SimConfig,
+    params: ModelParams,
+    duration: float,
+    mech_params: Any = None,
+    early_stop: bool = False,
+    chunk_steps: int = 200,
+) -> RunResult:
+    """Simulate a batch of runs (leading axis B of `settings`, `keys` and `mech_params`).
+
+    Args:
+        mechanism: the decision mechanism (all runs of the batch use it).
+        settings: batched Setting (B, ...).
+        keys: (B,) PRNG keys, one per run; a run's outcome depends only on its own
+            setting, key and params, never on the batch it is in.
+        mech_params: mechanism parameters with a leading axis B (None for rules).
+        early_stop: stop once every run's T_N and E_N are final (see RunResult.steps;
+            the final state is then not the state at `duration`).
+        chunk_steps: steps between early-stop checks.
+    """
+    config.validate()
+    n_steps = config.n_steps(validate_duration(duration))
+    if settings.position.ndim != 3 or settings.position.shape[1] != config.n_robots:
+        raise ValueError(
+            f"settings must be batched (B, {config.n_robots}, 2); got {settings.position.shape}")
+    return _simulate(mechanism, config, n_steps, bool(early_stop), int(chunk_steps),
+                     settings, keys, mech_params, params)
+
+
+def _batched_step(mechanism, config, params, settings, mech_params, with_inputs=False):
+    in_axes_mp = None if mech_params is None else 0
+
+    def one(state, t):
+        fn = lambda s, st, mp: step(s, t, st, mp, mechanism, config, params, with_inputs)
+        return jax.vmap(fn, in_axes=(0, 0, in_axes_mp))(state, settings, mech_params)
+
+    return one
+
+
+@partial(jax.jit, static_argnums=(0, 1, 2, 3, 4))
+def _simulate(mechanism, config, n_steps, early_stop, chunk_steps, settings, keys, mech_params, params):
+    states = jax.vmap(lambda k, s: reset(k, s, config, params))(keys, settings)
+    trackers = jax.vmap(lambda _: init_tracker())(keys)
+    advance = _batched_step(mechanism, config, params, settings, mech_params)
+    track_all = jax.vmap(track, in_axes=(0, 0, 0, None))
+
+    def body(carry, t):
+        states, trackers = carry
+        states = advance(states, t)
+        return (states, track_all(trackers, states.opinion, settings.dominant, t + 1)), None
+
+    if not early_stop:
+        (states, trackers), _ = jax.lax.scan(body, (states, trackers), jnp.arange(n_steps))
+        steps = jnp.full(keys.shape[:1], n_steps, jnp.int32)
+    else:
+        chunk = min(chunk_steps, n_steps)
+
+        def guarded(carry, t):
+            return jax.lax.cond(t < n_steps, lambda c: body(c, t)[0], lambda c: c, carry), None
+
+        def cond(c):
+            t0, _, trackers = c
+            return (t0 < n_steps) & ~jnp.all(_finished(trackers, mechanism.absorbing))
+
+        def chunk_body(c):
+            t0, states, trackers = c
+            (states, trackers), _ = jax.lax.scan(guarded, (states, trackers), t0 + jnp.arange(chunk))
+            return t0 + chunk, states, trackers
+
+        t_end, states, trackers = jax.lax.while_loop(cond, chunk_body, (jnp.int32(0), states, trackers))
+        steps = jnp.full(keys.shape[:1], jnp.minimum(t_end, n_steps), jnp.int32)
+
+    return _results(trackers, states.opinion, settings.dominant, steps, config.dt)
+
+
+def _results(trackers: Tracker, opinion, dominant, steps, dt) -> RunResult:
+    reached = trackers.consensus_step >= 0
+    exit_ = trackers.correct_step >= 0
+    return RunResult(
+        consensus_time=jnp.where(reached, trackers.consensus_step * dt, jnp.nan),
+        consensus_opinion=trackers.consensus_opinion,
+        consensus_correct=reached & (trackers.consensus_opinion == dominant),
+        correct_time=jnp.where(exit_, trackers.correct_step * dt, jnp.nan),
+        exit=exit_,
+        final_correct_fraction=jnp.mean(opinion == dominant[:, None], axis=-1),
+        steps=steps,
+    )
+
+
+def trajectory(
+    mechanism: Mechanism,
+    setting: Setting,
+    key: jax.Array,
+    config: SimConfig,
+    params: ModelParams,
+    duration: float,
+    mech_params: Any = None,
+) -> tuple[Trace, RunResult]:
+    """Simulate ONE setting (unbatched) and return its per-step Trace and result."""
+    config.validate()
+    n_steps = config.n_steps(validate_duration(duration))
+    batch = jax.tree_util.tree_map(lambda x: x[None], setting)
+    mp = None if mech_params is None else jax.tree_util.tree_map(lambda x: x[None], mech_params)
+    trace, result = _trajectory(mechanism, config, n_steps, batch, key[None], mp, params)
+    return (jax.tree_util.tree_map(lambda x: x[:, 0], trace),
+            jax.tree_util.tree_map(lambda x: x[0], result))
+
+
+@partial(jax.jit, static_argnums=(0, 1, 2))
+def _trajectory(mechanism, config, n_steps, settings, keys, mech_params, params):
+    states = jax.vmap(lambda k, s: reset(k, s, config, params))(keys, settings)
+    trackers = jax.vmap(lambda _: init_tracker())(keys)
+    advance = _batched_step(mechanism, config, params, settings, mech_params, with_inputs=True)
+    track_all = jax.vmap(track, in_axes=(0, 0, 0, None))
+
+    def body(carry, t):
+        states, trackers = carry
+        states, (decided, inputs) = advance(states, t)
+        trackers = track_all(trackers, states.opinion, settings.dominant, t + 1)
+        return (states, trackers), Trace(states.position, states.heading, states.opinion, decided, inputs)
+
+    (states, trackers), trace = jax.lax.scan(body, (states, trackers), jnp.arange(n_steps))
+    steps = jnp.full(keys.shape[:1], n_steps, jnp.int32)
+    return trace, _results(trackers, states.opinion, settings.dominant, steps, config.dt)
