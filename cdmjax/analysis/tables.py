@@ -1,0 +1,71 @@
+"""Table 1 of the paper from summary rows (Markdown, LaTeX)."""
+
+from __future__ import annotations
+
+import math
+
+ORDER = ["vm", "mr", "EVO", "hc1", "hc2"]
+LABEL = {"vm": "VM", "mr": "MR", "hc1": "HC1", "hc2": "HC2", "EVO": "EVO"}
+
+
+def _mech_order(mechs):
+    known = [m for m in ORDER if m in mechs]
+    return known + [m for m in mechs if m not in known and not _is_individual(m)]
+
+
+def _is_individual(m: str) -> bool:
+    return m.startswith("evo") and m[3:].isdigit()
+
+
+def _index(rows):
+    idx = {}
+    for r in rows:
+        idx[(r["mechanism"], r["dominant"], float(r["rho"]))] = r
+    return idx
+
+
+def _cell(r, latex=False):
+    if r is None:
+        return ("--", "--")
+    t = float(r["mean_consensus_time"])
+    e = 100 * float(r["exit_probability"])
+    ts = "--" if math.isnan(t) else f"{t:.1f} s"
+    es = f"{e:.1f} %"
+    if latex:
+        ts = ts.replace(" s", "~s")
+        es = es.replace(" %", "~\\%")
+    return ts, es
+
+
+def table1_markdown(rows: list[dict]) -> str:
+    """Markdown table: rows (dominant, mechanism), columns T_N and E_N per rho*."""
+    idx = _index(rows)
+    rhos = sorted({float(r["rho"]) for r in rows})
+    mechs = _mech_order(list(dict.fromkeys(r["mechanism"] for r in rows)))
+    head = "| dominant | mechanism | " + " | ".join(f"T_N (rho*={r:g}) | E_N (rho*={r:g})" for r in rhos) + " |"
+    sep = "|" + "---|" * (2 + 2 * len(rhos))
+    lines = [head, sep]
+    for dom in ("Black", "White"):
+        for m in mechs:
+            cells = [c for rho in rhos for c in _cell(idx.get((m, dom, rho)))]
+            lines.append(f"| {dom} | {LABEL.get(m, m)} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def table1_latex(rows: list[dict]) -> str:
+    """LaTeX tabular in the layout of the paper's Table 1."""
+    idx = _index(rows)
+    rhos = sorted({float(r["rho"]) for r in rows})
+    mechs = _mech_order(list(dict.fromkeys(r["mechanism"] for r in rows)))
+    cols = "rr" + "rr" * len(rhos)
+    out = [f"\\begin{{tabular}}{{{cols}}}", "\\hline",
+           "dominant & mechanism & " + " & ".join(f"\\multicolumn{{2}}{{c}}{{$\\rho^*={r:g}$}}" for r in rhos) + " \\\\",
+           " & & " + " & ".join("$\\overline{T}_N$ & $E_N$" for _ in rhos) + " \\\\", "\\hline"]
+    for dom in ("Black", "White"):
+        for i, m in enumerate(mechs):
+            cells = [c for rho in rhos for c in _cell(idx.get((m, dom, rho)), latex=True)]
+            lead = f"\\textit{{{dom}}}" if i == 0 else ""
+            out.append(f"{lead} & {LABEL.get(m, m)} & " + " & ".join(cells) + " \\\\")
+        out.append("\\hline")
+    out.append("\\end{tabular}")
+    return "\n".join(out) + "\n"

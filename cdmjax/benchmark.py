@@ -1,0 +1,100 @@
+"""The benchmark protocol: identical settings for every mechanism, per-cell batched runs."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from cdmjax import arena, mechanisms
+from cdmjax.config import ModelParams, SimConfig, get_preset, validate_difficulty, validate_duration
+from cdmjax.simulator import simulate
+
+PAPER_DIFFICULTIES = (0.25, 0.52, 0.67, 0.82)
+DOMINANTS = ("White", "Black")
+
+
+@dataclasses.dataclass(frozen=True)
+class Protocol:
+    """What a benchmark runs: settings per cell, duration, seed and model preset."""
+
+    settings: int = 1000
+    duration: float = 400.0
+    seed: int = 0
+    preset: str = "paper"
+
+    def validate(self) -> "Protocol":
+        """Raise ValueError on bad values; return self."""
+        if self.settings < 1:
+            raise ValueError(f"settings must be >= 1, got {self.settings}")
+        validate_duration(self.duration)
+        get_preset(self.preset).config.validate()
+        return self
+
+    @property
+    def config(self) -> SimConfig:
+        return get_preset(self.preset).config
+
+    @property
+    def params(self) -> ModelParams:
+        return get_preset(self.preset).params
+
+
+def _rho_code(rho: float) -> int:
+    return int(round(validate_difficulty(rho) * 10000))
+
+
+def cell_settings(protocol: Protocol, rho: float, dominant: str, config: SimConfig | None = None,
+                  params: ModelParams | None = None):
+    """The settings and run keys of one (rho, dominant) cell, shared by all mechanisms.
+
+    The Black cell is the exact mirror of the White cell and uses the same run keys,
+    so mechanisms that treat both colours alike give identical White and Black runs.
+    """
+    config = config or protocol.config
+    params = params or protocol.params
+    root = jax.random.PRNGKey(protocol.seed)
+    k_set = jax.random.fold_in(jax.random.fold_in(root, 0), _rho_code(rho))
+    k_run = jax.random.fold_in(jax.random.fold_in(root, 1), _rho_code(rho))
+    settings = arena.make_settings(k_set, protocol.settings, rho, config, params, dominant)
+    keys = jax.vmap(lambda i: jax.random.fold_in(k_run, i))(jnp.arange(protocol.settings))
+    return settings, keys
+
+
+def run_cell(
+    mechanism: mechanisms.Mechanism,
+    rho: float,
+    dominant: str,
+    protocol: Protocol,
+    mech_params: Any = None,
+    batch_size: int = 1000,
+    config: SimConfig | None = None,
+    params: ModelParams | None = None,
+    on_batch: Callable[[int, int], None] | None = None,
+) -> dict[str, np.ndarray]:
+    """Run one benchmark cell; returns per-run arrays (consensus_time, exit, ...).
+
+    `mech_params` is one parameter set shared by all runs (e.g. an evolved genome).
+    `on_batch(runs_done, robot_steps)` is called after each batch.
+    """
+    config = config or protocol.config
+    params = params or protocol.params
+    settings, keys = cell_settings(protocol, rho, dominant, config, params)
+    n = protocol.settings
+    out: dict[str, list] = {}
+    for start in range(0, n, batch_size):
+        stop = min(start + batch_size, n)
+        batch = jax.tree_util.tree_map(lambda x: x[start:stop], settings)
+        mp = None if mech_params is None else jax.tree_util.tree_map(
+            lambda x: jnp.broadcast_to(x, (stop - start,) + jnp.shape(x)), mech_params)
+        res = simulate(mechanism, batch, keys[start:stop], config, params, protocol.duration,
+                       mech_params=mp, early_stop=True)
+        res = jax.tree_util.tree_map(np.asarray, res)
+        for f in dataclasses.fields(res):
+            out.setdefault(f.name, []).append(getattr(res, f.name))
+        if on_batch is not None:
+            on_batch(stop, int(np.sum(res.steps)) * config.n_robots)
+    return {k: np.concatenate(v) for k, v in out.items()}

@@ -1,0 +1,52 @@
+"""The evolved-individuals file: the best network of each evolutionary run.
+
+Format (JSON, ``best_individuals.json``)::
+
+    {"format": "cdmjax.best_individuals/1",
+     "network": "4-3-1 sigmoid MLP, genome = flax params raveled (jax.flatten_util)",
+     "n_genes": 19,
+     "individuals": [{"run": 0, "fitness": 1.0, "generation": 600, "genome": [19 floats]}, ...]}
+
+Genome layout (ravel_pytree order): hidden bias (3), hidden kernel (4x3, row = input
+w, l, g, o), output bias (1), output kernel (3x1).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from cdmjax import io
+from cdmjax.mechanisms.ann import N_GENES
+
+FORMAT = "cdmjax.best_individuals/1"
+FILENAME = "best_individuals.json"
+
+
+def save_individuals(path, individuals: list[dict], extra: dict | None = None) -> None:
+    """Atomically write individuals [{run, fitness, generation, genome}] to `path`."""
+    doc = {"format": FORMAT, "network": "4-3-1 sigmoid MLP, genome = flax params raveled (jax.flatten_util)",
+           "n_genes": N_GENES, **(extra or {}),
+           "individuals": [dict(run=int(i["run"]), fitness=float(i["fitness"]),
+                                generation=int(i.get("generation", -1)),
+                                genome=[float(g) for g in np.asarray(i["genome"]).ravel()])
+                           for i in individuals]}
+    io.atomic_write_json(path, doc)
+
+
+def load_individuals(path) -> list[dict]:
+    """Read individuals from a best_individuals.json file or the folder holding one."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / FILENAME
+    if not path.exists():
+        raise FileNotFoundError(f"no evolved individuals at {path}")
+    doc = json.loads(path.read_text())
+    if doc.get("format") != FORMAT:
+        raise ValueError(f"{path} is not a {FORMAT} file")
+    for ind in doc["individuals"]:
+        if len(ind["genome"]) != N_GENES:
+            raise ValueError(f"{path}: run {ind['run']} has {len(ind['genome'])} genes, expected {N_GENES}")
+    return doc["individuals"]

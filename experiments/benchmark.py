@@ -1,0 +1,177 @@
+"""Benchmark decision mechanisms on the paper's protocol (Table 1, Fig. 6).
+
+    python -m experiments.benchmark                        # the paper's full protocol
+    python -m experiments.benchmark --settings 100 --difficulties 0.25 --out results/quick
+
+Writes into --out: raw/<cell>.npz (one per mechanism x rho x dominant, written
+atomically; a re-run with the same protocol skips finished cells), runs.csv (every
+run), summary.csv, table1.md, table1.tex, mannwhitney.csv and fig6.png/pdf
+(fig3.png/pdf too when evolved networks are given with --evolved).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from cdmjax import benchmark, io, mechanisms, metrics
+from cdmjax.config import PRESETS, validate_difficulty
+from cdmjax.evolution.individuals import load_individuals
+
+DEFAULT_MECHANISMS = "vm,mr,hc1,hc2"
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="python -m experiments.benchmark", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--mechanisms", default=DEFAULT_MECHANISMS,
+                   help=f"comma-separated registry names (default {DEFAULT_MECHANISMS}; "
+                        f"known: {', '.join(mechanisms.names())}); evolved networks are added with --evolved")
+    p.add_argument("--difficulties", default=",".join(map(str, benchmark.PAPER_DIFFICULTIES)),
+                   help="comma-separated rho* values in (0, 1] (default: the paper's four)")
+    p.add_argument("--settings", type=int, default=1000, help="settings per cell (default 1000)")
+    p.add_argument("--duration", type=float, default=400.0, help="seconds per run (default 400)")
+    p.add_argument("--seed", type=int, default=0, help="seed of settings and runs (default 0)")
+    p.add_argument("--preset", default="paper", choices=sorted(PRESETS), help="model preset (default paper)")
+    p.add_argument("--evolved", default=None,
+                   help="best_individuals.json of python -m experiments.evolve (or its folder): adds evo0..evoK and EVO rows")
+    p.add_argument("--dominant", default="White,Black", help="dominant colours (default White,Black)")
+    p.add_argument("--batch-size", type=int, default=1000, help="runs per jitted call (default 1000)")
+    p.add_argument("--out", default="results/benchmark", help="output folder (default results/benchmark)")
+    return p.parse_args(argv)
+
+
+def resolve(args):
+    """Check every input before any compute; returns (mechanism entries, difficulties, protocol)."""
+    protocol = benchmark.Protocol(settings=args.settings, duration=args.duration, seed=args.seed,
+                                  preset=args.preset).validate()
+    rhos = [validate_difficulty(float(x)) for x in args.difficulties.split(",") if x.strip()]
+    if not rhos:
+        raise ValueError("no difficulty given")
+    dominants = [d.strip() for d in args.dominant.split(",") if d.strip()]
+    for d in dominants:
+        if d not in benchmark.DOMINANTS:
+            raise ValueError(f"dominant colour must be White or Black, got {d!r}")
+    if args.batch_size < 1:
+        raise ValueError(f"--batch-size must be >= 1, got {args.batch_size}")
+    entries = []  # (row name, Mechanism, params)
+    for name in [m.strip() for m in args.mechanisms.split(",") if m.strip()]:
+        mech = mechanisms.get(name)
+        if mech.name == "ann":
+            raise ValueError("'ann' needs genomes: pass evolved networks with --evolved PATH")
+        entries.append((name, mech, None))
+    if args.evolved:
+        for ind in load_individuals(args.evolved):
+            entries.append((f"evo{ind['run']}", mechanisms.get("ann"), np.asarray(ind["genome"], np.float32)))
+    if not entries:
+        raise ValueError("no mechanism to benchmark")
+    return entries, rhos, dominants, protocol
+
+
+def cell_path(out: Path, name: str, rho: float, dom: str) -> Path:
+    return out / "raw" / f"{name}_rho{rho:g}_{dom}.npz"
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    try:
+        entries, rhos, dominants, protocol = resolve(args)
+    except (ValueError, FileNotFoundError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    meta = dict(settings=protocol.settings, duration=protocol.duration, seed=protocol.seed,
+                preset=protocol.preset)
+    meta_path = out / "protocol.json"
+    if meta_path.exists():
+        import json
+        old = json.loads(meta_path.read_text())
+        if old != meta:
+            print(f"error: {out} holds results of another protocol {old}; use another --out", file=sys.stderr)
+            return 2
+    io.atomic_write_json(meta_path, meta)
+
+    cells = [(n, m, p, rho, d) for (n, m, p) in entries for rho in rhos for d in dominants]
+    config = protocol.config
+    start = time.time()
+    computed_time, n_computed = 0.0, 0
+    results = {}
+    for i, (name, mech, mparams, rho, dom) in enumerate(cells):
+        path = cell_path(out, name, rho, dom)
+        if path.exists():
+            with np.load(path) as z:
+                results[(name, dom, rho)] = {k: z[k] for k in z.files}
+            print(f"[{i + 1}/{len(cells)}] {name} rho*={rho:g} {dom}: finished earlier, loaded", file=sys.stderr)
+            continue
+        t0 = time.time()
+        res = benchmark.run_cell(mech, rho, dom, protocol, mech_params=mparams, batch_size=args.batch_size)
+        dt = time.time() - t0
+        steps = int(np.sum(res["steps"])) * config.n_robots
+        computed_time += dt
+        n_computed += 1
+        io.atomic_write_npz(path, **res)
+        results[(name, dom, rho)] = res
+        s = metrics.summarize(res["consensus_time"], res["exit"])
+        left = len(cells) - i - 1
+        eta = computed_time / n_computed * left
+        print(f"[{i + 1}/{len(cells)}] {name} rho*={rho:g} {dom}: T_N={s['mean_consensus_time']:.1f} s "
+              f"E_N={100 * s['exit_probability']:.1f}% | {dt:.1f} s, {steps / dt / 1e6:.1f} M robot-steps/s "
+              f"| elapsed {time.time() - start:.0f} s, about {eta:.0f} s left", file=sys.stderr)
+
+    write_outputs(out, results, [e[0] for e in entries], protocol)
+    print(f"done in {time.time() - start:.0f} s; results in {out}", file=sys.stderr)
+    print((out / "table1.md").read_text())
+    return 0
+
+
+def summary_rows(results, names) -> list[dict]:
+    """summary.csv rows, plus EVO rows (median over the evolved individuals) when present."""
+    rows = []
+    for (name, dom, rho), res in results.items():
+        rows.append(dict(mechanism=name, dominant=dom, rho=rho,
+                         **metrics.summarize(res["consensus_time"], res["exit"])))
+    evo = [n for n in names if n.startswith("evo")]
+    if evo:
+        for rho in sorted({k[2] for k in results}):
+            for dom in benchmark.DOMINANTS:
+                ind = [r for r in rows if r["mechanism"] in evo and r["dominant"] == dom and r["rho"] == rho]
+                if ind:
+                    rows.append(dict(
+                        mechanism="EVO", dominant=dom, rho=rho, settings=ind[0]["settings"],
+                        mean_consensus_time=float(np.nanmedian([r["mean_consensus_time"] for r in ind])),
+                        exit_probability=float(np.median([r["exit_probability"] for r in ind])),
+                        consensus_fraction=float(np.median([r["consensus_fraction"] for r in ind])),
+                        median_consensus_time=float(np.nanmedian([r["median_consensus_time"] for r in ind])),
+                        std_consensus_time=float("nan")))
+    return rows
+
+
+def write_outputs(out: Path, results, names, protocol) -> None:
+    """summary.csv, table1.md/.tex, mannwhitney.csv, runs.csv and the figures."""
+    from cdmjax.analysis import figures, tables
+
+    rows = summary_rows(results, names)
+    io.atomic_write_csv(out / "summary.csv", rows)
+    io.atomic_write_text(out / "table1.md", tables.table1_markdown(rows))
+    io.atomic_write_text(out / "table1.tex", tables.table1_latex(rows))
+    io.atomic_write_csv(out / "mannwhitney.csv", metrics.pairwise_tests(results))
+    run_rows = []
+    for (name, dom, rho), res in results.items():
+        for j in range(len(res["exit"])):
+            run_rows.append(dict(mechanism=name, dominant=dom, rho=rho, setting=j,
+                                 consensus_time=float(res["consensus_time"][j]),
+                                 consensus_opinion=int(res["consensus_opinion"][j]),
+                                 correct_time=float(res["correct_time"][j]),
+                                 exit=int(res["exit"][j])))
+    io.atomic_write_csv(out / "runs.csv", run_rows)
+    figures.fig6(rows, out / "fig6")
+    if any(n.startswith("evo") for n in names):
+        figures.fig3(rows, out / "fig3")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
