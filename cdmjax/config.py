@@ -188,3 +188,17 @@ def validate_duration(duration: float) -> float:
     if not duration > 0:
         raise ValueError(f"duration must be positive, got {duration}")
     return duration
+
+
+def override(preset: Preset, **changes) -> Preset:
+    """A copy of `preset` with fields of its SimConfig or ModelParams replaced by name."""
+    cfg_fields = {f.name for f in dataclasses.fields(SimConfig)}
+    par_fields = {f.name for f in dataclasses.fields(ModelParams)}
+    cfg = {k: v for k, v in changes.items() if k in cfg_fields}
+    par = {k: v for k, v in changes.items() if k in par_fields}
+    unknown = set(changes) - cfg_fields - par_fields
+    if unknown:
+        raise ValueError(f"unknown model field(s) {sorted(unknown)}")
+    name = preset.name + "".join(f"+{k}={v}" for k, v in changes.items())
+    return Preset(name, preset.description, preset.config.replace(**cfg).validate(),
+                  preset.params.replace(**par))

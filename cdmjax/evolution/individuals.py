@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from cdmjax import io
-from cdmjax.mechanisms.ann import N_GENES
+from cdmjax.mechanisms.network import N_GENES
 
 FORMAT = "cdmjax.best_individuals/1"
 FILENAME = "best_individuals.json"

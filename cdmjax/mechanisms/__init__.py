@@ -7,7 +7,7 @@ for ONE robot; the simulator vmaps it over robots and settings. Add a rule with
 
 from __future__ import annotations
 
-from cdmjax.mechanisms.ann import N_GENES, ann
+from cdmjax.mechanisms.network import N_GENES, ann
 from cdmjax.mechanisms.base import DecisionInputs, Mechanism, MechanismFn, make_inputs
 from cdmjax.mechanisms.hand_coded import hc1, hc2, majority_rule, voter_model
 

@@ -1,0 +1,67 @@
+"""Fitness of decision networks: min over 3 patterns and their inverses of the final fraction correct."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from cdmjax import arena, mechanisms
+from cdmjax.arena import Setting
+from cdmjax.config import ModelParams, SimConfig
+from cdmjax.simulator import _simulate
+
+
+@struct.dataclass
+class FitnessTask:
+    """Static description of the evaluation (shapes and counts).
+
+    Attributes:
+        patterns: random White-dominant patterns per evaluation (each also run inverted).
+        rho: task difficulty rho* of the evaluation patterns.
+        duration: seconds per evaluation.
+    """
+
+    patterns: int = struct.field(pytree_node=False, default=3)
+    rho: float = struct.field(pytree_node=False, default=0.25)
+    duration: float = struct.field(pytree_node=False, default=200.0)
+
+    @property
+    def environments(self) -> int:
+        return 2 * self.patterns
+
+
+def environments(key: jax.Array, task: FitnessTask, config: SimConfig, params: ModelParams):
+    """The 2P evaluation settings (P patterns, then their mirrors) and their run keys."""
+    k_set, k_run = jax.random.split(key)
+    white = arena.make_settings(k_set, task.patterns, task.rho, config, params, "White")
+    both = jax.tree_util.tree_map(lambda w, b: jnp.concatenate([w, b]), white, arena.mirror(white))
+    keys = jax.random.split(k_run, task.patterns)
+    return both, jnp.concatenate([keys, keys])
+
+
+def swarm_fitness(final_correct_fraction: jnp.ndarray) -> jnp.ndarray:
+    """F of a genome from its (..., E) per-environment fractions correct: the minimum over E."""
+    return jnp.min(final_correct_fraction, axis=-1)
+
+
+def evaluate(genomes: jnp.ndarray, settings: Setting, keys: jax.Array, task: FitnessTask,
+             config: SimConfig, params: ModelParams) -> jnp.ndarray:
+    """Fitness F of genomes (..., D) in environments (..., E) that broadcast over genomes.
+
+    `genomes` has batch shape S + (G,) and `settings`/`keys` batch shape S + (E,), for any
+    leading S (e.g. independent runs). Every (genome, environment) pair is one run of
+    one flat jitted batch; returns F of shape S + (G,).
+    """
+    lead, nl = genomes.shape[:-2], genomes.ndim - 2
+    g, d = genomes.shape[-2:]
+    e = keys.shape[nl]
+
+    def per_genome(x):  # (S, E, ...) -> (S * G * E, ...)
+        x = jnp.broadcast_to(jnp.expand_dims(x, nl), lead + (g,) + x.shape[nl:])
+        return x.reshape((-1,) + x.shape[nl + 2:])
+
+    flat_genomes = jnp.broadcast_to(genomes[..., :, None, :], lead + (g, e, d)).reshape(-1, d)
+    res = _simulate(mechanisms.get("ann"), config, config.n_steps(task.duration), False, 200,
+                    jax.tree_util.tree_map(per_genome, settings), per_genome(keys), flat_genomes, params)
+    return swarm_fitness(res.final_correct_fraction.reshape(lead + (g, e)))

@@ -1,0 +1,215 @@
+"""The evolutionary loop: independent runs batched together, one jitted call per generation.
+
+A generation of all R runs (ask, evaluate G genomes in E environments each, tell) is
+one jitted function over arrays of shape (R, G, ...): the R x G x E simulations form
+one flat batch of the simulation kernel. Random keys are derived from (seed, run,
+generation), so a resumed run is bit-identical to an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from evosax.algorithms.population_based.base import PopulationBasedAlgorithm
+from flax import struct
+
+from cdmjax.config import get_preset
+from cdmjax.evolution import paper_ga
+from cdmjax.evolution.fitness import FitnessTask, environments, evaluate
+from cdmjax.mechanisms.network import N_GENES
+
+_FIXED_ENV = 1 << 30  # fold-in tag of the environments used when they are not redrawn
+
+
+@dataclasses.dataclass(frozen=True)
+class EvolutionSetup:
+    """Everything that defines an evolution experiment (saved with its checkpoints).
+
+    Attributes:
+        runs: independent evolutionary runs (batched together).
+        generations: evaluated populations per run, the initial one included.
+        population: genomes per generation.
+        strategy: "paper_ga" or the name of an evosax algorithm (e.g. "CMA_ES").
+        seed: root seed.
+        preset: model preset.
+        patterns: random evaluation patterns (each also evaluated inverted).
+        rho: difficulty of the evaluation patterns.
+        duration: seconds per evaluation.
+        fresh_environments: draw new evaluation patterns, poses and opinions each
+            generation (shared by all genomes of a run's generation); False keeps one
+            set per run for the whole evolution.
+    """
+
+    runs: int = 10
+    generations: int = 600
+    population: int = 50
+    strategy: str = "paper_ga"
+    seed: int = 0
+    preset: str = "paper"
+    patterns: int = 3
+    rho: float = 0.25
+    duration: float = 200.0
+    fresh_environments: bool = True
+
+    def validate(self) -> "EvolutionSetup":
+        for name in ("runs", "generations", "population", "patterns"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.population < 2:
+            raise ValueError(f"population must be >= 2, got {self.population}")
+        if not self.duration > 0:
+            raise ValueError(f"duration must be positive, got {self.duration}")
+        from cdmjax.config import validate_difficulty
+        validate_difficulty(self.rho)
+        get_preset(self.preset).config.validate()
+        make_strategy(self.strategy, self.population)
+        return self
+
+
+def strategy_names() -> list[str]:
+    """Names accepted by make_strategy."""
+    from evosax.algorithms import algorithms
+    return ["paper_ga", *sorted(algorithms)]
+
+
+def make_strategy(name: str, population: int):
+    """The named algorithm over flat genomes of N_GENES, with its default params."""
+    template = jnp.zeros((N_GENES,))
+    if name == "paper_ga":
+        return paper_ga.PaperGA(population, template)
+    from evosax.algorithms import algorithms
+    if name not in algorithms:
+        raise ValueError(f"unknown strategy {name!r}; known: {', '.join(strategy_names())}")
+    return algorithms[name](population_size=population, solution=template)
+
+
+@struct.dataclass
+class EvolutionState:
+    """The whole state between generations (what a checkpoint holds).
+
+    Attributes:
+        strategy_state: the algorithm's state, one per run (leading axis R).
+        population: (R, G, D) genomes of the last evaluated generation.
+        fitness: (R, G) their fitness F (maximised; the algorithm was told -F).
+        generation: evaluated generations so far.
+    """
+
+    strategy_state: Any
+    population: jnp.ndarray
+    fitness: jnp.ndarray
+    generation: jnp.ndarray
+
+
+class Evolution:
+    """Runs an EvolutionSetup generation by generation."""
+
+    def __init__(self, setup: EvolutionSetup):
+        self.setup = setup.validate()
+        preset = get_preset(setup.preset)
+        self.config, self.params = preset.config, preset.params
+        self.task = FitnessTask(patterns=setup.patterns, rho=setup.rho, duration=setup.duration)
+        self.es = make_strategy(setup.strategy, setup.population)
+        self.es_params = self.es.default_params
+        self.population_based = isinstance(self.es, PopulationBasedAlgorithm)
+        root = jax.random.PRNGKey(setup.seed)
+        self.run_keys = jax.vmap(lambda r: jax.random.fold_in(root, r))(jnp.arange(setup.runs))
+        self._init = jax.jit(self._init_impl)
+        self._step = jax.jit(self._step_impl)
+
+    @property
+    def robot_steps_per_generation(self) -> int:
+        s = self.setup
+        return s.runs * s.population * self.task.environments * self.config.n_steps(s.duration) * self.config.n_robots
+
+    def _environments(self, run_key, generation):
+        tag = jnp.where(self.setup.fresh_environments, generation, _FIXED_ENV)
+        return environments(jax.random.fold_in(jax.random.fold_in(run_key, 1), tag), self.task,
+                            self.config, self.params)
+
+    def _evaluate(self, population, generation):
+        settings, keys = jax.vmap(self._environments, in_axes=(0, None))(self.run_keys, generation)
+        return evaluate(population, settings, keys, self.task, self.config, self.params)
+
+    def _gen_keys(self, generation):
+        return jax.vmap(lambda k: jax.random.split(jax.random.fold_in(jax.random.fold_in(k, 0), generation)))(
+            self.run_keys)
+
+    def _ask_eval_tell(self, states, generation):
+        keys = self._gen_keys(generation)
+        population, states = jax.vmap(self.es.ask, in_axes=(0, 0, None))(keys[:, 0], states, self.es_params)
+        fitness = self._evaluate(population, generation)
+        states, _ = jax.vmap(self.es.tell, in_axes=(0, 0, 0, 0, None))(
+            keys[:, 1], population, -fitness, states, self.es_params)
+        return EvolutionState(states, population, fitness, generation + 1)
+
+    def _init_impl(self) -> EvolutionState:
+        s = self.setup
+        keys = self._gen_keys(jnp.int32(0))
+        if self.population_based:
+            pop = jax.vmap(lambda k: paper_ga.initial_population(k, s.population, N_GENES))(keys[:, 0])
+            fitness = self._evaluate(pop, jnp.int32(0))
+            states = jax.vmap(self.es.init, in_axes=(0, 0, 0, None))(keys[:, 1], pop, -fitness, self.es_params)
+            return EvolutionState(states, pop, fitness, jnp.int32(1))
+        states = jax.vmap(self.es.init, in_axes=(0, None, None))(keys[:, 1], jnp.zeros((N_GENES,)), self.es_params)
+        return self._ask_eval_tell(states, jnp.int32(0))
+
+    def _step_impl(self, state: EvolutionState) -> EvolutionState:
+        return self._ask_eval_tell(state.strategy_state, state.generation)
+
+    def init(self) -> EvolutionState:
+        """Evaluate the first generation of every run."""
+        return self._init()
+
+    def step(self, state: EvolutionState) -> EvolutionState:
+        """One more generation of every run."""
+        return self._step(state)
+
+    def state_template(self) -> EvolutionState:
+        """Shapes and dtypes of the state, without computing it (for restoring checkpoints)."""
+        return jax.eval_shape(self._init_impl)
+
+    def best_individuals(self, state: EvolutionState) -> list[dict]:
+        """The best genome of each run's last evaluated generation."""
+        fit = np.asarray(state.fitness)
+        pop = np.asarray(state.population)
+        out = []
+        for r in range(fit.shape[0]):
+            i = int(np.argmax(fit[r]))
+            out.append(dict(run=r, fitness=float(fit[r, i]), generation=int(state.generation), genome=pop[r, i]))
+        return out
+
+
+def save_checkpoint(path, state: EvolutionState, setup: EvolutionSetup, log_rows: list[dict]) -> None:
+    """Atomically write the whole evolution state, the setup and the log so far."""
+    import json
+
+    from cdmjax import io
+
+    leaves = jax.tree_util.tree_leaves(state)
+    arrays = {f"leaf_{i:04d}": np.asarray(x) for i, x in enumerate(leaves)}
+    io.atomic_write_npz(path, setup=np.array(json.dumps(dataclasses.asdict(setup))),
+                        log=np.array(json.dumps(log_rows)), **arrays)
+
+
+def load_checkpoint(path, evolution: Evolution) -> tuple[EvolutionState, list[dict]]:
+    """Restore a checkpoint written for the same setup; ValueError if the setup differs."""
+    import json
+    from pathlib import Path
+
+    if not Path(path).exists():
+        raise FileNotFoundError(f"no checkpoint at {path}")
+    with np.load(path) as z:
+        saved = json.loads(str(z["setup"]))
+        now = dataclasses.asdict(evolution.setup)
+        # the generation count may grow (continue a finished run); nothing else may change
+        if {k: v for k, v in saved.items() if k != "generations"} != {k: v for k, v in now.items() if k != "generations"}:
+            raise ValueError(f"checkpoint {path} was written for another setup: {saved}")
+        template = evolution.state_template()
+        leaves, treedef = jax.tree_util.tree_flatten(template)
+        restored = [jnp.asarray(z[f"leaf_{i:04d}"], dtype=t.dtype) for i, t in enumerate(leaves)]
+        log_rows = json.loads(str(z["log"]))
+    return jax.tree_util.tree_unflatten(treedef, restored), log_rows

@@ -1,0 +1,130 @@
+"""Evolve decision networks (the paper's protocol by default: 10 runs x 600 generations x 50).
+
+    python -m experiments.evolve                                   # the paper's protocol
+    python -m experiments.evolve --runs 2 --generations 20 --out results/evo_small
+    python -m experiments.evolve --out results/evo_small --resume  # continue after a stop
+
+Writes into --out: setup.json, log.csv (run, generation, best_fitness, mean_fitness,
+min_fitness), checkpoint.npz (the whole state, every --checkpoint-every generations)
+and, at the end, best_individuals.json (the best genome of each run's last generation;
+format in cdmjax/evolution/individuals.py), which `python -m experiments.benchmark
+--evolved DIR` takes. A resumed run is bit-identical to an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from cdmjax import io
+from cdmjax.config import PRESETS
+from cdmjax.evolution.individuals import FILENAME, save_individuals
+from cdmjax.evolution.loop import Evolution, EvolutionSetup, load_checkpoint, save_checkpoint, strategy_names
+
+
+def parse_args(argv=None):
+    p = argparse.ArgumentParser(prog="python -m experiments.evolve", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    d = EvolutionSetup()
+    p.add_argument("--runs", type=int, default=d.runs, help=f"independent runs (default {d.runs})")
+    p.add_argument("--generations", type=int, default=d.generations,
+                   help=f"generations, the initial one included (default {d.generations})")
+    p.add_argument("--population", type=int, default=d.population, help=f"genomes (default {d.population})")
+    p.add_argument("--strategy", default=d.strategy,
+                   help="paper_ga (default) or an evosax algorithm name, e.g. CMA_ES, Open_ES, SimpleGA")
+    p.add_argument("--seed", type=int, default=d.seed)
+    p.add_argument("--preset", default=d.preset, choices=sorted(PRESETS))
+    p.add_argument("--patterns", type=int, default=d.patterns,
+                   help=f"evaluation patterns, each also run inverted (default {d.patterns})")
+    p.add_argument("--duration", type=float, default=d.duration, help=f"seconds per evaluation (default {d.duration:g})")
+    p.add_argument("--fixed-environments", action="store_true",
+                   help="keep one set of evaluation environments per run (default: new ones each generation)")
+    p.add_argument("--checkpoint-every", type=int, default=10, help="generations between checkpoints (default 10)")
+    p.add_argument("--out", default="results/evolution", help="output folder (default results/evolution)")
+    p.add_argument("--resume", action="store_true", help="continue from the checkpoint in --out")
+    return p.parse_args(argv)
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    setup = EvolutionSetup(runs=args.runs, generations=args.generations, population=args.population,
+                           strategy=args.strategy, seed=args.seed, preset=args.preset, patterns=args.patterns,
+                           duration=args.duration, fresh_environments=not args.fixed_environments)
+    out = Path(args.out)
+    ckpt = out / "checkpoint.npz"
+    try:
+        if args.strategy not in strategy_names():
+            raise ValueError(f"unknown strategy {args.strategy!r}; known: {', '.join(strategy_names())}")
+        if args.checkpoint_every < 1:
+            raise ValueError("--checkpoint-every must be >= 1")
+        evo = Evolution(setup)
+        if args.resume:
+            state, log_rows = load_checkpoint(ckpt, evo)
+        elif ckpt.exists():
+            raise ValueError(f"{out} already holds an evolution; pass --resume to continue it or use another --out")
+    except (ValueError, FileNotFoundError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    io.atomic_write_json(out / "setup.json", dataclasses.asdict(setup))
+
+    steps_per_gen = evo.robot_steps_per_generation
+    start = time.time()
+    done_here = 0
+
+    def report(state, dt):
+        fit = np.asarray(state.fitness)
+        g = int(state.generation)
+        rate = steps_per_gen / dt if dt > 0 else float("nan")
+        eta = (time.time() - start) / max(done_here, 1) * (setup.generations - g)
+        print(f"gen {g:>4}/{setup.generations} | best F (median over runs) {np.median(fit.max(1)):.3f} "
+              f"| mean F {fit.mean():.3f} | {dt:.1f} s/gen, {rate / 1e6:.1f} M robot-steps/s | about {eta:.0f} s left",
+              file=sys.stderr, flush=True)
+
+    def log(state):
+        fit = np.asarray(state.fitness)
+        g = int(state.generation)
+        for r in range(fit.shape[0]):
+            log_rows.append(dict(run=r, generation=g, best_fitness=float(fit[r].max()),
+                                 mean_fitness=float(fit[r].mean()), min_fitness=float(fit[r].min())))
+
+    if not args.resume:
+        log_rows = []
+        t0 = time.time()
+        state = jax.block_until_ready(evo.init())
+        done_here += 1
+        log(state)
+        report(state, time.time() - t0)
+        save_checkpoint(ckpt, state, setup, log_rows)
+        io.atomic_write_csv(out / "log.csv", log_rows)
+    else:
+        print(f"resuming at generation {int(state.generation)}/{setup.generations}", file=sys.stderr)
+
+    while int(state.generation) < setup.generations:
+        t0 = time.time()
+        state = jax.block_until_ready(evo.step(state))
+        done_here += 1
+        log(state)
+        report(state, time.time() - t0)
+        io.atomic_write_csv(out / "log.csv", log_rows)
+        if int(state.generation) % args.checkpoint_every == 0:
+            save_checkpoint(ckpt, state, setup, log_rows)
+    save_checkpoint(ckpt, state, setup, log_rows)
+    io.atomic_write_csv(out / "log.csv", log_rows)
+    best = evo.best_individuals(state)
+    save_individuals(out / FILENAME, best, extra={"setup": dataclasses.asdict(setup)})
+    fits = [b["fitness"] for b in best]
+    print(f"done: median best fitness of the last generation {np.median(fits):.3f} "
+          f"(runs: {', '.join(f'{f:.2f}' for f in fits)}); {out / FILENAME}", file=sys.stderr)
+    print(json.dumps({"median_best_fitness": float(np.median(fits)), "best_fitness": fits}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

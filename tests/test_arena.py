@@ -1,0 +1,65 @@
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from cdmjax import arena
+from cdmjax.config import SimConfig
+
+
+@pytest.mark.parametrize("rho,count", [(0.25, 80), (0.52, 137), (0.67, 160), (0.82, 180), (1.0, 200)])
+def test_exact_minority_tile_counts(preset, rho, count):
+    assert arena.minority_tiles(rho) == count
+    s = arena.make_settings(jax.random.PRNGKey(3), 8, rho, preset.config, preset.params, "White")
+    black = np.sum(~np.asarray(s.pattern), axis=(1, 2))
+    assert np.all(black == count)
+    # the realised difficulty is the requested one, up to rounding of the tile count
+    realised = black / (400 - black)
+    assert np.all(np.abs(realised - rho) < 0.01)
+
+
+def test_black_is_exact_mirror_of_white(preset):
+    key = jax.random.PRNGKey(7)
+    w = arena.make_settings(key, 5, 0.52, preset.config, preset.params, "White")
+    b = arena.make_settings(key, 5, 0.52, preset.config, preset.params, "Black")
+    assert np.array_equal(np.asarray(b.pattern), ~np.asarray(w.pattern))
+    assert np.array_equal(np.asarray(b.opinion), 1 - np.asarray(w.opinion))
+    assert np.array_equal(np.asarray(b.position), np.asarray(w.position))
+    assert np.array_equal(np.asarray(b.heading), np.asarray(w.heading))
+    assert np.all(np.asarray(w.dominant) == 1) and np.all(np.asarray(b.dominant) == 0)
+    # the correct side starts with the same robots
+    assert np.array_equal(np.asarray(w.opinion) == 1, np.asarray(b.opinion) == 0)
+
+
+def test_poses_inside_non_overlapping_and_half_split(preset):
+    s = arena.make_settings(jax.random.PRNGKey(11), 50, 0.25, preset.config, preset.params)
+    pos = np.asarray(s.position)
+    r, size = preset.params.robot_radius, preset.params.arena_size
+    assert np.all(pos >= r) and np.all(pos <= size - r)
+    d = np.linalg.norm(pos[:, :, None] - pos[:, None, :], axis=-1) + np.eye(20) * 10
+    assert d.min() >= 2 * r - 1e-6
+    assert np.all(np.asarray(s.opinion).sum(axis=1) == 10)
+
+
+def test_settings_depend_only_on_key_and_index(preset):
+    key = jax.random.PRNGKey(5)
+    a = arena.make_settings(key, 4, 0.25, preset.config, preset.params)
+    b = arena.make_settings(key, 9, 0.25, preset.config, preset.params)
+    for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)):
+        assert np.array_equal(np.asarray(x), np.asarray(y)[:4])
+
+
+@pytest.mark.parametrize("rho", [0.0, -0.1, 1.5, float("nan")])
+def test_bad_difficulty_is_rejected(preset, rho):
+    with pytest.raises(ValueError, match="difficulty"):
+        arena.make_settings(jax.random.PRNGKey(0), 2, rho, preset.config, preset.params)
+
+
+def test_odd_robot_count_is_rejected(preset):
+    with pytest.raises(ValueError, match="even"):
+        arena.make_settings(jax.random.PRNGKey(0), 2, 0.25, SimConfig(n_robots=21), preset.params)
+
+
+def test_bad_dominant_is_rejected(preset):
+    with pytest.raises(ValueError, match="dominant"):
+        arena.make_settings(jax.random.PRNGKey(0), 2, 0.25, preset.config, preset.params, "Grey")

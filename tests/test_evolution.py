@@ -1,0 +1,141 @@
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy import stats
+
+from cdmjax.config import get_preset
+from cdmjax.evolution import paper_ga
+from cdmjax.evolution.fitness import FitnessTask, environments, evaluate, swarm_fitness
+from cdmjax.evolution.loop import Evolution, EvolutionSetup, make_strategy
+from cdmjax.mechanisms.network import N_GENES
+from experiments import evolve
+
+
+def test_roulette_frequencies_are_proportional_to_fitness():
+    score = jnp.array([0.0, 1.0, 2.0, 3.0, 4.0])
+    n = 50000
+    idx = np.asarray(paper_ga.roulette(jax.random.PRNGKey(0), score, n))
+    counts = np.bincount(idx, minlength=5)
+    assert counts[0] == 0
+    expected = n * np.asarray(score[1:]) / 10.0
+    assert stats.chisquare(counts[1:], expected).pvalue > 1e-3
+
+
+def test_all_zero_fitness_selects_uniformly():
+    idx = np.asarray(paper_ga.roulette(jax.random.PRNGKey(1), jnp.zeros(4), 40000))
+    counts = np.bincount(idx, minlength=4)
+    assert stats.chisquare(counts).pvalue > 1e-3
+    ga = paper_ga.PaperGA(8, jnp.zeros(N_GENES))
+    pop = paper_ga.initial_population(jax.random.PRNGKey(0), 8, N_GENES)
+    state = ga.init(jax.random.PRNGKey(0), pop, jnp.zeros(8), ga.default_params)
+    offspring, _ = ga.ask(jax.random.PRNGKey(2), state, ga.default_params)
+    assert np.all(np.isfinite(np.asarray(offspring)))
+
+
+def test_elite_is_kept_bit_exact_and_mutation_share_is_0_2():
+    ga = paper_ga.PaperGA(50, jnp.zeros(N_GENES))
+    params = ga.default_params
+    pop = paper_ga.initial_population(jax.random.PRNGKey(3), 50, N_GENES)
+    fitness = -jnp.linspace(0.1, 0.9, 50)  # told -F: genome 49 is the best
+    state = ga.init(jax.random.PRNGKey(0), pop, fitness, params)
+    offspring, _ = ga.ask(jax.random.PRNGKey(4), state, params)
+    np.testing.assert_array_equal(np.asarray(offspring[0]), np.asarray(pop[49]))
+    # every other offspring is a parent with some genes moved by at most 0.4
+    changed, total = 0, 0
+    for child in np.asarray(offspring[1:]):
+        d = np.abs(np.asarray(pop) - child[None])
+        parent = np.argmin((d > 0).sum(1) + d.sum(1) * 1e-3)
+        diff = d[parent]
+        assert np.all(diff <= 0.4 + 1e-6)
+        changed += int((diff > 0).sum())
+        total += diff.size
+    share = changed / total
+    assert abs(share - 0.2) < 4 * np.sqrt(0.2 * 0.8 / total)
+    assert np.all(np.abs(np.asarray(pop)) <= 0.5)
+
+
+def test_told_fitness_updates_the_state():
+    ga = paper_ga.PaperGA(6, jnp.zeros(N_GENES))
+    pop = paper_ga.initial_population(jax.random.PRNGKey(3), 6, N_GENES)
+    state = ga.init(jax.random.PRNGKey(0), pop, -jnp.arange(6.0), ga.default_params)
+    assert float(state.best_fitness) == -5.0
+    np.testing.assert_array_equal(np.asarray(state.best_solution), np.asarray(pop[5]))
+
+
+TINY = FitnessTask(patterns=2, rho=0.25, duration=60.0)
+
+
+def constant_white_genome():
+    g = np.zeros(N_GENES, np.float32)
+    g[15] = 10.0  # output bias (ravel order: hidden bias, hidden kernel, output bias, output kernel)
+    return jnp.asarray(g)
+
+
+def test_fitness_on_crafted_swarms():
+    assert np.isclose(float(swarm_fitness(jnp.array([1.0, 0.9, 0.95, 1.0]))), 0.9)
+    p = get_preset("paper")
+    settings, keys = environments(jax.random.PRNGKey(0), TINY, p.config, p.params)
+    assert np.array_equal(np.asarray(settings.dominant), [1, 1, 0, 0])
+    # a network that always answers White: every robot White after its first decision,
+    # so F = 1 in White-dominant and 0 in Black-dominant environments -> min 0
+    from cdmjax.simulator import simulate
+    from cdmjax import mechanisms
+    g = constant_white_genome()
+    res = simulate(mechanisms.get("ann"), settings, keys, p.config, p.params, TINY.duration,
+                   mech_params=jnp.broadcast_to(g, (4, N_GENES)))
+    np.testing.assert_allclose(np.asarray(res.final_correct_fraction), [1, 1, 0, 0])
+    f = evaluate(g[None], settings, keys, TINY, p.config, p.params)
+    assert float(f[0]) == 0.0
+
+
+def test_batched_evaluation_equals_one_by_one():
+    p = get_preset("paper")
+    settings, keys = environments(jax.random.PRNGKey(1), TINY, p.config, p.params)
+    genomes = paper_ga.initial_population(jax.random.PRNGKey(2), 4, N_GENES) * 8
+    batched = np.asarray(evaluate(genomes, settings, keys, TINY, p.config, p.params))
+    single = [float(evaluate(genomes[i:i + 1], settings, keys, TINY, p.config, p.params)[0]) for i in range(4)]
+    np.testing.assert_array_equal(batched, single)
+    # with a run axis in front as well
+    two = jax.tree_util.tree_map(lambda x: jnp.stack([x, x]), settings)
+    runs = np.asarray(evaluate(jnp.stack([genomes, genomes]), two, jnp.stack([keys, keys]), TINY,
+                               p.config, p.params))
+    np.testing.assert_array_equal(runs, np.stack([batched, batched]))
+
+
+def test_unknown_strategy_and_bad_setup_are_rejected():
+    with pytest.raises(ValueError, match="unknown strategy"):
+        make_strategy("hill_dancing", 10)
+    with pytest.raises(ValueError, match="population"):
+        EvolutionSetup(population=1).validate()
+    with pytest.raises(ValueError, match="difficulty"):
+        EvolutionSetup(rho=2.0).validate()
+
+
+TINY_ARGS = ["--runs", "2", "--population", "6", "--patterns", "1", "--duration", "8"]
+
+
+def test_resume_is_bit_identical_to_a_straight_run(tmp_path, capsys):
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert evolve.main(TINY_ARGS + ["--generations", "4", "--out", str(a), "--checkpoint-every", "1"]) == 0
+    assert evolve.main(TINY_ARGS + ["--generations", "2", "--out", str(b)]) == 0
+    # without --resume an existing evolution is not overwritten
+    assert evolve.main(TINY_ARGS + ["--generations", "4", "--out", str(b)]) == 2
+    assert evolve.main(TINY_ARGS + ["--generations", "4", "--out", str(b), "--resume"]) == 0
+    ja = json.loads((a / "best_individuals.json").read_text())
+    jb = json.loads((b / "best_individuals.json").read_text())
+    assert ja["individuals"] == jb["individuals"]
+    assert (a / "log.csv").read_text() == (b / "log.csv").read_text()
+    assert evolve.main(TINY_ARGS + ["--generations", "4", "--out", str(tmp_path / "none"), "--resume"]) == 2
+
+
+def test_evosax_strategy_runs_end_to_end(tmp_path):
+    for strat in ("CMA_ES", "SimpleGA"):
+        out = tmp_path / strat
+        assert evolve.main(TINY_ARGS + ["--generations", "3", "--strategy", strat, "--out", str(out)]) == 0
+        doc = json.loads((out / "best_individuals.json").read_text())
+        assert len(doc["individuals"]) == 2 and len(doc["individuals"][0]["genome"]) == N_GENES
+        log = (out / "log.csv").read_text().splitlines()
+        assert log[0].startswith("run,generation,best_fitness,mean_fitness") and len(log) == 1 + 2 * 3

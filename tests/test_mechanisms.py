@@ -1,0 +1,126 @@
+import itertools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from cdmjax import mechanisms
+from cdmjax.mechanisms import make_inputs
+
+
+def all_inputs(q=4):
+    """Every queue content (size 0..q, every opinion sequence), ground and own opinion."""
+    for size in range(q + 1):
+        for ops in itertools.product([0, 1], repeat=size):
+            for g in (0, 1):
+                for o in (0, 1):
+                    yield list(ops) + [0] * (q - size), size, g, o
+
+
+def batch_inputs(q=4):
+    rows = list(all_inputs(q))
+    queue = jnp.array([r[0] for r in rows])
+    size = jnp.array([r[1] for r in rows])
+    g = jnp.array([r[2] for r in rows])
+    o = jnp.array([r[3] for r in rows])
+    return rows, make_inputs(queue, size, g, o, q)
+
+
+def apply(name, inputs, key=jax.random.PRNGKey(0)):
+    fn = mechanisms.get(name).fn
+    keys = jax.random.split(key, inputs.size.shape[0])
+    return np.asarray(jax.vmap(fn, in_axes=(0, 0, None))(keys, inputs, None))
+
+
+def test_virtual_sensors():
+    rows, x = batch_inputs()
+    for (ops, size, g, o), w, l in zip(rows, np.asarray(x.w), np.asarray(x.l)):
+        assert l == size / 4
+        assert w == (sum(ops) / size if size else 0.0)
+
+
+def test_majority_rule_every_input():
+    rows, x = batch_inputs()
+    for (ops, size, g, o), out in zip(rows, apply("mr", x)):
+        white = sum(ops[:size]) + o
+        black = size + 1 - white
+        expected = 1 if white > black else 0 if black > white else o
+        assert out == expected, (ops, size, g, o)
+
+
+def test_hc1_every_input():
+    rows, x = batch_inputs()
+    for (ops, size, g, o), out in zip(rows, apply("hc1", x)):
+        w = sum(ops[:size]) / size if size else 0.0
+        assert out == int(0.75 * w + 0.25 * g >= 0.5), (ops, size, g, o)
+
+
+def test_hc2_every_input():
+    rows, x = batch_inputs()
+    for (ops, size, g, o), out in zip(rows, apply("hc2", x)):
+        w = sum(ops[:size]) / size if size else 0.0
+        expected = o if size == 0 else 1 if w >= 0.75 else 0 if w <= 0.25 else g
+        assert out == expected, (ops, size, g, o)
+
+
+def test_voter_model_picks_a_queue_entry_every_input():
+    rows, x = batch_inputs()
+    for seed in range(5):
+        for (ops, size, g, o), out in zip(rows, apply("vm", x, jax.random.PRNGKey(seed))):
+            if size == 0:
+                assert out == o
+            else:
+                assert out in ops[:size]
+
+
+def test_voter_model_is_uniform_over_entries():
+    # queue [1, 0, 0, 0]: White with probability exactly 1/4
+    n = 20000
+    x = make_inputs(jnp.tile(jnp.array([1, 0, 0, 0]), (n, 1)), jnp.full((n,), 4), jnp.zeros(n), jnp.zeros(n))
+    p = apply("vm", x, jax.random.PRNGKey(1)).mean()
+    assert abs(p - 0.25) < 4 * np.sqrt(0.25 * 0.75 / n)
+    # queue [1, 1, 0] of size 3: White with probability 2/3
+    x = make_inputs(jnp.tile(jnp.array([1, 1, 0, 0]), (n, 1)), jnp.full((n,), 3), jnp.zeros(n), jnp.zeros(n))
+    p = apply("vm", x, jax.random.PRNGKey(2)).mean()
+    assert abs(p - 2 / 3) < 4 * np.sqrt(2 / 9 / n)
+
+
+def test_ann_rounds_its_output():
+    from cdmjax.mechanisms import network as ann_mod
+
+    genome = jax.random.uniform(jax.random.PRNGKey(0), (ann_mod.N_GENES,), minval=-3, maxval=3)
+    rows, x = batch_inputs()
+    out = np.asarray(
+        jax.vmap(mechanisms.ann, in_axes=(None, 0, None))(jax.random.PRNGKey(0), x, genome))
+    y = np.asarray(ann_mod.network_output(genome, x.features()))
+    assert np.array_equal(out, (y >= 0.5).astype(int))
+    assert ann_mod.N_GENES == 19
+
+
+def test_ann_matches_hand_written_network():
+    from cdmjax.mechanisms import network as ann_mod
+
+    genome = jnp.arange(19, dtype=jnp.float32) / 19 - 0.5
+    p = ann_mod.unravel(genome)
+    feats = jnp.array([0.25, 1.0, 1.0, 0.0])
+    sig = lambda z: 1 / (1 + np.exp(-z))
+    h = sig(np.asarray(feats) @ np.asarray(p["params"]["hidden"]["kernel"]) + np.asarray(p["params"]["hidden"]["bias"]))
+    y = sig(h @ np.asarray(p["params"]["output"]["kernel"]) + np.asarray(p["params"]["output"]["bias"]))[0]
+    assert np.isclose(float(ann_mod.network_output(genome, feats)), y, atol=1e-6)
+    assert np.array_equal(np.asarray(ann_mod.ravel(p)), np.asarray(genome))
+
+
+def test_unknown_mechanism_is_rejected():
+    with pytest.raises(ValueError, match="unknown mechanism"):
+        mechanisms.get("telepathy")
+
+
+def test_registering_a_new_rule_needs_no_simulator_change():
+    from cdmjax.mechanisms import Mechanism
+
+    def always_white(key, x, params):
+        return jnp.int32(1)
+
+    m = mechanisms.register(Mechanism("test_always_white", always_white), overwrite=True)
+    assert mechanisms.get("test_always_white") is m

@@ -1,0 +1,73 @@
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from cdmjax import messaging
+
+
+def empty(n, q=4):
+    return jnp.full((n, q), -1, jnp.int32), jnp.zeros((n, q), jnp.int32), jnp.zeros((n,), jnp.int32)
+
+
+def queue_of(queue, i):
+    ids, ops, count = (np.asarray(x) for x in queue)
+    size = min(int(count[i]), ids.shape[1])
+    # oldest first: when full, the oldest sits at count % Q
+    order = [(int(count[i]) - size + k) % ids.shape[1] for k in range(size)]
+    return [int(ids[i, s]) for s in order], [int(ops[i, s]) for s in order]
+
+
+def one_round(queue, senders, opinion, n=8, listener=0, in_range=None):
+    sender = np.zeros(n, bool)
+    sender[list(senders)] = True
+    lis = np.zeros(n, bool)
+    lis[listener] = True
+    in_range = np.ones((n, n), bool) if in_range is None else in_range
+    return messaging.deliver(*queue, jnp.asarray(opinion), jnp.asarray(sender), jnp.asarray(lis),
+                             jnp.asarray(in_range))
+
+
+def test_unique_senders_and_fifo_eviction():
+    n = 8
+    opinion = np.array([0, 1, 0, 1, 1, 0, 1, 0])
+    q = empty(n)
+    q = one_round(q, [1, 2], opinion)
+    assert queue_of(q, 0) == ([1, 2], [1, 0])
+    q = one_round(q, [1, 2, 3], opinion)  # 1 and 2 known: only 3 is new
+    assert queue_of(q, 0) == ([1, 2, 3], [1, 0, 1])
+    q = one_round(q, [4, 5], opinion)  # fifth sender evicts the oldest (1)
+    assert queue_of(q, 0) == ([2, 3, 4, 5], [0, 1, 1, 0])
+    q = one_round(q, [1], opinion)  # 1 was evicted, so it is new again and evicts 2
+    assert queue_of(q, 0) == ([3, 4, 5, 1], [1, 1, 0, 1])
+    # the robot never stores itself, and only listeners store anything
+    q2 = one_round(empty(n), [0, 6], opinion, listener=0)
+    assert queue_of(q2, 0) == ([6], [1])
+    assert queue_of(q2, 6) == ([], [])
+
+
+def test_more_new_senders_than_slots_keeps_the_last_ones():
+    n = 8
+    q = one_round(empty(n), [1, 2, 3, 4, 5, 6], np.arange(n) % 2)
+    ids, _ = queue_of(q, 0)
+    assert sorted(ids) == [3, 4, 5, 6] and len(set(ids)) == 4
+
+
+def test_only_within_range():
+    n = 4
+    in_range = np.zeros((n, n), bool)
+    in_range[0, 2] = True
+    q = one_round(empty(n), [1, 2, 3], np.ones(n, int), n=n, in_range=in_range)
+    assert queue_of(q, 0)[0] == [2]
+
+
+def test_clear_empties_selected_queues():
+    n = 3
+    q = empty(n)
+    sender = jnp.array([False, True, True])
+    q = messaging.deliver(*q, jnp.array([0, 1, 1]), sender, jnp.array([True, False, True]),
+                          jnp.ones((n, n), bool))
+    q = messaging.clear(*q, jnp.array([True, False, False]))
+    assert queue_of(q, 0) == ([], [])
+    assert queue_of(q, 2) == ([1], [1])
+    ops, size = messaging.queue_view(q[1], q[2])
+    assert np.asarray(size).tolist() == [0, 0, 1]

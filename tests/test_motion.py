@@ -1,0 +1,86 @@
+import jax.numpy as jnp
+import numpy as np
+
+from cdmjax import motion, sensors
+from cdmjax.config import ModelParams, SimConfig
+
+P, C = ModelParams(), SimConfig()
+
+
+def state(n, **kw):
+    m = dict(motion=jnp.zeros(n, jnp.int32), straight_left=jnp.full(n, 10.0), rotate_left=jnp.zeros(n),
+             turn_dir=jnp.ones(n), target=jnp.zeros(n), zeta=jnp.full(n, 7.5))
+    m.update({k: jnp.asarray(v) for k, v in kw.items()})
+    return m
+
+
+def test_straight_motion_moves_at_speed():
+    m = state(1)
+    pos, head = jnp.array([[1.0, 1.0]]), jnp.array([0.3])
+    m2, pos2, head2 = motion.motion_act(m, pos, head, P, C)
+    assert np.isclose(float(jnp.linalg.norm(pos2 - pos)), P.speed * C.dt, atol=1e-7)
+    assert np.isclose(float(head2[0]), 0.3, atol=1e-6)
+    assert np.isclose(float(m2["straight_left"][0]), 10.0 - C.dt)
+
+
+def test_move_that_would_leave_the_arena_is_skipped():
+    m = state(1)
+    pos = jnp.array([[2.0 - P.robot_radius - 0.001, 1.0]])
+    _, pos2, _ = motion.motion_act(m, pos, jnp.array([0.0]), P, C)
+    np.testing.assert_array_equal(np.asarray(pos2), np.asarray(pos))
+
+
+def test_wall_ahead_triggers_avoidance_away_from_it():
+    pos, head = jnp.array([[2.0 - 0.06, 1.0]]), jnp.array([0.0])  # wall 6 cm ahead
+    _, detected, nearest = sensors.proximity(pos, head, P)
+    assert bool(detected[0]) and int(nearest[0]) == 2
+    m = motion.motion_transition(state(1), jnp.array([0.5]), detected, nearest, head, P)
+    assert int(m["motion"][0]) == motion.AVOID
+    assert abs(float(motion.wrap_angle(m["target"][0] - np.pi))) <= P.avoid_offset + 1e-6
+    # turning towards the target, it returns to straight motion within tolerance
+    h = head
+    for _ in range(40):
+        m, pos, h = motion.motion_act(m, pos, h, P, C)
+        m = motion.motion_transition(m, jnp.array([0.5]), jnp.array([False]), nearest, h, P)
+        if int(m["motion"][0]) == motion.STRAIGHT:
+            break
+    assert int(m["motion"][0]) == motion.STRAIGHT
+    assert abs(float(motion.wrap_angle(h[0] - np.pi))) < 0.1
+    assert np.isclose(float(m["straight_left"][0]), 10.0)  # straight time kept
+
+
+def test_negative_zeta_turns_avoidance_into_unstuck_until_clear():
+    m = state(1, motion=[motion.AVOID], zeta=[-0.1], target=[3.0])
+    m = motion.motion_transition(m, jnp.array([0.2]), jnp.array([True]), jnp.array([2]), jnp.array([0.0]), P)
+    assert int(m["motion"][0]) == motion.UNSTUCK
+    m = motion.motion_transition(m, jnp.array([0.2]), jnp.array([True]), jnp.array([2]), jnp.array([0.0]), P)
+    assert int(m["motion"][0]) == motion.UNSTUCK
+    m = motion.motion_transition(m, jnp.array([0.2]), jnp.array([False]), jnp.array([2]), jnp.array([0.0]), P)
+    assert int(m["motion"][0]) == motion.STRAIGHT
+
+
+def test_zeta_falls_while_rotating_and_recovers_while_straight():
+    m = state(1, motion=[motion.ROTATE], rotate_left=[1.0], zeta=[7.5])
+    m, _, _ = motion.motion_act(m, jnp.array([[1.0, 1.0]]), jnp.array([0.0]), P, C)
+    assert np.isclose(float(m["zeta"][0]), 7.5 - C.dt)
+    m = state(1, zeta=[7.49])
+    m, _, _ = motion.motion_act(m, jnp.array([[1.0, 1.0]]), jnp.array([0.0]), P, C)
+    assert np.isclose(float(m["zeta"][0]), 7.5)
+
+
+def test_rays_see_robots_and_nothing_behind():
+    pos = jnp.array([[1.0, 1.0], [1.07, 1.0], [0.9, 1.0]])  # robot 1 ahead at 7 cm, 2 behind
+    head = jnp.zeros(3)
+    dist, detected, nearest = sensors.proximity(pos, head, P)
+    assert np.isclose(float(dist[0, 2]), 0.07 - P.robot_radius, atol=1e-6)
+    assert bool(detected[0]) and int(nearest[0]) == 2
+    # robot 2 looks along +x too: robot 0 ahead at 10 cm -> surface at 6.5 cm, detected
+    assert np.isclose(float(dist[2, 2]), 0.1 - P.robot_radius, atol=1e-6)
+    # robot 1 looks away from everything (nearest wall is 93 cm ahead)
+    assert not bool(detected[1])
+
+
+def test_ground_sensor_reads_the_tile_under_the_centre():
+    pattern = jnp.zeros((20, 20), bool).at[3, 7].set(True)
+    pos = jnp.array([[0.35, 0.75], [0.35, 0.85], [0.2999, 0.75]])
+    assert sensors.ground(pos, pattern, P).tolist() == [1, 0, 0]

@@ -1,0 +1,121 @@
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from cdmjax import arena, mechanisms, simulator
+from cdmjax.config import ModelParams, SimConfig, get_preset
+from cdmjax.simulator import Tracker, init_tracker, track
+
+
+def settings_and_keys(preset, n, rho=0.25, dominant="White", seed=0):
+    s = arena.make_settings(jax.random.PRNGKey(seed), n, rho, preset.config, preset.params, dominant)
+    keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(seed + 100), i))(jnp.arange(n))
+    return s, keys
+
+
+@pytest.mark.parametrize("preset_name", ["paper", "argos"])
+def test_long_run_stays_in_arena_without_nan(preset_name):
+    p = get_preset(preset_name)
+    s, keys = settings_and_keys(p, 1)
+    setting = jax.tree_util.tree_map(lambda x: x[0], s)
+    trace, res = simulator.trajectory(mechanisms.get("vm"), setting, keys[0], p.config, p.params, 300.0)
+    pos = np.asarray(trace.position)
+    r, size = p.params.robot_radius, p.params.arena_size
+    assert np.all(np.isfinite(pos)) and np.all(np.isfinite(np.asarray(trace.heading)))
+    assert pos.min() >= r - 1e-5 and pos.max() <= size - r + 1e-5
+    assert np.all(np.isfinite(np.asarray(trace.inputs)))
+    # robots really move around the arena
+    travelled = np.linalg.norm(pos[-1] - pos[0], axis=-1)
+    assert np.median(travelled) > 0.2
+    if preset_name == "argos":  # rigid bodies keep apart (up to the one-pass contact solver)
+        d = np.linalg.norm(pos[:, :, None] - pos[:, None, :], axis=-1) + 10 * np.eye(20)
+        assert d.min() > 2 * r * 0.8
+
+
+def test_same_seed_same_results_whatever_the_batch(preset):
+    s, keys = settings_and_keys(preset, 6)
+    mech = mechanisms.get("mr")
+    full = simulator.simulate(mech, s, keys, preset.config, preset.params, 120.0)
+    part = simulator.simulate(mech, jax.tree_util.tree_map(lambda x: x[2:5], s), keys[2:5],
+                              preset.config, preset.params, 120.0)
+    again = simulator.simulate(mech, s, keys, preset.config, preset.params, 120.0)
+    for f in ("consensus_time", "correct_time", "final_correct_fraction"):
+        a, b, c = (np.asarray(getattr(r, f)) for r in (full, part, again))
+        np.testing.assert_array_equal(a[2:5], b)
+        np.testing.assert_array_equal(a, c)
+
+
+def test_early_stop_keeps_the_metrics(preset):
+    s, keys = settings_and_keys(preset, 8)
+    for name in ("mr", "hc1"):
+        mech = mechanisms.get(name)
+        full = simulator.simulate(mech, s, keys, preset.config, preset.params, 200.0)
+        early = simulator.simulate(mech, s, keys, preset.config, preset.params, 200.0, early_stop=True,
+                                   chunk_steps=50)
+        for f in ("consensus_time", "correct_time", "exit", "consensus_opinion"):
+            np.testing.assert_array_equal(np.asarray(getattr(full, f)), np.asarray(getattr(early, f)))
+        assert int(early.steps[0]) <= int(full.steps[0])
+
+
+def test_symmetric_mechanisms_give_identical_mirrored_runs(preset):
+    sw, keys = settings_and_keys(preset, 4, dominant="White")
+    sb, _ = settings_and_keys(preset, 4, dominant="Black")
+    mech = mechanisms.get("vm")
+    a = simulator.simulate(mech, sw, keys, preset.config, preset.params, 150.0)
+    b = simulator.simulate(mech, sb, keys, preset.config, preset.params, 150.0)
+    np.testing.assert_array_equal(np.asarray(a.consensus_time), np.asarray(b.consensus_time))
+    oa, ob = np.asarray(a.consensus_opinion), np.asarray(b.consensus_opinion)
+    np.testing.assert_array_equal(oa, np.where(ob >= 0, 1 - ob, -1))
+    np.testing.assert_array_equal(np.asarray(a.exit), np.asarray(b.exit))
+
+
+def test_tracker_on_hand_made_histories():
+    history = np.array([[1, 0, 1], [1, 1, 1], [0, 0, 0], [1, 1, 1], [0, 0, 1]])
+    t = init_tracker()
+    for k, ops in enumerate(history, start=1):
+        t = track(t, jnp.asarray(ops), 0, k)
+    # first consensus (White) at step 2, correct (Black) first at step 3
+    assert int(t.consensus_step) == 2 and int(t.consensus_opinion) == 1 and int(t.correct_step) == 3
+    t = init_tracker()
+    for k, ops in enumerate(history[[0, 4, 0]], start=1):
+        t = track(t, jnp.asarray(ops), 1, k)
+    assert int(t.consensus_step) == -1 and int(t.correct_step) == -1
+
+
+def test_results_from_tracker():
+    trackers = Tracker(jnp.array([40, -1, 10]), jnp.array([1, -1, 0]), jnp.array([40, -1, 60]))
+    res = simulator._results(trackers, jnp.ones((3, 4), jnp.int32), jnp.array([1, 1, 1]),
+                             jnp.array([100, 100, 100]), 0.05)
+    np.testing.assert_allclose(np.asarray(res.consensus_time), [2.0, np.nan, 0.5])
+    assert np.asarray(res.exit).tolist() == [True, False, True]
+    assert np.asarray(res.consensus_correct).tolist() == [True, False, False]
+    np.testing.assert_allclose(np.asarray(res.correct_time), [2.0, np.nan, 3.0])
+
+
+def test_queue_is_filled_only_within_range_and_cleared(preset):
+    # Decisions happen with the queue the robot filled; check via a traced run that no
+    # robot ever decides with more than Q entries and that l, w are consistent.
+    s, keys = settings_and_keys(preset, 1)
+    setting = jax.tree_util.tree_map(lambda x: x[0], s)
+    trace, _ = simulator.trajectory(mechanisms.get("hc2"), setting, keys[0], preset.config, preset.params, 200.0)
+    d = np.asarray(trace.decided)
+    x = np.asarray(trace.inputs)[d]
+    assert d.sum() > 100
+    w, l = x[:, 0], x[:, 1]
+    assert np.all(np.isin(l, [0, 0.25, 0.5, 0.75, 1.0]))
+    assert np.all((w == 0) | (l > 0))
+    assert np.mean(l == 1.0) > 0.5  # with listening kept on, queues are mostly full (Fig. 5)
+
+
+def test_bad_input_is_rejected_before_compute(preset):
+    s, keys = settings_and_keys(preset, 2)
+    with pytest.raises(ValueError, match="duration"):
+        simulator.simulate(mechanisms.get("vm"), s, keys, preset.config, preset.params, -5.0)
+    with pytest.raises(ValueError, match="even"):
+        simulator.simulate(mechanisms.get("vm"), s, keys, SimConfig(n_robots=21), preset.params, 10.0)
+    with pytest.raises(ValueError, match="batched"):
+        simulator.simulate(mechanisms.get("vm"), jax.tree_util.tree_map(lambda x: x[0], s), keys,
+                           preset.config, preset.params, 10.0)
+    with pytest.raises(ValueError, match="body_model"):
+        SimConfig(body_model="jelly").validate()
