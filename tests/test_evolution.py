@@ -77,17 +77,18 @@ def constant_white_genome():
 def test_fitness_on_crafted_swarms():
     assert np.isclose(float(swarm_fitness(jnp.array([1.0, 0.9, 0.95, 1.0]))), 0.9)
     p = get_preset("paper")
-    settings, keys = environments(jax.random.PRNGKey(0), TINY, p.config, p.params)
+    task = FitnessTask(patterns=2, rho=0.25, duration=150.0)  # long enough for every robot to decide
+    settings, keys = environments(jax.random.PRNGKey(0), task, p.config, p.params)
     assert np.array_equal(np.asarray(settings.dominant), [1, 1, 0, 0])
     # a network that always answers White: every robot White after its first decision,
     # so F = 1 in White-dominant and 0 in Black-dominant environments -> min 0
     from cdmjax.simulator import simulate
     from cdmjax import mechanisms
     g = constant_white_genome()
-    res = simulate(mechanisms.get("ann"), settings, keys, p.config, p.params, TINY.duration,
+    res = simulate(mechanisms.get("ann"), settings, keys, p.config, p.params, task.duration,
                    mech_params=jnp.broadcast_to(g, (4, N_GENES)))
     np.testing.assert_allclose(np.asarray(res.final_correct_fraction), [1, 1, 0, 0])
-    f = evaluate(g[None], settings, keys, TINY, p.config, p.params)
+    f = evaluate(g[None], settings, keys, task, p.config, p.params)
     assert float(f[0]) == 0.0
 
 
