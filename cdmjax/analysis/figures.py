@@ -103,3 +103,59 @@ def fig3(rows: list[dict], out_base, rhos=None) -> list[str]:
             ax.legend(fontsize=6)
     fig.tight_layout()
     return save(fig, out_base)
+
+
+def fig4(shap_rows: list[dict], out_base) -> list[str]:
+    """Mean |SHAP| per feature group (w+l, g, o) for each network, one panel each (Fig. 4)."""
+    nets = list(dict.fromkeys(r["network"] for r in shap_rows))
+    groups = ["w+l", "g", "o"]
+    labels = {"w+l": "$w(t)+l(t)$", "g": "$g(t)$", "o": "$o(t-1)$"}
+    cols = min(5, len(nets))
+    rows_n = math.ceil(len(nets) / cols)
+    fig, axes = plt.subplots(rows_n, cols, figsize=(2.6 * cols, 2.0 * rows_n), squeeze=False)
+    vals = {(r["network"], r["feature"]): float(r["mean_abs_shap"]) for r in shap_rows}
+    vmax = max(vals.values()) if vals else 1.0
+    for k, net in enumerate(nets):
+        ax = axes[k // cols, k % cols]
+        v = [vals.get((net, g), 0.0) for g in groups]
+        order = np.argsort(v)
+        ax.barh(range(3), [v[i] for i in order], color="#1f77b4")
+        ax.set_yticks(range(3), [labels[groups[i]] for i in order], fontsize=8)
+        ax.set_xlim(0, vmax * 1.1)
+        ax.set_title(net.replace("evo", "run "), fontsize=9)
+        ax.set_xlabel("mean |SHAP value|", fontsize=7)
+        ax.tick_params(axis="x", labelsize=7)
+    for k in range(len(nets), rows_n * cols):
+        axes[k // cols, k % cols].axis("off")
+    fig.tight_layout()
+    return save(fig, out_base)
+
+
+def fig5(input_rows: list[dict], out_base, network: str | None = None) -> list[str]:
+    """Distribution of the decision inputs w, l, g, o of all robots in one run (Fig. 5)."""
+    nets = list(dict.fromkeys(r["network"] for r in input_rows))
+    network = network or (nets[0] if nets else None)
+    rows = [r for r in input_rows if r["network"] == network]
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.2), sharey=True)
+    feats = ["w", "l", "g", "o"]
+    names = {"w": "$w(t)$", "l": "$l(t)$", "g": "$g(t)$", "o": "$o(t-1)$"}
+    for ax, dom in zip(axes, ("Black", "White")):
+        sub = [r for r in rows if r["dominant"] == dom]
+        total = {f: sum(int(r["count"]) for r in sub if r["feature"] == f) for f in feats}
+        for i, f in enumerate(feats):
+            pts = [(float(r["value"]), int(r["count"])) for r in sub if r["feature"] == f]
+            if not pts:
+                continue
+            v, c = zip(*pts)
+            share = np.array(c) / max(total[f], 1)
+            ax.scatter(np.full(len(v), i) + 0.0, v, s=20 + 600 * share, alpha=0.6, color="C0")
+            for vv, ss in zip(v, share):
+                if ss >= 0.05:
+                    ax.annotate(f"{100 * ss:.0f}%", (i + 0.12, vv), fontsize=6, va="center")
+        ax.set_xticks(range(4), [names[f] for f in feats])
+        ax.set_title(f"dominant feature: {dom} ({network})", fontsize=9)
+        ax.set_ylim(-0.1, 1.1)
+        ax.set_ylabel("input value")
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return save(fig, out_base)
