@@ -1,0 +1,57 @@
+"""Redraw Table 1 and Figs. 3-6 from saved results, without simulating.
+
+    python -m experiments.report --results results --out results/report
+
+--results is a folder holding (itself or in sub-folders) the benchmark's summary.csv
+and, optionally, the analysis' shap.csv and inputs.csv. Writes table1.md, table1.tex
+and fig3/fig4/fig5/fig6 as PNG and PDF (each figure only when its data is there).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from cdmjax import io
+from cdmjax.analysis import figures, tables
+
+
+def find(root: Path, name: str) -> Path | None:
+    """The shallowest file called `name` under root (None if there is none)."""
+    hits = sorted(root.rglob(name), key=lambda p: (len(p.parts), str(p)))
+    return hits[0] if hits else None
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m experiments.report", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--results", required=True, help="folder with summary.csv (and shap.csv, inputs.csv)")
+    ap.add_argument("--out", default="results/report")
+    args = ap.parse_args(argv)
+    root, out = Path(args.results), Path(args.out)
+    summary = find(root, "summary.csv") if root.is_dir() else None
+    if summary is None:
+        print(f"error: no summary.csv under {root}", file=sys.stderr)
+        return 2
+    rows = io.read_csv(summary)
+    for r in rows:
+        r["rho"] = float(r["rho"])
+    written = []
+    io.atomic_write_text(out / "table1.md", tables.table1_markdown(rows))
+    io.atomic_write_text(out / "table1.tex", tables.table1_latex(rows))
+    written += [str(out / "table1.md"), str(out / "table1.tex")]
+    written += figures.fig6(rows, out / "fig6")
+    if any(tables._is_individual(r["mechanism"]) for r in rows):
+        written += figures.fig3(rows, out / "fig3")
+    shap_csv, inputs_csv = find(root, "shap.csv"), find(root, "inputs.csv")
+    if shap_csv:
+        written += figures.fig4(io.read_csv(shap_csv), out / "fig4")
+    if inputs_csv:
+        written += figures.fig5(io.read_csv(inputs_csv), out / "fig5")
+    print("\n".join(written))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
