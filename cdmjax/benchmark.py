@@ -9,7 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cdmjax import arena, mechanisms
+from cdmjax import arena, devices, mechanisms
 from cdmjax.config import ModelParams, SimConfig, get_preset, validate_difficulty, validate_duration
 from cdmjax.simulator import simulate
 
@@ -87,12 +87,15 @@ def run_cell(
     out: dict[str, list] = {}
     for start in range(0, n, batch_size):
         stop = min(start + batch_size, n)
-        batch = jax.tree_util.tree_map(lambda x: x[start:stop], settings)
+        size = stop - start
+        batch, bkeys = devices.pad_to_devices(
+            (jax.tree_util.tree_map(lambda x: x[start:stop], settings), keys[start:stop]), size)
+        padded = bkeys.shape[0]
         mp = None if mech_params is None else jax.tree_util.tree_map(
-            lambda x: jnp.broadcast_to(x, (stop - start,) + jnp.shape(x)), mech_params)
-        res = simulate(mechanism, batch, keys[start:stop], config, params, protocol.duration,
+            lambda x: jnp.broadcast_to(x, (padded,) + jnp.shape(x)), mech_params)
+        res = simulate(mechanism, batch, bkeys, config, params, protocol.duration,
                        mech_params=mp, early_stop=True)
-        res = jax.tree_util.tree_map(np.asarray, res)
+        res = jax.tree_util.tree_map(lambda x: np.asarray(x)[:size], res)
         for f in dataclasses.fields(res):
             out.setdefault(f.name, []).append(getattr(res, f.name))
         if on_batch is not None:

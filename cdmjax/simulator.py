@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from cdmjax import messaging, motion, sensors
+from cdmjax import devices, messaging, motion, sensors
 from cdmjax.arena import Setting
 from cdmjax.config import ModelParams, SimConfig, validate_duration
 from cdmjax.mechanisms import Mechanism, make_inputs
@@ -289,6 +289,7 @@ def _batched_step(mechanism, config, params, settings, mech_params, with_inputs=
 
 @partial(jax.jit, static_argnums=(0, 1, 2, 3, 4))
 def _simulate(mechanism, config, n_steps, early_stop, chunk_steps, settings, keys, mech_params, params):
+    settings, keys, mech_params = devices.constrain_batch((settings, keys, mech_params))
     states = jax.vmap(lambda k, s: reset(k, s, config, params))(keys, settings)
     trackers = jax.vmap(lambda _: init_tracker())(keys)
     advance = _batched_step(mechanism, config, params, settings, mech_params)

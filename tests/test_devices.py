@@ -1,0 +1,46 @@
+"""Sharding the batch over 1, 2 or 8 (simulated) devices gives identical results."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+SCRIPT = """
+import json, sys
+import jax, numpy as np
+from cdmjax import benchmark, mechanisms
+from cdmjax.evolution.loop import Evolution, EvolutionSetup
+r = benchmark.run_cell(mechanisms.get("hc1"), 0.52, "White", benchmark.Protocol(settings=11, duration=80.0),
+                       batch_size=6)
+evo = Evolution(EvolutionSetup(runs=1, population=4, generations=2, patterns=1, duration=10.0))
+s = evo.step(evo.init())
+print(json.dumps(dict(devices=jax.device_count(), t=np.nan_to_num(r["consensus_time"], nan=-1).tolist(),
+                      f=r["final_correct_fraction"].tolist(), fit=np.asarray(s.fitness).tolist())))
+"""
+
+
+def run_with(n):
+    env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={n}", JAX_PLATFORMS="cpu",
+               PYTHONPATH=str(Path(__file__).parent.parent) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    out = subprocess.run([sys.executable, "-c", SCRIPT], env=env, capture_output=True, text=True, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_results_do_not_depend_on_the_device_count():
+    one, two, eight = run_with(1), run_with(2), run_with(8)
+    assert (one["devices"], two["devices"], eight["devices"]) == (1, 2, 8)
+    for other in (two, eight):
+        assert other["t"] == one["t"] and other["f"] == one["f"] and other["fit"] == one["fit"]
+
+
+def test_padding_to_the_device_count():
+    from cdmjax import devices
+    import jax.numpy as jnp
+
+    x = jnp.arange(5)
+    assert devices.padded_size(5) == 5 * 1 or devices.padded_size(5) % devices.device_count() == 0
+    y = devices.pad_to_devices(x, 5)
+    assert np.array_equal(np.asarray(y)[:5], np.arange(5))
