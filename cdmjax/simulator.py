@@ -152,9 +152,18 @@ def step(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: Me
 
     Returns the new state (and, when `with_inputs`, the (decided, inputs) of this step).
     """
-    n = config.n_robots
     key, k_u, k_mech = jax.random.split(state.key, 3)
-    u_motion, u_decision = jax.random.uniform(k_u, (2, n))
+    u_motion, u_decision = jax.random.uniform(k_u, (2, config.n_robots))
+    return step_with_noise(state.replace(key=key), t, setting, mech_params, mechanism, config, params,
+                           u_motion, u_decision, k_mech, with_inputs)
+
+
+def step_with_noise(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: Mechanism,
+                    config: SimConfig, params: ModelParams, u_motion, u_decision, k_mech,
+                    with_inputs: bool = False):
+    """`step` with its random numbers given: (N,) uniforms for motion and decision events,
+    and the key of the mechanisms' own randomness (state.key is left as it is)."""
+    n = config.n_robots
 
     # Proximity sensors, polled every proximity_period (held in between).
     def poll(s):
@@ -216,7 +225,6 @@ def step(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: Me
         matches=jnp.where(restart, 0.0, matches),
         heard_once=heard_once,
         queue_ids=queue[0], queue_ops=queue[1], queue_count=queue[2],
-        key=key,
     )
     if with_inputs:
         return new_state, (deciding, inputs.features())

@@ -1,0 +1,70 @@
+"""The JAX kernel against the plain NumPy reference of the model (cdmjax/reference.py)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy import stats
+
+from cdmjax import arena, mechanisms, reference, simulator
+from cdmjax.config import get_preset, override
+
+CONTINUOUS = ("position", "heading", "straight_left", "rotate_left", "target", "zeta", "phase_left")
+
+
+def as_dict(state):
+    return {f: np.asarray(getattr(state, f)) for f in reference.FIELDS}
+
+
+@pytest.mark.parametrize("preset_name,rule", [("paper", "hc2"), ("argos", "mr")])
+def test_each_step_matches_the_reference(preset_name, rule):
+    p = get_preset(preset_name)
+    # crowd the robots a little so that avoidance, unstuck and messages all happen
+    p = override(p, arena_size=0.9 * p.params.arena_size)
+    c, prm = p.config, p.params
+    s = arena.make_settings(jax.random.PRNGKey(4), 1, 0.25, c, prm)
+    setting = jax.tree_util.tree_map(lambda x: x[0], s)
+    state = simulator.reset(jax.random.PRNGKey(5), setting, c, prm)
+    mech = mechanisms.get(rule)
+    step = jax.jit(lambda st, t, um, ud: simulator.step_with_noise(
+        st, t, setting, None, mech, c, prm, um, ud, jax.random.PRNGKey(0)))
+    rng = np.random.default_rng(0)
+    pattern = np.asarray(setting.pattern)
+    mismatches, seen = 0, set()
+    n_steps = 600
+    for t in range(n_steps):
+        um = rng.random(c.n_robots).astype(np.float32)
+        ud = rng.random(c.n_robots).astype(np.float32)
+        ref = reference.step(as_dict(state), t, pattern, reference.RULES[rule], um, ud,
+                             np.zeros(c.n_robots), c, prm)
+        state = step(state, jnp.int32(t), jnp.asarray(um), jnp.asarray(ud))
+        new = as_dict(state)
+        seen.update(int(m) for m in new["motion"])
+        for f in reference.FIELDS:
+            if f in CONTINUOUS:
+                np.testing.assert_allclose(new[f], ref[f], atol=2e-4, err_msg=f"{f} at step {t}")
+            elif not np.array_equal(new[f].astype(ref[f].dtype), ref[f]):
+                mismatches += 1
+    assert mismatches == 0
+    assert seen >= {0, 1, 2}  # straight, rotation and avoidance were exercised
+    assert int(np.asarray(state.queue_count).max()) > 0
+
+
+@pytest.mark.slow
+def test_outcome_distribution_matches_the_reference():
+    p = get_preset("paper")
+    c, prm = p.config, p.params
+    n_ref, n_jax = 30, 300
+    s = arena.make_settings(jax.random.PRNGKey(9), n_jax, 0.25, c, prm)
+    keys = jax.random.split(jax.random.PRNGKey(10), n_jax)
+    res = simulator.simulate(mechanisms.get("hc2"), s, keys, c, prm, 200.0, early_stop=True)
+    t_jax = np.asarray(res.consensus_time)
+    t_ref = []
+    for i in range(n_ref):
+        setting = {k: np.asarray(getattr(s, k))[i] for k in ("pattern", "position", "heading", "opinion", "dominant")}
+        t_ref.append(reference.run(setting, reference.rule_hc2, 200.0, c, prm, seed=i)["consensus_time"])
+    t_ref = np.array(t_ref)
+    assert np.mean(np.isnan(t_ref)) < 0.1 and np.mean(np.isnan(t_jax)) < 0.1
+    p_value = stats.mannwhitneyu(t_ref[~np.isnan(t_ref)], t_jax[~np.isnan(t_jax)]).pvalue
+    assert p_value > 1e-3
+    assert abs(np.nanmean(t_ref) - np.nanmean(t_jax)) < 0.2 * np.nanmean(t_jax)
