@@ -1,17 +1,27 @@
-"""Robot-steps per second of the simulation kernel at several batch sizes.
+"""Throughput of the simulation kernels, side by side, and the projected time of the paper's protocol.
 
-    python -m experiments.throughput                 # table on stderr-free stdout
+    python -m experiments.throughput                 # a table
     python -m experiments.throughput --json          # one JSON object (robot_steps_per_s = best)
 
-Each figure is the second of two identical calls (the first compiles), without early
-stopping, so it measures the kernel itself. `compile_s` is the first call's extra time.
+Measures robot-steps per second of
+- the benchmark kernel (a hand-coded rule, `simulate` without early stop) per batch size,
+- the evolution kernel (`evaluate`: genomes x 6 environments, the ANN) per population size,
+- the plain NumPy reference (`cdmjax/reference.py`, one swarm),
+each as the second of two identical calls (the first compiles; `compile_s` is the
+difference). Also prints the peak resident memory and the projected wall time of the
+paper's full protocol on this machine: evolution (10 runs x 600 generations x 50
+genomes x 6 evaluations x 200 s) and benchmark (4 rules x 8 cells x 1000 runs x 400 s,
+an upper bound: the benchmark stops batches early once every run has its metrics).
 """
 
 from __future__ import annotations
 
+import experiments  # noqa: F401  (splits the CPU host into one device per core)
+
 import argparse
 import json
 import platform
+import resource
 import sys
 import time
 
@@ -19,59 +29,121 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cdmjax import arena, mechanisms, simulator
+from cdmjax import arena, mechanisms, reference, simulator
 from cdmjax.config import get_preset
+from cdmjax.evolution.fitness import FitnessTask, environments, evaluate
+from cdmjax.mechanisms.network import N_GENES
 
 
-def measure(mechanism: str, batch: int, duration: float, preset: str, mech_params=None) -> dict:
-    """Time one batched rollout; returns a dict of figures."""
+def _time(fn):
+    t0 = time.perf_counter()
+    fn()
+    first = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    fn()
+    wall = time.perf_counter() - t0
+    return wall, max(0.0, first - wall)
+
+
+def measure_benchmark(mechanism: str, batch: int, duration: float, preset: str) -> dict:
+    """Benchmark kernel: one batched rollout of a hand-coded rule."""
     p = get_preset(preset)
     settings = arena.make_settings(jax.random.PRNGKey(0), batch, 0.25, p.config, p.params)
     keys = jax.random.split(jax.random.PRNGKey(1), batch)
     mech = mechanisms.get(mechanism)
-    mp = None if mech_params is None else jnp.broadcast_to(mech_params, (batch,) + mech_params.shape)
+    wall, comp = _time(lambda: jax.block_until_ready(
+        simulator.simulate(mech, settings, keys, p.config, p.params, duration).final_correct_fraction))
+    steps = batch * p.config.n_steps(duration) * p.config.n_robots
+    return dict(kernel="benchmark", mechanism=mechanism, batch=batch, wall_s=wall, compile_s=comp,
+                robot_steps=steps, robot_steps_per_s=steps / wall)
 
-    def run():
-        r = simulator.simulate(mech, settings, keys, p.config, p.params, duration, mech_params=mp)
-        return jax.block_until_ready(r.final_correct_fraction)
 
+def measure_evolution(population: int, runs: int, duration: float, preset: str) -> dict:
+    """Evolution kernel: fitness of runs x population genomes in 6 environments each."""
+    p = get_preset(preset)
+    task = FitnessTask(patterns=3, rho=0.25, duration=duration)
+    env_keys = jax.random.split(jax.random.PRNGKey(2), runs)
+    settings, keys = jax.vmap(lambda k: environments(k, task, p.config, p.params))(env_keys)
+    genomes = jax.random.uniform(jax.random.PRNGKey(3), (runs, population, N_GENES), minval=-2, maxval=2)
+    fn = jax.jit(lambda g: evaluate(g, settings, keys, task, p.config, p.params))
+    wall, comp = _time(lambda: jax.block_until_ready(fn(genomes)))
+    steps = runs * population * task.environments * p.config.n_steps(duration) * p.config.n_robots
+    return dict(kernel="evolution", mechanism="ann", batch=runs * population * task.environments,
+                population=population, runs=runs, wall_s=wall, compile_s=comp, robot_steps=steps,
+                robot_steps_per_s=steps / wall)
+
+
+def measure_numpy(duration: float, preset: str) -> dict:
+    """The NumPy reference: one swarm, HC2."""
+    p = get_preset(preset)
+    s = arena.make_settings(jax.random.PRNGKey(0), 1, 0.25, p.config, p.params)
+    setting = {k: np.asarray(getattr(s, k))[0] for k in ("pattern", "position", "heading", "opinion", "dominant")}
+    setting["dominant"] = 2  # never 'correct': run the whole duration
     t0 = time.perf_counter()
-    run()
-    first = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    run()
+    reference.run(setting, reference.rule_hc2, duration, p.config, p.params)
     wall = time.perf_counter() - t0
-    robot_steps = batch * p.config.n_steps(duration) * p.config.n_robots
-    return dict(mechanism=mechanism, batch=batch, duration_s=duration, preset=preset, wall_s=wall,
-                compile_s=max(0.0, first - wall), robot_steps=robot_steps,
-                robot_steps_per_s=robot_steps / wall)
+    steps = p.config.n_steps(duration) * p.config.n_robots
+    return dict(kernel="numpy", mechanism="hc2", batch=1, wall_s=wall, compile_s=0.0, robot_steps=steps,
+                robot_steps_per_s=steps / wall)
+
+
+def projection(bench_rate: float, evo_rate: float, preset: str) -> dict:
+    """Projected seconds of the paper's full protocol at the given rates."""
+    c = get_preset(preset).config
+    evo_steps = 10 * 600 * 50 * 6 * c.n_steps(200.0) * c.n_robots
+    bench_steps = 4 * 8 * 1000 * c.n_steps(400.0) * c.n_robots
+    return dict(evolution_robot_steps=evo_steps, evolution_s=evo_steps / evo_rate,
+                benchmark_robot_steps_upper_bound=bench_steps, benchmark_s_upper_bound=bench_steps / bench_rate)
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m experiments.throughput", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--batches", default="16,64,256,1024", help="batch sizes (runs per call)")
-    ap.add_argument("--duration", type=float, default=50.0, help="simulated seconds per run (default 50)")
-    ap.add_argument("--mechanism", default="hc2", help="mechanism of the benchmark kernel (default hc2)")
+    ap.add_argument("--batches", default="64,256,1024,4096", help="benchmark-kernel batch sizes")
+    ap.add_argument("--populations", default="10,50", help="evolution-kernel populations (x 10 runs x 6 envs)")
+    ap.add_argument("--runs", type=int, default=10, help="evolutionary runs batched together (default 10)")
+    ap.add_argument("--duration", type=float, default=20.0, help="simulated seconds per measurement (default 20)")
+    ap.add_argument("--numpy-duration", type=float, default=5.0, help="seconds simulated by the NumPy reference")
+    ap.add_argument("--mechanism", default="hc2", help="rule of the benchmark kernel (default hc2)")
     ap.add_argument("--preset", default="paper")
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     args = ap.parse_args(argv)
+
     rows = []
-    for b in [int(x) for x in args.batches.split(",")]:
-        rows.append(measure(args.mechanism, b, args.duration, args.preset))
-        if not args.json:
-            r = rows[-1]
-            print(f"{r['mechanism']:>5} batch {r['batch']:>6}: {r['robot_steps_per_s'] / 1e6:7.2f} M robot-steps/s "
-                  f"({r['wall_s']:.2f} s for {r['robot_steps'] / 1e6:.0f} M; compile {r['compile_s']:.1f} s)")
-    best = max(rows, key=lambda r: r["robot_steps_per_s"])
-    summary = dict(robot_steps_per_s=best["robot_steps_per_s"], best_batch=best["batch"],
-                   devices=[str(d) for d in jax.devices()], jax=jax.__version__,
-                   machine=platform.processor() or platform.machine(), rows=rows)
+    say = (lambda r: None) if args.json else (lambda r: print(
+        f"{r['kernel']:>9} {r['mechanism']:>4} batch {r['batch']:>6}: {r['robot_steps_per_s'] / 1e6:8.3f} M robot-steps/s "
+        f"(compile {r['compile_s']:.1f} s)", flush=True))
+    for b in [int(x) for x in args.batches.split(",") if x]:
+        rows.append(measure_benchmark(args.mechanism, b, args.duration, args.preset))
+        say(rows[-1])
+    for g in [int(x) for x in args.populations.split(",") if x]:
+        rows.append(measure_evolution(g, args.runs, args.duration, args.preset))
+        say(rows[-1])
+    if args.numpy_duration > 0:
+        rows.append(measure_numpy(args.numpy_duration, args.preset))
+        say(rows[-1])
+
+    best = {k: max((r for r in rows if r["kernel"] == k), key=lambda r: r["robot_steps_per_s"], default=None)
+            for k in ("benchmark", "evolution", "numpy")}
+    bench_rate = best["benchmark"]["robot_steps_per_s"] if best["benchmark"] else float("nan")
+    evo_rate = best["evolution"]["robot_steps_per_s"] if best["evolution"] else bench_rate
+    summary = dict(
+        robot_steps_per_s=bench_rate, best_batch=best["benchmark"]["batch"] if best["benchmark"] else None,
+        evolution_robot_steps_per_s=evo_rate,
+        numpy_robot_steps_per_s=best["numpy"]["robot_steps_per_s"] if best["numpy"] else None,
+        peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+        devices=[str(d) for d in jax.devices()], backend=jax.default_backend(), jax=jax.__version__,
+        machine=platform.processor() or platform.machine(),
+        projection=projection(bench_rate, evo_rate, args.preset), rows=rows)
     if args.json:
         print(json.dumps(summary))
     else:
-        print(f"best: {best['robot_steps_per_s'] / 1e6:.2f} M robot-steps/s at batch {best['batch']} "
-              f"on {summary['devices']}")
+        pr = summary["projection"]
+        print(f"best benchmark kernel {bench_rate / 1e6:.2f} M robot-steps/s, evolution kernel "
+              f"{evo_rate / 1e6:.2f} M, NumPy reference {summary['numpy_robot_steps_per_s'] or float('nan'):.0f} "
+              f"robot-steps/s; peak memory {summary['peak_rss_mb']:.0f} MB; devices {summary['devices']}")
+        print(f"paper's full protocol here: evolution {pr['evolution_s'] / 3600:.1f} h, benchmark at most "
+              f"{pr['benchmark_s_upper_bound'] / 3600:.2f} h (less with early stopping)")
     return 0
 
 
