@@ -65,5 +65,5 @@ def read_csv(path) -> list[dict]:
 
 def _fmt(v):
     if isinstance(v, float):
-        return "nan" if np.isnan(v) else repr(round(v, 6))
+        return "nan" if np.isnan(v) else f"{v:.7g}"
     return v

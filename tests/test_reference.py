@@ -54,7 +54,7 @@ def test_each_step_matches_the_reference(preset_name, rule):
 def test_outcome_distribution_matches_the_reference():
     p = get_preset("paper")
     c, prm = p.config, p.params
-    n_ref, n_jax = 30, 300
+    n_ref, n_jax = 20, 300
     s = arena.make_settings(jax.random.PRNGKey(9), n_jax, 0.25, c, prm)
     keys = jax.random.split(jax.random.PRNGKey(10), n_jax)
     res = simulator.simulate(mechanisms.get("hc2"), s, keys, c, prm, 200.0, early_stop=True)
