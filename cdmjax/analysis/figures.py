@@ -66,8 +66,9 @@ def fig6(rows: list[dict], out_base) -> list[str]:
                 ax.set_title(rf"$\rho^* = {rho:g}$", fontsize=10)
                 ax.set_ylim(0, 105)
             ax.grid(axis="y", alpha=0.3)
-    axes[0, 0].legend(fontsize=7, loc="lower left")
-    fig.tight_layout()
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.tight_layout(rect=(0, 0, 1, 0.94))
+    fig.legend(handles[:2], labels[:2], loc="upper center", ncol=2, fontsize=8, frameon=False)
     return save(fig, out_base)
 
 
