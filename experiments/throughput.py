@@ -30,7 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from cdmjax import arena, mechanisms, reference, simulator
-from cdmjax.config import get_preset
+from cdmjax.config import get_preset, override
 from cdmjax.evolution.fitness import FitnessTask, environments, evaluate
 from cdmjax.mechanisms.network import N_GENES
 
@@ -45,16 +45,19 @@ def _time(fn):
     return wall, max(0.0, first - wall)
 
 
-def measure_benchmark(mechanism: str, batch: int, duration: float, preset: str) -> dict:
-    """Benchmark kernel: one batched rollout of a hand-coded rule."""
+def measure_benchmark(mechanism: str, batch: int, duration: float, preset: str, robots: int | None = None) -> dict:
+    """Benchmark kernel: one batched rollout of a hand-coded rule (optionally with another swarm size)."""
     p = get_preset(preset)
+    if robots:
+        p = override(p, n_robots=robots)
     settings = arena.make_settings(jax.random.PRNGKey(0), batch, 0.25, p.config, p.params)
     keys = jax.random.split(jax.random.PRNGKey(1), batch)
     mech = mechanisms.get(mechanism)
     wall, comp = _time(lambda: jax.block_until_ready(
         simulator.simulate(mech, settings, keys, p.config, p.params, duration).final_correct_fraction))
     steps = batch * p.config.n_steps(duration) * p.config.n_robots
-    return dict(kernel="benchmark", mechanism=mechanism, batch=batch, wall_s=wall, compile_s=comp,
+    return dict(kernel="benchmark", mechanism=mechanism, batch=batch, robots=p.config.n_robots,
+                wall_s=wall, compile_s=comp,
                 robot_steps=steps, robot_steps_per_s=steps / wall)
 
 
@@ -101,6 +104,8 @@ def main(argv=None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--batches", default="64,256,1024,4096", help="benchmark-kernel batch sizes")
     ap.add_argument("--populations", default="10,50", help="evolution-kernel populations (x 10 runs x 6 envs)")
+    ap.add_argument("--robots", default="", help="also time the benchmark kernel at these swarm sizes "
+                    "(batch 1024), e.g. 10,40")
     ap.add_argument("--runs", type=int, default=10, help="evolutionary runs batched together (default 10)")
     ap.add_argument("--duration", type=float, default=20.0, help="simulated seconds per measurement (default 20)")
     ap.add_argument("--numpy-duration", type=float, default=5.0, help="seconds simulated by the NumPy reference")
@@ -115,6 +120,10 @@ def main(argv=None) -> int:
         f"(compile {r['compile_s']:.1f} s)", flush=True))
     for b in [int(x) for x in args.batches.split(",") if x]:
         rows.append(measure_benchmark(args.mechanism, b, args.duration, args.preset))
+        say(rows[-1])
+    for n in [int(x) for x in args.robots.split(",") if x]:
+        rows.append(measure_benchmark(args.mechanism, 1024, args.duration, args.preset, robots=n))
+        rows[-1]["kernel"] = f"bench-N{n}"
         say(rows[-1])
     for g in [int(x) for x in args.populations.split(",") if x]:
         rows.append(measure_evolution(g, args.runs, args.duration, args.preset))
