@@ -10,8 +10,9 @@ Measures robot-steps per second of
 each as the second of two identical calls (the first compiles; `compile_s` is the
 difference). Also prints the peak resident memory and the projected wall time of the
 paper's full protocol on this machine: evolution (10 runs x 600 generations x 50
-genomes x 6 evaluations x 200 s) and benchmark (4 rules x 8 cells x 1000 runs x 400 s,
-an upper bound: the benchmark stops batches early once every run has its metrics).
+genomes x 6 evaluations x 200 s) and benchmark (4 rules x 8 cells x 1000 runs x 400 s
+at full length; the benchmark stops batches early once every run has its metrics, but
+smaller batches and the checks cost some of that back).
 """
 
 from __future__ import annotations
@@ -96,7 +97,7 @@ def projection(bench_rate: float, evo_rate: float, preset: str) -> dict:
     evo_steps = 10 * 600 * 50 * 6 * c.n_steps(200.0) * c.n_robots
     bench_steps = 4 * 8 * 1000 * c.n_steps(400.0) * c.n_robots
     return dict(evolution_robot_steps=evo_steps, evolution_s=evo_steps / evo_rate,
-                benchmark_robot_steps_upper_bound=bench_steps, benchmark_s_upper_bound=bench_steps / bench_rate)
+                benchmark_robot_steps_full_length=bench_steps, benchmark_s_full_length=bench_steps / bench_rate)
 
 
 def main(argv=None) -> int:
@@ -151,8 +152,8 @@ def main(argv=None) -> int:
         print(f"best benchmark kernel {bench_rate / 1e6:.2f} M robot-steps/s, evolution kernel "
               f"{evo_rate / 1e6:.2f} M, NumPy reference {summary['numpy_robot_steps_per_s'] or float('nan'):.0f} "
               f"robot-steps/s; peak memory {summary['peak_rss_mb']:.0f} MB; devices {summary['devices']}")
-        print(f"paper's full protocol here: evolution {pr['evolution_s'] / 3600:.1f} h, benchmark at most "
-              f"{pr['benchmark_s_upper_bound'] / 3600:.2f} h (less with early stopping)")
+        print(f"paper's full protocol at these rates: evolution {pr['evolution_s'] / 3600:.1f} h, benchmark "
+              f"{pr['benchmark_s_full_length'] / 3600:.2f} h if every run went the full 400 s")
     return 0
 
 
