@@ -119,3 +119,30 @@ def test_bad_input_is_rejected_before_compute(preset):
                            preset.config, preset.params, 10.0)
     with pytest.raises(ValueError, match="body_model"):
         SimConfig(body_model="jelly").validate()
+
+
+def test_broadcast_reaches_only_listeners_within_range_and_decision_clears_queue():
+    cfg = SimConfig(n_robots=4)
+    prm = ModelParams(listen_during_exploration=0.0)
+    setting = arena.Setting(
+        pattern=jnp.zeros((20, 20), bool),
+        position=jnp.array([[1.0, 1.0], [1.6, 1.0], [1.0, 1.79], [0.3, 0.3]]),  # 60 cm, 79 cm, far
+        heading=jnp.zeros(4), opinion=jnp.array([0, 1, 1, 0]), dominant=jnp.int32(0))
+    state = simulator.reset(jax.random.PRNGKey(0), setting, cfg, prm)
+    state = state.replace(disseminating=jnp.array([True, True, True, True]),
+                          phase_left=jnp.array([2.5, 5.0, 5.0, 2.5]))  # 0 and 3 in their receive window
+    mech = mechanisms.get("hc2")
+    u = jnp.full((4,), 0.5)
+    s1 = simulator.step_with_noise(state, 0, setting, None, mech, cfg, prm, u, u, jax.random.PRNGKey(1))
+    ops, size = (np.asarray(x) for x in simulator.messaging.queue_view(s1.queue_ops, s1.queue_count))
+    ids = np.asarray(s1.queue_ids)
+    assert size.tolist() == [1, 0, 0, 0]  # robots 1, 2 are not listening; 3 hears nobody
+    assert ids[0, 0] == 1 and ops[0, 0] == 1  # robot 2 at 79 cm is out of range
+    # not a broadcast step: nothing new arrives
+    s2 = simulator.step_with_noise(s1, 1, setting, None, mech, cfg, prm, u, u, jax.random.PRNGKey(1))
+    assert np.asarray(s2.queue_count).tolist() == [1, 0, 0, 0]
+    # robot 0 decides on its queue (w = 1 -> White under HC2) and its queue is emptied
+    s3 = simulator.step_with_noise(s2.replace(phase_left=s2.phase_left.at[0].set(0.01)), 2, setting, None,
+                                   mech, cfg, prm, u, u, jax.random.PRNGKey(1))
+    assert int(s3.opinion[0]) == 1 and int(s3.queue_count[0]) == 0 and not bool(s3.disseminating[0])
+    assert int(s3.opinion[3]) == 0  # undecided robots keep their opinion
