@@ -285,6 +285,15 @@ def simulate(
                      settings, keys, mech_params, params)
 
 
+def _start(keys, settings, config, params):
+    """Initial states and trackers of a batch."""
+    states = jax.vmap(lambda k, s: reset(k, s, config, params))(keys, settings)
+    return states, jax.vmap(lambda _: init_tracker())(keys)
+
+
+_track_all = jax.vmap(track, in_axes=(0, 0, 0, None))
+
+
 def _batched_step(mechanism, config, params, settings, mech_params, with_inputs=False):
     in_axes_mp = None if mech_params is None else 0
 
@@ -298,15 +307,13 @@ def _batched_step(mechanism, config, params, settings, mech_params, with_inputs=
 @partial(jax.jit, static_argnums=(0, 1, 2, 3, 4))
 def _simulate(mechanism, config, n_steps, early_stop, chunk_steps, settings, keys, mech_params, params):
     settings, keys, mech_params = devices.constrain_batch((settings, keys, mech_params))
-    states = jax.vmap(lambda k, s: reset(k, s, config, params))(keys, settings)
-    trackers = jax.vmap(lambda _: init_tracker())(keys)
+    states, trackers = _start(keys, settings, config, params)
     advance = _batched_step(mechanism, config, params, settings, mech_params)
-    track_all = jax.vmap(track, in_axes=(0, 0, 0, None))
 
     def body(carry, t):
         states, trackers = carry
         states = advance(states, t)
-        return (states, track_all(trackers, states.opinion, settings.dominant, t + 1)), None
+        return (states, _track_all(trackers, states.opinion, settings.dominant, t + 1)), None
 
     if not early_stop:
         (states, trackers), _ = jax.lax.scan(body, (states, trackers), jnp.arange(n_steps))
@@ -367,15 +374,13 @@ def trajectory(
 
 @partial(jax.jit, static_argnums=(0, 1, 2))
 def _trajectory(mechanism, config, n_steps, settings, keys, mech_params, params):
-    states = jax.vmap(lambda k, s: reset(k, s, config, params))(keys, settings)
-    trackers = jax.vmap(lambda _: init_tracker())(keys)
+    states, trackers = _start(keys, settings, config, params)
     advance = _batched_step(mechanism, config, params, settings, mech_params, with_inputs=True)
-    track_all = jax.vmap(track, in_axes=(0, 0, 0, None))
 
     def body(carry, t):
         states, trackers = carry
         states, (decided, inputs) = advance(states, t)
-        trackers = track_all(trackers, states.opinion, settings.dominant, t + 1)
+        trackers = _track_all(trackers, states.opinion, settings.dominant, t + 1)
         return (states, trackers), Trace(states.position, states.heading, states.opinion, decided, inputs)
 
     (states, trackers), trace = jax.lax.scan(body, (states, trackers), jnp.arange(n_steps))

@@ -2,7 +2,6 @@ import itertools
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from cdmjax.analysis import shap_analysis, tables
 from experiments import report

@@ -9,7 +9,7 @@ from scipy import stats
 from cdmjax.config import get_preset
 from cdmjax.evolution import paper_ga
 from cdmjax.evolution.fitness import FitnessTask, environments, evaluate, swarm_fitness
-from cdmjax.evolution.loop import Evolution, EvolutionSetup, make_strategy
+from cdmjax.evolution.loop import EvolutionSetup, make_strategy
 from cdmjax.mechanisms.network import N_GENES
 from experiments import evolve
 
