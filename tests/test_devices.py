@@ -44,3 +44,13 @@ def test_padding_to_the_device_count():
     assert devices.padded_size(5) == 5 * 1 or devices.padded_size(5) % devices.device_count() == 0
     y = devices.pad_to_devices(x, 5)
     assert np.array_equal(np.asarray(y)[:5], np.arange(5))
+
+
+def test_gpu_check_comparison():
+    from experiments.gpu_check import compare
+
+    ref = dict(consensus_time=[10.0, 20.0, -1.0, 30.0] * 10, exit=[1, 1, 0, 1] * 10, fitness=[0.5, 1.0])
+    same = compare(ref, ref)
+    assert same["identical_run_share"] == 1.0 and same["passed"] and same["fitness_max_abs_diff"] == 0.0
+    off = compare(dict(ref, consensus_time=[t + 100.0 if t >= 0 else t for t in ref["consensus_time"]]), ref)
+    assert off["identical_run_share"] == 0.25 and off["consensus_time_p"] < 0.01 and not off["passed"]
