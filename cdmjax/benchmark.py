@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -73,12 +73,10 @@ def run_cell(
     batch_size: int = 1000,
     config: SimConfig | None = None,
     params: ModelParams | None = None,
-    on_batch: Callable[[int, int], None] | None = None,
 ) -> dict[str, np.ndarray]:
     """Run one benchmark cell; returns per-run arrays (consensus_time, exit, ...).
 
     `mech_params` is one parameter set shared by all runs (e.g. an evolved genome).
-    `on_batch(runs_done, robot_steps)` is called after each batch.
     """
     config = config or protocol.config
     params = params or protocol.params
@@ -98,6 +96,4 @@ def run_cell(
         res = jax.tree_util.tree_map(lambda x: np.asarray(x)[:size], res)
         for f in dataclasses.fields(res):
             out.setdefault(f.name, []).append(getattr(res, f.name))
-        if on_batch is not None:
-            on_batch(stop, int(np.sum(res.steps)) * config.n_robots)
     return {k: np.concatenate(v) for k, v in out.items()}

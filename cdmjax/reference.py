@@ -199,8 +199,11 @@ def step(s: dict, t: int, pattern, rule, u_motion, u_decision, u_rule, c: SimCon
     return s
 
 
-def run(setting: dict, rule, duration: float, c: SimConfig, p: ModelParams, seed: int = 0) -> dict:
-    """A whole run with NumPy's own random numbers: consensus time (s, NaN if none), exit."""
+def run(setting: dict, rule, duration: float, c: SimConfig, p: ModelParams, seed: int = 0,
+        stop_early: bool = True) -> dict:
+    """A whole run with NumPy's own random numbers: consensus time (s, NaN if none), exit.
+
+    With `stop_early` the run ends at the first correct consensus (both metrics are final)."""
     rng = np.random.default_rng(seed)
     n, q = c.n_robots, c.queue_size
     s = dict(position=np.array(setting["position"], float), heading=np.array(setting["heading"], float),
@@ -221,5 +224,6 @@ def run(setting: dict, rule, duration: float, c: SimConfig, p: ModelParams, seed
                 consensus = (t + 1) * c.dt
             if op[0] == dominant and math.isnan(correct):
                 correct = (t + 1) * c.dt
-                break
+                if stop_early:
+                    break
     return dict(consensus_time=consensus, exit=not math.isnan(correct))

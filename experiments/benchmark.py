@@ -12,6 +12,7 @@ run), summary.csv, table1.md, table1.tex, mannwhitney.csv and fig6.png/pdf
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from pathlib import Path
@@ -88,7 +89,6 @@ def main(argv=None) -> int:
                 preset=protocol.preset)
     meta_path = out / "protocol.json"
     if meta_path.exists():
-        import json
         old = json.loads(meta_path.read_text())
         if old != meta:
             print(f"error: {out} holds results of another protocol {old}; use another --out", file=sys.stderr)

@@ -81,9 +81,8 @@ def measure_numpy(duration: float, preset: str) -> dict:
     p = get_preset(preset)
     s = arena.make_settings(jax.random.PRNGKey(0), 1, 0.25, p.config, p.params)
     setting = {k: np.asarray(getattr(s, k))[0] for k in ("pattern", "position", "heading", "opinion", "dominant")}
-    setting["dominant"] = 2  # never 'correct': run the whole duration
     t0 = time.perf_counter()
-    reference.run(setting, reference.rule_hc2, duration, p.config, p.params)
+    reference.run(setting, reference.rule_hc2, duration, p.config, p.params, stop_early=False)
     wall = time.perf_counter() - t0
     steps = p.config.n_steps(duration) * p.config.n_robots
     return dict(kernel="numpy", mechanism="hc2", batch=1, wall_s=wall, compile_s=0.0, robot_steps=steps,
@@ -135,7 +134,7 @@ def main(argv=None) -> int:
     best = {k: max((r for r in rows if r["kernel"] == k), key=lambda r: r["robot_steps_per_s"], default=None)
             for k in ("benchmark", "evolution", "numpy")}
     bench_rate = best["benchmark"]["robot_steps_per_s"] if best["benchmark"] else float("nan")
-    evo_rate = best["evolution"]["robot_steps_per_s"] if best["evolution"] else bench_rate
+    evo_rate = best["evolution"]["robot_steps_per_s"] if best["evolution"] else float("nan")
     summary = dict(
         robot_steps_per_s=bench_rate, best_batch=best["benchmark"]["batch"] if best["benchmark"] else None,
         evolution_robot_steps_per_s=evo_rate,

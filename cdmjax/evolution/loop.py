@@ -9,6 +9,8 @@ generation), so a resumed run is bit-identical to an uninterrupted one.
 from __future__ import annotations
 
 import dataclasses
+import json
+from pathlib import Path
 from typing import Any
 
 import jax
@@ -17,7 +19,8 @@ import numpy as np
 from evosax.algorithms.population_based.base import PopulationBasedAlgorithm
 from flax import struct
 
-from cdmjax.config import get_preset
+from cdmjax import io
+from cdmjax.config import get_preset, validate_difficulty
 from cdmjax.evolution import paper_ga
 from cdmjax.evolution.fitness import FitnessTask, environments, evaluate
 from cdmjax.mechanisms.network import N_GENES
@@ -63,7 +66,6 @@ class EvolutionSetup:
             raise ValueError(f"population must be >= 2, got {self.population}")
         if not self.duration > 0:
             raise ValueError(f"duration must be positive, got {self.duration}")
-        from cdmjax.config import validate_difficulty
         validate_difficulty(self.rho)
         get_preset(self.preset).config.validate()
         make_strategy(self.strategy, self.population)
@@ -185,10 +187,6 @@ class Evolution:
 
 def save_checkpoint(path, state: EvolutionState, setup: EvolutionSetup, log_rows: list[dict]) -> None:
     """Atomically write the whole evolution state, the setup and the log so far."""
-    import json
-
-    from cdmjax import io
-
     leaves = jax.tree_util.tree_leaves(state)
     arrays = {f"leaf_{i:04d}": np.asarray(x) for i, x in enumerate(leaves)}
     io.atomic_write_npz(path, setup=np.array(json.dumps(dataclasses.asdict(setup))),
@@ -197,9 +195,6 @@ def save_checkpoint(path, state: EvolutionState, setup: EvolutionSetup, log_rows
 
 def load_checkpoint(path, evolution: Evolution) -> tuple[EvolutionState, list[dict]]:
     """Restore a checkpoint written for the same setup; ValueError if the setup differs."""
-    import json
-    from pathlib import Path
-
     if not Path(path).exists():
         raise FileNotFoundError(f"no checkpoint at {path}")
     with np.load(path) as z:
