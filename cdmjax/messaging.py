@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from cdmjax.sensors import trailing
+
 
 def deliver(queue_ids, queue_ops, queue_count, opinion, sender, listener, in_range):
     """Deliver one broadcast round of a swarm into every listener's queue.
@@ -14,42 +16,45 @@ def deliver(queue_ids, queue_ops, queue_count, opinion, sender, listener, in_ran
     first-heard kept). Several new senders in one round are inserted in index order.
 
     Args:
-        queue_ids, queue_ops: (N, Q) int32 sender ids (-1 empty) and their opinions.
-        queue_count: (N,) int32 insertions since the last clear.
-        opinion: (N,) int32 current opinions (what a sender broadcasts).
-        sender: (N,) bool, robot broadcasts this round.
-        listener: (N,) bool, robot stores what it receives this round.
-        in_range: (N, N) bool, in_range[i, j]: j is within communication range of i.
+        queue_ids, queue_ops: (N, Q, *batch) int32 sender ids (-1 empty) and their opinions.
+        queue_count: (N, *batch) int32 insertions since the last clear.
+        opinion: (N, *batch) int32 current opinions (what a sender broadcasts).
+        sender: (N, *batch) bool, robot broadcasts this round.
+        listener: (N, *batch) bool, robot stores what it receives this round.
+        in_range: (N, N, *batch) bool, in_range[i, j]: j is within communication range of i.
     Returns:
         (queue_ids, queue_ops, queue_count) updated.
     """
-    n, q = queue_ids.shape
-    ids = jnp.arange(n, dtype=jnp.int32)
-    filled = jnp.arange(q)[None, :] < jnp.minimum(queue_count, q)[:, None]  # (N, Q)
-    known = jnp.any((queue_ids[:, :, None] == ids[None, None, :]) & filled[:, :, None], axis=1)
-    new = listener[:, None] & sender[None, :] & in_range & (ids[:, None] != ids[None, :]) & ~known
+    n, q = queue_ids.shape[:2]
+    nb = queue_ids.ndim - 2
+    ids = trailing(jnp.arange(n, dtype=jnp.int32), nb)  # (N, 1...)
+    slots = trailing(jnp.arange(q), nb)  # (Q, 1...)
+    filled = slots[None] < jnp.minimum(queue_count, q)[:, None]  # (N, Q, *batch)
+    known = jnp.any((queue_ids[:, :, None] == ids[None, None]) & filled[:, :, None], axis=1)  # (N, N, *b)
+    not_self = trailing(jnp.arange(n)[:, None] != jnp.arange(n)[None, :], nb)
+    new = listener[:, None] & sender[None, :] & in_range & not_self & ~known
     rank = jnp.cumsum(new, axis=1) - 1  # order of insertion among this round's new senders
     n_new = jnp.sum(new, axis=1)
     keep = new & (rank >= (n_new - q)[:, None])  # only the last Q new ones survive
     slot = (queue_count[:, None] + rank) % q
-    hit = keep[:, None, :] & (slot[:, None, :] == jnp.arange(q)[None, :, None])  # (N, Q, N)
-    any_hit = jnp.any(hit, axis=-1)
-    new_ids = jnp.sum(jnp.where(hit, ids[None, None, :], 0), axis=-1)
-    new_ops = jnp.sum(jnp.where(hit, opinion[None, None, :], 0), axis=-1)
+    hit = keep[:, None] & (slot[:, None] == slots[None, :, None])  # (N, Q, N, *batch)
+    any_hit = jnp.any(hit, axis=2)
+    new_ids = jnp.sum(jnp.where(hit, ids[None, None], 0), axis=2)
+    new_ops = jnp.sum(jnp.where(hit, opinion[None, None], 0), axis=2)
     queue_ids = jnp.where(any_hit, new_ids, queue_ids)
     queue_ops = jnp.where(any_hit, new_ops, queue_ops)
     return queue_ids, queue_ops, queue_count + n_new.astype(jnp.int32)
 
 
 def clear(queue_ids, queue_ops, queue_count, mask):
-    """Empty the queues of the robots in `mask` (N,)."""
+    """Empty the queues of the robots in `mask` (N, *batch)."""
     return (jnp.where(mask[:, None], -1, queue_ids), jnp.where(mask[:, None], 0, queue_ops),
             jnp.where(mask, 0, queue_count))
 
 
 def queue_view(queue_ops, queue_count):
     """(opinions with empty slots zeroed, |Q|) for the decision inputs."""
-    q = queue_ops.shape[-1]
+    q = queue_ops.shape[1]
     size = jnp.minimum(queue_count, q)
-    filled = jnp.arange(q)[None, :] < size[:, None]
+    filled = trailing(jnp.arange(q), queue_count.ndim - 1)[None] < size[:, None]
     return jnp.where(filled, queue_ops, 0), size

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from cdmjax import trig
 from cdmjax.config import ModelParams, SimConfig
 
 STRAIGHT, ROTATE, AVOID, UNSTUCK = 0, 1, 2, 3
@@ -28,7 +29,7 @@ def split_uniform(u: jnp.ndarray):
 def motion_transition(m, u, detected, nearest, heading, params: ModelParams):
     """The motion FSM's transitions for one step.
 
-    `m` is a dict of (N,) arrays: motion, straight_left, rotate_left, turn_dir, target,
+    `m` is a dict of (N, *batch) arrays: motion, straight_left, rotate_left, turn_dir, target,
     zeta. `u` (N,) is the one uniform each robot may spend on a transition this step
     (at most one transition happens per robot and step). Returns the updated dict.
     """
@@ -64,7 +65,9 @@ def motion_transition(m, u, detected, nearest, heading, params: ModelParams):
 
 
 def motion_act(m, position, heading, params: ModelParams, config: SimConfig):
-    """Apply one step of the current motion state; returns (m, position, heading)."""
+    """Apply one step of the current motion state; returns (m, position, heading).
+
+    position (N, 2, *batch), the rest (N, *batch)."""
     dt = config.dt
     motion = m["motion"]
     straight = motion == STRAIGHT
@@ -80,11 +83,12 @@ def motion_act(m, position, heading, params: ModelParams, config: SimConfig):
              straight_left=jnp.where(straight, m["straight_left"] - dt, m["straight_left"]),
              rotate_left=jnp.where(motion == ROTATE, m["rotate_left"] - dt, m["rotate_left"]))
 
-    step = params.speed * dt * jnp.stack([jnp.cos(heading), jnp.sin(heading)], axis=-1)
+    sin_h, cos_h = trig.sincos(heading)
+    step = params.speed * dt * jnp.stack([cos_h, sin_h], axis=1)
     proposed = position + jnp.where(straight[:, None], step, 0.0)
     r, size = params.robot_radius, params.arena_size
     if config.body_model == "overlap":
-        inside = jnp.all((proposed >= r) & (proposed <= size - r), axis=-1)
+        inside = jnp.all((proposed >= r) & (proposed <= size - r), axis=1)
         position = jnp.where(inside[:, None], proposed, position)
     else:
         position = resolve_contacts(proposed, params)
@@ -92,11 +96,14 @@ def motion_act(m, position, heading, params: ModelParams, config: SimConfig):
 
 
 def resolve_contacts(position: jnp.ndarray, params: ModelParams) -> jnp.ndarray:
-    """Push overlapping bodies apart along their centre line, then keep them inside the walls."""
+    """Push overlapping bodies apart along their centre line, then keep them inside the walls.
+
+    position (N, 2, *batch)."""
     r, size = params.robot_radius, params.arena_size
-    rel = position[:, None, :] - position[None, :, :]  # i minus j
-    d = jnp.sqrt(jnp.sum(rel**2, axis=-1) + 1e-12)
+    rel = position[:, None] - position[None, :]  # (i, j, 2, *batch): i minus j
+    d = jnp.sqrt(rel[:, :, 0] * rel[:, :, 0] + rel[:, :, 1] * rel[:, :, 1] + 1e-12)
     n = position.shape[0]
-    overlap = jnp.where(~jnp.eye(n, dtype=bool), jnp.maximum(2 * r - d, 0.0), 0.0)
+    other = ~jnp.eye(n, dtype=bool).reshape((n, n) + (1,) * (position.ndim - 2))
+    overlap = jnp.where(other, jnp.maximum(2 * r - d, 0.0), 0.0)
     push = jnp.sum((0.5 * overlap / d)[:, :, None] * rel, axis=1)
     return jnp.clip(position + push, r, size - r)

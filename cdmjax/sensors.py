@@ -1,30 +1,47 @@
-"""Robot sensors: five proximity rays (ray-disc and ray-wall intersection) and the ground sensor."""
+"""Robot sensors: five proximity rays (ray-disc and ray-wall intersection) and the ground sensor.
+
+Array layout (all of the simulator): the robot axis first, then per-robot axes (the
+x/y component, the ray), then any batch axes of independent swarms last. Keeping the
+batch axis minor lets XLA vectorise every elementwise op over swarms, and reductions
+over robots or rays run over major axes; a single swarm simply has no batch axes.
+"""
 
 from __future__ import annotations
 
 import jax.numpy as jnp
 
+from cdmjax import trig
 from cdmjax.config import ModelParams
 
 _FAR = 1e6
 
 
-def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams):
-    """Nearest hit along each proximity ray of every robot of one swarm.
+def trailing(x: jnp.ndarray, batch_ndim: int) -> jnp.ndarray:
+    """`x` with `batch_ndim` singleton axes appended (to broadcast against batch axes)."""
+    return x.reshape(x.shape + (1,) * batch_ndim)
+
+
+def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams, heading_sincos=None):
+    """Nearest hit along each proximity ray of every robot of a swarm.
 
     Args:
-        position: (N, 2) robot centres.
-        heading: (N,) headings.
+        position: (N, 2, *batch) robot centres.
+        heading: (N, *batch) headings.
+        heading_sincos: (sin, cos) of `heading` when already known (the simulator keeps
+            them in its state), else computed here.
     Returns:
-        distance: (N, R) distance from the robot centre to the nearest wall or other
-            robot body along each ray (a large number when nothing is in range).
-        detected: (N,) bool, any ray hits within `params.ray_range`.
-        nearest: (N,) int32 index of the ray with the nearest hit.
+        distance: (N, R, *batch) distance from the robot centre to the nearest wall or
+            other robot body along each ray (a large number when nothing is in range).
+        detected: (N, *batch) bool, any ray hits within `params.ray_range`.
+        nearest: (N, *batch) int32 index of the ray with the nearest hit.
     """
-    n = position.shape[0]
-    angle = heading[:, None] + params.ray_angles[None, :]
-    dx, dy = jnp.cos(angle), jnp.sin(angle)  # (N, R)
-    px, py = position[:, 0:1], position[:, 1:2]
+    n, nb = position.shape[0], heading.ndim - 1
+    sin_h, cos_h = trig.sincos(heading) if heading_sincos is None else heading_sincos
+    # Ray directions (R, N, *batch): heading rotated by each ray angle.
+    sin_a, cos_a = (trailing(f(params.ray_angles), 1 + nb) for f in (jnp.sin, jnp.cos))
+    dx = cos_h[None] * cos_a - sin_h[None] * sin_a
+    dy = sin_h[None] * cos_a + cos_h[None] * sin_a
+    px, py = position[:, 0], position[:, 1]  # (N, *batch)
     size = params.arena_size
 
     # Walls x = 0, x = L, y = 0, y = L.
@@ -32,33 +49,40 @@ def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams):
         return jnp.where(d > 1e-9, (size - p) / jnp.where(d > 1e-9, d, 1.0),
                          jnp.where(d < -1e-9, -p / jnp.where(d < -1e-9, d, 1.0), _FAR))
 
-    d_wall = jnp.minimum(wall(px, dx), wall(py, dy))
+    d_wall = jnp.minimum(wall(px[None], dx), wall(py[None], dy))  # (R, N, *batch)
 
     # Other robots: |p + s d - c| = r  ->  s = b - sqrt(b^2 - c2), b = d.(c - p).
-    rel = position[None, :, :] - position[:, None, :]  # (N, N, 2): j relative to i
-    b = dx[:, :, None] * rel[:, None, :, 0] + dy[:, :, None] * rel[:, None, :, 1]  # (N, R, N)
-    c2 = jnp.sum(rel**2, axis=-1) - params.robot_radius**2  # (N, N)
-    disc = b**2 - c2[:, None, :]
-    s = jnp.where(c2[:, None, :] < 0, 0.0, b - jnp.sqrt(jnp.maximum(disc, 0.0)))
-    other = ~jnp.eye(n, dtype=bool)[:, None, :]
-    valid = other & (disc >= 0) & ((b > 0) | (c2[:, None, :] < 0))
-    d_robot = jnp.min(jnp.where(valid, s, _FAR), axis=-1)
+    rx, ry = px[None, :] - px[:, None], py[None, :] - py[:, None]  # (i, j, *batch): j relative to i
+    c2 = (rx * rx + ry * ry - params.robot_radius**2)[None]  # (1, i, j, *batch)
+    b = dx[:, :, None] * rx[None] + dy[:, :, None] * ry[None]  # (R, i, j, *batch)
+    disc = b * b - c2
+    s = jnp.where(c2 < 0, 0.0, b - jnp.sqrt(jnp.maximum(disc, 0.0)))
+    ids = jnp.arange(n)
+    other = trailing(ids[:, None] != ids[None, :], nb)[None]
+    valid = other & (disc >= 0) & ((b > 0) | (c2 < 0))
+    d_robot = jnp.min(jnp.where(valid, s, _FAR), axis=2)  # (R, N, *batch)
 
     distance = jnp.minimum(d_wall, d_robot)
-    detected = jnp.any(distance <= params.ray_range, axis=-1)
-    nearest = jnp.argmin(distance, axis=-1).astype(jnp.int32)
-    return distance, detected, nearest
+    detected = jnp.any(distance <= params.ray_range, axis=0)
+    nearest = jnp.argmin(distance, axis=0).astype(jnp.int32)
+    return jnp.moveaxis(distance, 0, 1), detected, nearest
 
 
 def ground(position: jnp.ndarray, pattern: jnp.ndarray, params: ModelParams) -> jnp.ndarray:
-    """Ground sensor g: colour of the tile under each robot centre (int32, 1 White, 0 Black)."""
+    """Ground sensor g: colour of the tile under each robot centre (int32, 1 White, 0 Black).
+
+    position (N, 2, *batch), pattern (G, G, *batch) -> (N, *batch).
+    """
     g = pattern.shape[0]
     tile = params.arena_size / g
     idx = jnp.clip(jnp.floor(position / tile).astype(jnp.int32), 0, g - 1)
-    return pattern.reshape(-1)[idx[:, 0] * g + idx[:, 1]].astype(jnp.int32)
+    flat = idx[:, 0] * g + idx[:, 1]  # (N, *batch)
+    table = pattern.reshape((g * g,) + pattern.shape[2:])
+    return jnp.take_along_axis(table, flat, axis=0).astype(jnp.int32)
 
 
 def pairwise_sq_distance(position: jnp.ndarray) -> jnp.ndarray:
-    """(N, N) squared centre distances."""
-    rel = position[None, :, :] - position[:, None, :]
-    return jnp.sum(rel**2, axis=-1)
+    """(N, N, *batch) squared centre distances of position (N, 2, *batch)."""
+    rx = position[None, :, 0] - position[:, None, 0]
+    ry = position[None, :, 1] - position[:, None, 1]
+    return rx * rx + ry * ry

@@ -1,11 +1,14 @@
 """The swarm simulator: state, `reset`, the pure `step`, and batched rollouts.
 
-One setting (one swarm in one arena) is simulated by `step`; `simulate` vmaps it
-over a flat leading batch axis (settings x genomes x runs, flattened by the caller)
-and advances time with `lax.scan`, accumulating the metrics in the carry. The step
-index is shared by the whole batch, so the periodic events (proximity polls,
-ground samples, broadcast rounds) are real `lax.cond` branches, skipped on the
-steps where they do not happen.
+`step` advances one swarm, or a batch of independent swarms at once: every array
+of a SwarmState has the robot axis first and the batch axis (if any) last, the
+layout in which XLA vectorises the step over swarms (see cdmjax/sensors.py). The
+decision mechanism, a function of one robot, is vmapped over robots and swarms.
+`simulate` takes a flat leading batch axis (settings x genomes x runs, flattened by
+the caller), moves it last, and advances time with `lax.scan`, accumulating the
+metrics in the carry. The step index is shared by the whole batch, so the periodic
+events (proximity polls, ground samples, broadcast rounds) are real `lax.cond`
+branches, skipped on the steps where they do not happen.
 """
 
 from __future__ import annotations
@@ -17,7 +20,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from cdmjax import devices, messaging, motion, sensors
+from cdmjax import devices, messaging, motion, rng, sensors, trig
 from cdmjax.arena import Setting
 from cdmjax.config import ModelParams, SimConfig, validate_duration
 from cdmjax.mechanisms import Mechanism, make_inputs
@@ -25,10 +28,16 @@ from cdmjax.mechanisms import Mechanism, make_inputs
 
 @struct.dataclass
 class SwarmState:
-    """State of one swarm. All arrays have a leading robot axis (N,).
+    """State of one swarm, or of a batch of B swarms.
+
+    Arrays have the robot axis first and, for a batch, the swarm axis last: (N, *batch),
+    position (N, 2, *batch), queues (N, Q, *batch); `key` holds one PRNG key per swarm
+    (batch axis first, as jax.random keeps it).
 
     Attributes:
         position, heading: pose (m, rad).
+        sin_heading, cos_heading: sin and cos of `heading` (kept, not recomputed, by the
+            proximity polls).
         motion: random-walk state (motion.STRAIGHT/ROTATE/AVOID/UNSTUCK).
         straight_left, rotate_left: remaining straight / rotation time t_str, t_rot.
         turn_dir: +1/-1 rotation direction; target: avoidance target heading.
@@ -41,11 +50,14 @@ class SwarmState:
         heard_once: has entered a receive window (listening stays on after that
             when params.listen_during_exploration is set).
         queue_ids, queue_ops, queue_count: message queue (see messaging.deliver).
-        key: PRNG key of this swarm.
+        key: the run's PRNG key (fixed; each step's numbers are hashed from it and the
+            step index, cdmjax/rng.py).
     """
 
     position: jnp.ndarray
     heading: jnp.ndarray
+    sin_heading: jnp.ndarray
+    cos_heading: jnp.ndarray
     motion: jnp.ndarray
     straight_left: jnp.ndarray
     rotate_left: jnp.ndarray
@@ -122,9 +134,13 @@ def reset(key: jax.Array, setting: Setting, config: SimConfig, params: ModelPara
     n, q = config.n_robots, config.queue_size
     k_run, k_str, k_exp = jax.random.split(key, 3)
     zeros = jnp.zeros((n,), jnp.float32)
+    heading = setting.heading.astype(jnp.float32)
+    sin_h, cos_h = trig.sincos(heading)
     return SwarmState(
         position=setting.position.astype(jnp.float32),
-        heading=setting.heading.astype(jnp.float32),
+        heading=heading,
+        sin_heading=sin_h,
+        cos_heading=cos_h,
         motion=jnp.zeros((n,), jnp.int32),
         straight_left=motion.exponential(jax.random.uniform(k_str, (n,)), params.straight_mean),
         rotate_left=zeros,
@@ -148,26 +164,40 @@ def reset(key: jax.Array, setting: Setting, config: SimConfig, params: ModelPara
 
 def step(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: Mechanism,
          config: SimConfig, params: ModelParams, with_inputs: bool = False):
-    """Advance one swarm by one step of length config.dt (step index `t`, 0-based).
+    """Advance a swarm (or a batch of swarms, batch axis last) by one step of config.dt.
 
-    Returns the new state (and, when `with_inputs`, the (decided, inputs) of this step).
+    `t` is the 0-based step index; the step's random numbers are hashed from the run's
+    key and `t` (cdmjax/rng.py). `setting` has the state's layout (pattern
+    (G, G, *batch)); `mech_params` has a leading batch axis. Returns the new state
+    (and, when `with_inputs`, the (decided, inputs) of this step).
     """
-    key, k_u, k_mech = jax.random.split(state.key, 3)
-    u_motion, u_decision = jax.random.uniform(k_u, (2, config.n_robots))
-    return step_with_noise(state.replace(key=key), t, setting, mech_params, mechanism, config, params,
-                           u_motion, u_decision, k_mech, with_inputs)
+    n = config.n_robots
+    u_motion, u_decision = rng.step_uniforms(state.key, t, n)
+    return step_with_noise(state, t, setting, mech_params, mechanism, config, params,
+                           u_motion, u_decision, rng.step_mechanism_keys(state.key, t, n), with_inputs)
+
+
+def _decide(mechanism: Mechanism, keys, inputs, mech_params, batch_ndim: int):
+    """The mechanism of one robot, vmapped over robots and swarms.
+
+    keys (N, *batch, 2); inputs (N, *batch) (queue (N, *batch, Q)); -> (N, *batch)."""
+    per_robot = jax.vmap(mechanism.fn, in_axes=(0, 0, None))
+    if batch_ndim == 0:
+        return per_robot(keys, inputs, mech_params)
+    in_mp = None if mech_params is None else 0
+    return jax.vmap(per_robot, in_axes=(1, 1, in_mp), out_axes=1)(keys, inputs, mech_params)
 
 
 def step_with_noise(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: Mechanism,
-                    config: SimConfig, params: ModelParams, u_motion, u_decision, k_mech,
+                    config: SimConfig, params: ModelParams, u_motion, u_decision, mech_keys,
                     with_inputs: bool = False):
-    """`step` with its random numbers given: (N,) uniforms for motion and decision events,
-    and the key of the mechanisms' own randomness (state.key is left as it is)."""
-    n = config.n_robots
+    """`step` with its random numbers given: (N, *batch) uniforms for motion and decision
+    events, and (N, *batch, 2) raw PRNG keys of the robots' decisions."""
+    nb = state.opinion.ndim - 1
 
     # Proximity sensors, polled every proximity_period (held in between).
     def poll(s):
-        _, detected, nearest = sensors.proximity(s.position, s.heading, params)
+        _, detected, nearest = sensors.proximity(s.position, s.heading, params, (s.sin_heading, s.cos_heading))
         return s.replace(detected=detected, nearest=nearest)
 
     state = jax.lax.cond(t % config.every(config.proximity_period) == 0, poll, lambda s: s, state)
@@ -177,7 +207,8 @@ def step_with_noise(state: SwarmState, t, setting: Setting, mech_params: Any, me
              turn_dir=state.turn_dir, target=state.target, zeta=state.zeta)
     m = motion.motion_transition(m, u_motion, state.detected, state.nearest, state.heading, params)
     m, position, heading = motion.motion_act(m, state.position, state.heading, params, config)
-    state = state.replace(position=position, heading=heading, **m)
+    sin_h, cos_h = trig.sincos(heading)  # the same values motion_act moved along (merged by XLA's CSE)
+    state = state.replace(position=position, heading=heading, sin_heading=sin_h, cos_heading=cos_h, **m)
 
     # Exploration: ground samples every ground_period.
     g = sensors.ground(state.position, setting.pattern, params)
@@ -203,9 +234,8 @@ def step_with_noise(state: SwarmState, t, setting: Setting, mech_params: Any, me
     # Decisions at the end of dissemination; then a new exploration phase.
     deciding = state.disseminating & (phase_left <= 0)
     ops, size = messaging.queue_view(queue[1], queue[2])
-    inputs = make_inputs(ops, size, g, state.opinion, config.queue_size)
-    mech_keys = jax.random.split(k_mech, n)
-    decided = jax.vmap(mechanism.fn, in_axes=(0, 0, None))(mech_keys, inputs, mech_params)
+    inputs = make_inputs(jnp.moveaxis(ops, 1, -1), size, g, state.opinion, config.queue_size)
+    decided = _decide(mechanism, mech_keys, inputs, mech_params, nb)
     opinion = jnp.where(deciding, decided.astype(jnp.int32), state.opinion)
     queue = messaging.clear(*queue, deciding)
 
@@ -231,14 +261,17 @@ def step_with_noise(state: SwarmState, t, setting: Setting, mech_params: Any, me
     return new_state
 
 
-def init_tracker() -> Tracker:
-    """Tracker of one swarm before the first step."""
-    return Tracker(jnp.int32(-1), jnp.int32(-1), jnp.int32(-1))
+def init_tracker(batch_shape: tuple = ()) -> Tracker:
+    """Tracker of a swarm (or a batch of swarms) before the first step."""
+    none = jnp.full(batch_shape, -1, jnp.int32)
+    return Tracker(none, none, none)
 
 
 def track(tracker: Tracker, opinion: jnp.ndarray, dominant, step_no) -> Tracker:
-    """Record first consensus and first correct consensus after step `step_no` (1-based)."""
-    agree = jnp.all(opinion == opinion[0])
+    """Record first consensus and first correct consensus after step `step_no` (1-based).
+
+    opinion (N, *batch); dominant and the tracker's fields (*batch)."""
+    agree = jnp.all(opinion == opinion[0], axis=0)
     first = agree & (tracker.consensus_step < 0)
     correct = agree & (opinion[0] == dominant) & (tracker.correct_step < 0)
     return Tracker(
@@ -285,35 +318,37 @@ def simulate(
                      settings, keys, mech_params, params)
 
 
+def batch_last(tree):
+    """Move the leading batch axis of every array to the end (the kernel's layout)."""
+    return jax.tree_util.tree_map(lambda x: jnp.moveaxis(x, 0, -1) if x.ndim > 1 else x, tree)
+
+
+def batch_first(tree):
+    """Inverse of `batch_last`."""
+    return jax.tree_util.tree_map(lambda x: jnp.moveaxis(x, -1, 0) if x.ndim > 1 else x, tree)
+
+
 def _start(keys, settings, config, params):
-    """Initial states and trackers of a batch."""
+    """Initial states and trackers of a batch, and its settings, in the kernel's layout."""
     states = jax.vmap(lambda k, s: reset(k, s, config, params))(keys, settings)
-    return states, jax.vmap(lambda _: init_tracker())(keys)
+    states = batch_last(states.replace(key=None)).replace(key=states.key)
+    return states, init_tracker(keys.shape[:1]), batch_last(settings)
 
 
-_track_all = jax.vmap(track, in_axes=(0, 0, 0, None))
-
-
-def _batched_step(mechanism, config, params, settings, mech_params, with_inputs=False):
-    in_axes_mp = None if mech_params is None else 0
-
-    def one(state, t):
-        fn = lambda s, st, mp: step(s, t, st, mp, mechanism, config, params, with_inputs)
-        return jax.vmap(fn, in_axes=(0, 0, in_axes_mp))(state, settings, mech_params)
-
-    return one
+def _advance(mechanism, config, params, settings, mech_params, with_inputs=False):
+    return lambda state, t: step(state, t, settings, mech_params, mechanism, config, params, with_inputs)
 
 
 @partial(jax.jit, static_argnums=(0, 1, 2, 3, 4))
 def _simulate(mechanism, config, n_steps, early_stop, chunk_steps, settings, keys, mech_params, params):
     settings, keys, mech_params = devices.constrain_batch((settings, keys, mech_params))
-    states, trackers = _start(keys, settings, config, params)
-    advance = _batched_step(mechanism, config, params, settings, mech_params)
+    states, trackers, settings = _start(keys, settings, config, params)
+    advance = _advance(mechanism, config, params, settings, mech_params)
 
     def body(carry, t):
         states, trackers = carry
         states = advance(states, t)
-        return (states, _track_all(trackers, states.opinion, settings.dominant, t + 1)), None
+        return (states, track(trackers, states.opinion, settings.dominant, t + 1)), None
 
     if not early_stop:
         (states, trackers), _ = jax.lax.scan(body, (states, trackers), jnp.arange(n_steps))
@@ -340,6 +375,7 @@ def _simulate(mechanism, config, n_steps, early_stop, chunk_steps, settings, key
 
 
 def _results(trackers: Tracker, opinion, dominant, steps, dt) -> RunResult:
+    """RunResult of a batch from its trackers and final opinions (N, B)."""
     reached = trackers.consensus_step >= 0
     exit_ = trackers.correct_step >= 0
     return RunResult(
@@ -348,7 +384,7 @@ def _results(trackers: Tracker, opinion, dominant, steps, dt) -> RunResult:
         consensus_correct=reached & (trackers.consensus_opinion == dominant),
         correct_time=jnp.where(exit_, trackers.correct_step * dt, jnp.nan),
         exit=exit_,
-        final_correct_fraction=jnp.mean(opinion == dominant[:, None], axis=-1),
+        final_correct_fraction=jnp.mean(opinion == dominant[None], axis=0),
         steps=steps,
     )
 
@@ -368,20 +404,22 @@ def trajectory(
     batch = jax.tree_util.tree_map(lambda x: x[None], setting)
     mp = None if mech_params is None else jax.tree_util.tree_map(lambda x: x[None], mech_params)
     trace, result = _trajectory(mechanism, config, n_steps, batch, key[None], mp, params)
-    return (jax.tree_util.tree_map(lambda x: x[:, 0], trace),
+    return (jax.tree_util.tree_map(lambda x: x[..., 0], trace),
             jax.tree_util.tree_map(lambda x: x[0], result))
 
 
 @partial(jax.jit, static_argnums=(0, 1, 2))
 def _trajectory(mechanism, config, n_steps, settings, keys, mech_params, params):
-    states, trackers = _start(keys, settings, config, params)
-    advance = _batched_step(mechanism, config, params, settings, mech_params, with_inputs=True)
+    states, trackers, settings = _start(keys, settings, config, params)
+    advance = _advance(mechanism, config, params, settings, mech_params, with_inputs=True)
 
     def body(carry, t):
         states, trackers = carry
         states, (decided, inputs) = advance(states, t)
-        trackers = _track_all(trackers, states.opinion, settings.dominant, t + 1)
-        return (states, trackers), Trace(states.position, states.heading, states.opinion, decided, inputs)
+        trackers = track(trackers, states.opinion, settings.dominant, t + 1)
+        # inputs (N, B, 4) -> (N, 4, B), like the other per-robot fields
+        trace = Trace(states.position, states.heading, states.opinion, decided, jnp.moveaxis(inputs, 1, -1))
+        return (states, trackers), trace
 
     (states, trackers), trace = jax.lax.scan(body, (states, trackers), jnp.arange(n_steps))
     steps = jnp.full(keys.shape[:1], n_steps, jnp.int32)

@@ -27,7 +27,7 @@ def test_each_step_matches_the_reference(preset_name, rule):
     state = simulator.reset(jax.random.PRNGKey(5), setting, c, prm)
     mech = mechanisms.get(rule)
     step = jax.jit(lambda st, t, um, ud: simulator.step_with_noise(
-        st, t, setting, None, mech, c, prm, um, ud, jax.random.PRNGKey(0)))
+        st, t, setting, None, mech, c, prm, um, ud, jax.random.split(jax.random.PRNGKey(0), c.n_robots)))
     rng = np.random.default_rng(0)
     pattern = np.asarray(setting.pattern)
     mismatches, seen = 0, set()

@@ -14,6 +14,9 @@ def settings_and_keys(preset, n, rho=0.25, dominant="White", seed=0):
     return s, keys
 
 
+KEYS4 = jax.random.split(jax.random.PRNGKey(1), 4)  # decision keys of a 4-robot swarm
+
+
 @pytest.mark.parametrize("preset_name", ["paper", "argos"])
 def test_long_run_stays_in_arena_without_nan(preset_name):
     p = get_preset(preset_name)
@@ -85,7 +88,7 @@ def test_tracker_on_hand_made_histories():
 
 def test_results_from_tracker():
     trackers = Tracker(jnp.array([40, -1, 10]), jnp.array([1, -1, 0]), jnp.array([40, -1, 60]))
-    res = simulator._results(trackers, jnp.ones((3, 4), jnp.int32), jnp.array([1, 1, 1]),
+    res = simulator._results(trackers, jnp.ones((4, 3), jnp.int32), jnp.array([1, 1, 1]),
                              jnp.array([100, 100, 100]), 0.05)
     np.testing.assert_allclose(np.asarray(res.consensus_time), [2.0, np.nan, 0.5])
     assert np.asarray(res.exit).tolist() == [True, False, True]
@@ -133,16 +136,33 @@ def test_broadcast_reaches_only_listeners_within_range_and_decision_clears_queue
                           phase_left=jnp.array([2.5, 5.0, 5.0, 2.5]))  # 0 and 3 in their receive window
     mech = mechanisms.get("hc2")
     u = jnp.full((4,), 0.5)
-    s1 = simulator.step_with_noise(state, 0, setting, None, mech, cfg, prm, u, u, jax.random.PRNGKey(1))
+    s1 = simulator.step_with_noise(state, 0, setting, None, mech, cfg, prm, u, u, KEYS4)
     ops, size = (np.asarray(x) for x in simulator.messaging.queue_view(s1.queue_ops, s1.queue_count))
     ids = np.asarray(s1.queue_ids)
     assert size.tolist() == [1, 0, 0, 0]  # robots 1, 2 are not listening; 3 hears nobody
     assert ids[0, 0] == 1 and ops[0, 0] == 1  # robot 2 at 79 cm is out of range
     # not a broadcast step: nothing new arrives
-    s2 = simulator.step_with_noise(s1, 1, setting, None, mech, cfg, prm, u, u, jax.random.PRNGKey(1))
+    s2 = simulator.step_with_noise(s1, 1, setting, None, mech, cfg, prm, u, u, KEYS4)
     assert np.asarray(s2.queue_count).tolist() == [1, 0, 0, 0]
     # robot 0 decides on its queue (w = 1 -> White under HC2) and its queue is emptied
     s3 = simulator.step_with_noise(s2.replace(phase_left=s2.phase_left.at[0].set(0.01)), 2, setting, None,
-                                   mech, cfg, prm, u, u, jax.random.PRNGKey(1))
+                                   mech, cfg, prm, u, u, KEYS4)
     assert int(s3.opinion[0]) == 1 and int(s3.queue_count[0]) == 0 and not bool(s3.disseminating[0])
     assert int(s3.opinion[3]) == 0  # undecided robots keep their opinion
+
+
+@pytest.mark.parametrize("rule", ["vm", "hc2"])
+def test_batched_step_equals_each_swarm_stepped_alone(preset, rule):
+    """The batch-minor kernel layout: one step of B swarms == B single-swarm steps."""
+    s, keys = settings_and_keys(preset, 3)
+    c, prm = preset.config, preset.params
+    mech = mechanisms.get(rule)
+    states, _, st = simulator._start(keys, s, c, prm)
+    singles = [simulator.reset(keys[b], jax.tree_util.tree_map(lambda x: x[b], s), c, prm) for b in range(3)]
+    for t in range(25):  # includes polls, ground samples and a broadcast round
+        states = simulator.step(states, t, st, None, mech, c, prm)
+        singles = [simulator.step(x, t, jax.tree_util.tree_map(lambda y: y[b], s), None, mech, c, prm)
+                   for b, x in enumerate(singles)]
+    for b, x in enumerate(singles):
+        for f in ("position", "heading", "opinion", "queue_ids", "phase_left", "motion"):
+            np.testing.assert_array_equal(np.asarray(getattr(states, f))[..., b], np.asarray(getattr(x, f)))
