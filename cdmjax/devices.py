@@ -36,6 +36,19 @@ def use_host_cores(n: int | None = None) -> None:
         os.environ["XLA_FLAGS"] = f"{flags} {_FLAG}={n}".strip()
 
 
+def block_size() -> int | None:
+    """Runs per device in one block of a CPU rollout (None: the whole batch at once).
+
+    On a CPU a step of 128 swarms per core fits in its cache (measured best in
+    experiments/throughput.py); larger batches are simulated block after block. GPUs
+    want the whole batch at once. CDMJAX_BLOCK=n overrides, CDMJAX_BLOCK=0 disables.
+    """
+    env = os.environ.get("CDMJAX_BLOCK")
+    if env is not None:
+        return int(env) or None
+    return 128 if jax.default_backend() == "cpu" else None
+
+
 def device_count() -> int:
     """Number of devices the batch is spread over."""
     return jax.device_count()

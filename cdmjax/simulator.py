@@ -341,6 +341,38 @@ def _advance(mechanism, config, params, settings, mech_params, with_inputs=False
 
 @partial(jax.jit, static_argnums=(0, 1, 2, 3, 4))
 def _simulate(mechanism, config, n_steps, early_stop, chunk_steps, settings, keys, mech_params, params):
+    """`simulate` of a flat batch; on a CPU, in blocks of devices.block_size() runs per device.
+
+    A block is simulated through all its steps before the next one starts, so that a
+    step's intermediates stay in cache; blocks are filled evenly (the batch is padded
+    by repeating its last run) and every block is spread over all devices. Each run's
+    arithmetic is the same whatever the blocking.
+    """
+    b, n_dev, per_block = keys.shape[0], devices.device_count(), devices.block_size()
+    rollout = partial(_rollout, mechanism, config, n_steps, early_stop, chunk_steps, params=params)
+    if per_block is None or b <= n_dev * per_block:
+        return rollout(settings, keys, mech_params)
+    per_dev = -(-b // n_dev)
+    n_blocks = -(-per_dev // per_block)
+    size = -(-per_dev // n_blocks)
+    padded = n_dev * n_blocks * size
+
+    def to_blocks(x):  # (b, ...) -> (n_blocks, n_dev * size, ...), block k = the k-th slice of every device
+        x = jnp.concatenate([x, jnp.repeat(x[-1:], padded - b, axis=0)]) if padded > b else x
+        x = jnp.swapaxes(x.reshape((n_dev, n_blocks, size) + x.shape[1:]), 0, 1)
+        return x.reshape((n_blocks, n_dev * size) + x.shape[3:])
+
+    def from_blocks(x):
+        x = jnp.swapaxes(x.reshape((n_blocks, n_dev, size) + x.shape[2:]), 0, 1)
+        return x.reshape((padded,) + x.shape[3:])[:b]
+
+    blocks = jax.tree_util.tree_map(to_blocks, (settings, keys, mech_params))
+    results = jax.lax.map(lambda blk: rollout(*blk), blocks)
+    return jax.tree_util.tree_map(from_blocks, results)
+
+
+def _rollout(mechanism, config, n_steps, early_stop, chunk_steps, settings, keys, mech_params, params):
+    """One batched rollout from the initial states to the RunResult (traced inside `_simulate`)."""
     settings, keys, mech_params = devices.constrain_batch((settings, keys, mech_params))
     states, trackers, settings = _start(keys, settings, config, params)
     advance = _advance(mechanism, config, params, settings, mech_params)

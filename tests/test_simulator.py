@@ -166,3 +166,22 @@ def test_batched_step_equals_each_swarm_stepped_alone(preset, rule):
     for b, x in enumerate(singles):
         for f in ("position", "heading", "opinion", "queue_ids", "phase_left", "motion"):
             np.testing.assert_array_equal(np.asarray(getattr(states, f))[..., b], np.asarray(getattr(x, f)))
+
+
+def test_blocked_rollout_equals_one_batch(preset, monkeypatch):
+    """CPU rollouts in blocks (devices.block_size) give every run the same result."""
+    s, keys = settings_and_keys(preset, 7)  # 7 runs in blocks of 2 per device: padded, uneven
+    mech = mechanisms.get("vm")
+    results = {}
+    for block in ("0", "2"):
+        monkeypatch.setenv("CDMJAX_BLOCK", block)
+        simulator._simulate.clear_cache()
+        for es in (False, True):
+            results[block, es] = simulator.simulate(mech, s, keys, preset.config, preset.params, 100.0,
+                                                    early_stop=es, chunk_steps=100)
+    simulator._simulate.clear_cache()
+    for es in (False, True):
+        for f in ("consensus_time", "correct_time", "exit", "final_correct_fraction"):
+            np.testing.assert_array_equal(np.asarray(getattr(results["0", es], f)),
+                                          np.asarray(getattr(results["2", es], f)))
+        assert results["2", es].steps.shape == (7,)
