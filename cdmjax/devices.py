@@ -39,14 +39,15 @@ def use_host_cores(n: int | None = None) -> None:
 def block_size() -> int | None:
     """Runs per device in one block of a CPU rollout (None: the whole batch at once).
 
-    On a CPU a step of 128 swarms per core fits in its cache (measured best in
-    experiments/throughput.py); larger batches are simulated block after block. GPUs
-    want the whole batch at once. CDMJAX_BLOCK=n overrides, CDMJAX_BLOCK=0 disables.
+    On a CPU the step of 256 swarms per core stays in its cache: without blocks the
+    rate falls from about 28 M to 20 M robot-steps/s between batch 1024 and 8192 on
+    this project's 2-core machine (experiments/throughput.py, CDMJAX_BLOCK=0), with
+    blocks it stays at 27-29 M. GPUs want the whole batch at once. CDMJAX_BLOCK=n overrides, CDMJAX_BLOCK=0 disables.
     """
     env = os.environ.get("CDMJAX_BLOCK")
     if env is not None:
         return int(env) or None
-    return 128 if jax.default_backend() == "cpu" else None
+    return 256 if jax.default_backend() == "cpu" else None
 
 
 def device_count() -> int:

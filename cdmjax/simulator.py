@@ -19,6 +19,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 from flax import struct
+from jax.sharding import PartitionSpec
 
 from cdmjax import devices, messaging, motion, rng, sensors, trig
 from cdmjax.arena import Setting
@@ -343,10 +344,10 @@ def _advance(mechanism, config, params, settings, mech_params, with_inputs=False
 def _simulate(mechanism, config, n_steps, early_stop, chunk_steps, settings, keys, mech_params, params):
     """`simulate` of a flat batch; on a CPU, in blocks of devices.block_size() runs per device.
 
-    A block is simulated through all its steps before the next one starts, so that a
-    step's intermediates stay in cache; blocks are filled evenly (the batch is padded
-    by repeating its last run) and every block is spread over all devices. Each run's
-    arithmetic is the same whatever the blocking.
+    Each device (`shard_map` over the batch mesh) simulates its share of the runs block
+    after block, each block through all its steps before the next one starts, so that
+    a step's intermediates stay in cache; blocks are filled evenly (the batch is padded
+    by repeating its last run). Each run's arithmetic is the same whatever the blocking.
     """
     b, n_dev, per_block = keys.shape[0], devices.device_count(), devices.block_size()
     rollout = partial(_rollout, mechanism, config, n_steps, early_stop, chunk_steps, params=params)
@@ -356,24 +357,25 @@ def _simulate(mechanism, config, n_steps, early_stop, chunk_steps, settings, key
     n_blocks = -(-per_dev // per_block)
     size = -(-per_dev // n_blocks)
     padded = n_dev * n_blocks * size
+    pad = lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], padded - b, axis=0)]) if padded > b else x
+    inputs = jax.tree_util.tree_map(pad, (settings, keys, mech_params))
 
-    def to_blocks(x):  # (b, ...) -> (n_blocks, n_dev * size, ...), block k = the k-th slice of every device
-        x = jnp.concatenate([x, jnp.repeat(x[-1:], padded - b, axis=0)]) if padded > b else x
-        x = jnp.swapaxes(x.reshape((n_dev, n_blocks, size) + x.shape[1:]), 0, 1)
-        return x.reshape((n_blocks, n_dev * size) + x.shape[3:])
+    def local(inputs):  # one device's runs, block after block
+        blocks = jax.tree_util.tree_map(lambda x: x.reshape((n_blocks, size) + x.shape[1:]), inputs)
+        out = jax.lax.map(lambda blk: rollout(*blk, constrain=False), blocks)
+        return jax.tree_util.tree_map(lambda x: x.reshape((n_blocks * size,) + x.shape[2:]), out)
 
-    def from_blocks(x):
-        x = jnp.swapaxes(x.reshape((n_blocks, n_dev, size) + x.shape[2:]), 0, 1)
-        return x.reshape((padded,) + x.shape[3:])[:b]
-
-    blocks = jax.tree_util.tree_map(to_blocks, (settings, keys, mech_params))
-    results = jax.lax.map(lambda blk: rollout(*blk), blocks)
-    return jax.tree_util.tree_map(from_blocks, results)
+    spec = PartitionSpec(devices.BATCH)
+    results = jax.shard_map(local, mesh=devices.mesh(), in_specs=(spec,), out_specs=spec,
+                            check_vma=False)(inputs)
+    return jax.tree_util.tree_map(lambda x: x[:b], results)
 
 
-def _rollout(mechanism, config, n_steps, early_stop, chunk_steps, settings, keys, mech_params, params):
+def _rollout(mechanism, config, n_steps, early_stop, chunk_steps, settings, keys, mech_params, params,
+             constrain=True):
     """One batched rollout from the initial states to the RunResult (traced inside `_simulate`)."""
-    settings, keys, mech_params = devices.constrain_batch((settings, keys, mech_params))
+    if constrain:
+        settings, keys, mech_params = devices.constrain_batch((settings, keys, mech_params))
     states, trackers, settings = _start(keys, settings, config, params)
     advance = _advance(mechanism, config, params, settings, mech_params)
 

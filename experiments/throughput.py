@@ -7,8 +7,8 @@ Measures robot-steps per second of
 - the benchmark kernel (a hand-coded rule, `simulate` without early stop) per batch size,
 - the evolution kernel (`evaluate`: genomes x 6 environments, the ANN) per population size,
 - the plain NumPy reference (`cdmjax/reference.py`, one swarm),
-each as the second of two identical calls (the first compiles; `compile_s` is the
-difference). Also prints the peak resident memory and the projected wall time of the
+each as the best of three identical calls after a first one that compiles (`compile_s`
+is the difference). Also prints the peak resident memory and the projected wall time of the
 paper's full protocol on this machine: evolution (10 runs x 600 generations x 50
 genomes x 6 evaluations x 200 s) and benchmark (4 rules x 8 cells x 1000 runs x 400 s
 at full length; the benchmark stops batches early once every run has its metrics, but
@@ -35,13 +35,21 @@ from cdmjax.evolution.fitness import FitnessTask, environments, evaluate
 from cdmjax.mechanisms.network import N_GENES
 
 
+REPEATS = 3
+
+
 def _time(fn):
+    """(best wall time of REPEATS calls after the first, compile time): the best call is the
+    one least disturbed by anything else running on the machine."""
     t0 = time.perf_counter()
     fn()
     first = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    fn()
-    wall = time.perf_counter() - t0
+    walls = []
+    for _ in range(REPEATS):
+        t0 = time.perf_counter()
+        fn()
+        walls.append(time.perf_counter() - t0)
+    wall = min(walls)
     return wall, max(0.0, first - wall)
 
 
@@ -110,8 +118,10 @@ def main(argv=None) -> int:
     ap.add_argument("--numpy-duration", type=float, default=5.0, help="seconds simulated by the NumPy reference")
     ap.add_argument("--mechanism", default="hc2", help="rule of the benchmark kernel (default hc2)")
     ap.add_argument("--preset", default="paper")
+    ap.add_argument("--repeats", type=int, default=REPEATS, help="timed calls per measurement, best kept (default 3)")
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     args = ap.parse_args(argv)
+    globals()["REPEATS"] = max(1, args.repeats)
 
     rows = []
     say = (lambda r: None) if args.json else (lambda r: print(
