@@ -22,9 +22,11 @@ print(json.dumps(dict(devices=jax.device_count(), t=np.nan_to_num(r["consensus_t
 """
 
 
-def run_with(n):
+def run_with(n, block=None):
     env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={n}", JAX_PLATFORMS="cpu",
                PYTHONPATH=str(Path(__file__).parent.parent) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    if block is not None:
+        env["CDMJAX_BLOCK"] = str(block)
     out = subprocess.run([sys.executable, "-c", SCRIPT], env=env, capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
@@ -34,6 +36,11 @@ def test_results_do_not_depend_on_the_device_count():
     assert (one["devices"], two["devices"], eight["devices"]) == (1, 2, 8)
     for other in (two, eight):
         assert other["t"] == one["t"] and other["f"] == one["f"] and other["fit"] == one["fit"]
+
+
+def test_blocked_rollouts_on_several_devices_give_the_same_results():
+    whole, blocked = run_with(2, block=0), run_with(2, block=1)  # blocks of 1 run per device
+    assert blocked["t"] == whole["t"] and blocked["f"] == whole["f"] and blocked["fit"] == whole["fit"]
 
 
 def test_padding_to_the_device_count():
