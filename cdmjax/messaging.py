@@ -33,7 +33,13 @@ def deliver(queue_ids, queue_ops, queue_count, opinion, sender, listener, in_ran
     known = jnp.any((queue_ids[:, :, None] == ids[None, None]) & filled[:, :, None], axis=1)  # (N, N, *b)
     not_self = trailing(jnp.arange(n)[:, None] != jnp.arange(n)[None, :], nb)
     new = listener[:, None] & sender[None, :] & in_range & not_self & ~known
-    rank = jnp.cumsum(new, axis=1) - 1  # order of insertion among this round's new senders
+    # Order of insertion among this round's new senders: a prefix sum over senders,
+    # unrolled (N is static) so that it stays elementwise over the batch axis.
+    counts, running = [], jnp.zeros(new.shape[:1] + new.shape[2:], jnp.int32)
+    for j in range(n):
+        running = running + new[:, j]
+        counts.append(running)
+    rank = jnp.stack(counts, axis=1) - 1
     n_new = jnp.sum(new, axis=1)
     keep = new & (rank >= (n_new - q)[:, None])  # only the last Q new ones survive
     slot = (queue_count[:, None] + rank) % q

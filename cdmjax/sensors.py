@@ -76,9 +76,18 @@ def ground(position: jnp.ndarray, pattern: jnp.ndarray, params: ModelParams) -> 
     g = pattern.shape[0]
     tile = params.arena_size / g
     idx = jnp.clip(jnp.floor(position / tile).astype(jnp.int32), 0, g - 1)
-    flat = idx[:, 0] * g + idx[:, 1]  # (N, *batch)
-    table = pattern.reshape((g * g,) + pattern.shape[2:])
-    return jnp.take_along_axis(table, flat, axis=0).astype(jnp.int32)
+    ix, iy = idx[:, 0], idx[:, 1]  # (N, *batch)
+    if g > 31:  # rows do not fit in an int32 bit mask: gather
+        table = pattern.reshape((g * g,) + pattern.shape[2:])
+        return jnp.take_along_axis(table, ix * g + iy, axis=0).astype(jnp.int32)
+    # Each row as a bit mask, the robot's row picked by G selects, its tile by a shift:
+    # elementwise over the batch, where a gather would be one scalar load per robot.
+    nb = pattern.ndim - 2
+    rows = jnp.sum(pattern.astype(jnp.int32) << trailing(jnp.arange(g, dtype=jnp.int32), nb)[None], axis=1)
+    row = jnp.zeros_like(ix)
+    for r in range(g):
+        row = jnp.where(ix == r, rows[r][None], row)
+    return (row >> iy) & 1
 
 
 def pairwise_sq_distance(position: jnp.ndarray) -> jnp.ndarray:
