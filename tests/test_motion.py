@@ -84,3 +84,15 @@ def test_ground_sensor_reads_the_tile_under_the_centre():
     pattern = jnp.zeros((20, 20), bool).at[3, 7].set(True)
     pos = jnp.array([[0.35, 0.75], [0.35, 0.85], [0.2999, 0.75]])
     assert sensors.ground(pos, pattern, P).tolist() == [1, 0, 0]
+
+
+def test_ground_sensor_bit_masks_and_gather_agree_with_direct_lookup():
+    rng = np.random.default_rng(0)
+    for g in (20, 31, 40):  # bit masks up to 31 tiles a row, a gather beyond
+        pattern = rng.random((g, g, 3)) < 0.5  # three swarms, batch axis last
+        pos = rng.uniform(0, P.arena_size, (50, 2, 3)).astype(np.float32)
+        pos[0, :, 0] = [0.0, P.arena_size]  # the edges clip into the grid
+        got = np.asarray(sensors.ground(jnp.asarray(pos), jnp.asarray(pattern), P))
+        idx = np.clip(np.floor(pos / (P.arena_size / g)).astype(int), 0, g - 1)
+        want = pattern[idx[:, 0], idx[:, 1], np.arange(3)[None, :]]
+        np.testing.assert_array_equal(got, want.astype(int))
