@@ -42,7 +42,8 @@ def block_size() -> int | None:
     On a CPU the step of 256 swarms per core stays in its cache: without blocks the
     rate falls from about 28 M to 20 M robot-steps/s between batch 1024 and 8192 on
     this project's 2-core machine (experiments/throughput.py, CDMJAX_BLOCK=0), with
-    blocks it stays at 27-29 M. GPUs want the whole batch at once. CDMJAX_BLOCK=n overrides, CDMJAX_BLOCK=0 disables.
+    blocks it stays at 27-29 M. GPUs want the whole batch at once. CDMJAX_BLOCK=n
+    overrides, CDMJAX_BLOCK=0 disables.
     """
     env = os.environ.get("CDMJAX_BLOCK")
     if env is not None:

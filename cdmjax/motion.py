@@ -30,7 +30,7 @@ def motion_transition(m, u, detected, nearest, heading, params: ModelParams):
     """The motion FSM's transitions for one step.
 
     `m` is a dict of (N, *batch) arrays: motion, straight_left, rotate_left, turn_dir, target,
-    zeta. `u` (N,) is the one uniform each robot may spend on a transition this step
+    zeta. `u` (N, *batch) is the one uniform each robot may spend on a transition this step
     (at most one transition happens per robot and step). Returns the updated dict.
     """
     motion = m["motion"]
@@ -67,7 +67,8 @@ def motion_transition(m, u, detected, nearest, heading, params: ModelParams):
 def motion_act(m, position, heading, params: ModelParams, config: SimConfig):
     """Apply one step of the current motion state; returns (m, position, heading).
 
-    position (N, 2, *batch), the rest (N, *batch)."""
+    position (N, 2, *batch), the rest (N, *batch). The returned `m` also holds the new
+    heading's sin and cos (`sin_heading`, `cos_heading`), which the simulator keeps."""
     dt = config.dt
     motion = m["motion"]
     straight = motion == STRAIGHT
@@ -79,11 +80,11 @@ def motion_act(m, position, heading, params: ModelParams, config: SimConfig):
     rotating = (motion == ROTATE) | (motion == AVOID)
     zeta = jnp.where(straight, jnp.minimum(m["zeta"] + dt, params.zeta_max),
                      jnp.where(rotating, m["zeta"] - dt, m["zeta"]))
-    m = dict(m, zeta=zeta,
+    sin_h, cos_h = trig.sincos(heading)
+    m = dict(m, zeta=zeta, sin_heading=sin_h, cos_heading=cos_h,
              straight_left=jnp.where(straight, m["straight_left"] - dt, m["straight_left"]),
              rotate_left=jnp.where(motion == ROTATE, m["rotate_left"] - dt, m["rotate_left"]))
 
-    sin_h, cos_h = trig.sincos(heading)
     step = params.speed * dt * jnp.stack([cos_h, sin_h], axis=1)
     proposed = position + jnp.where(straight[:, None], step, 0.0)
     r, size = params.robot_radius, params.arena_size

@@ -208,8 +208,7 @@ def step_with_noise(state: SwarmState, t, setting: Setting, mech_params: Any, me
              turn_dir=state.turn_dir, target=state.target, zeta=state.zeta)
     m = motion.motion_transition(m, u_motion, state.detected, state.nearest, state.heading, params)
     m, position, heading = motion.motion_act(m, state.position, state.heading, params, config)
-    sin_h, cos_h = trig.sincos(heading)  # the same values motion_act moved along (merged by XLA's CSE)
-    state = state.replace(position=position, heading=heading, sin_heading=sin_h, cos_heading=cos_h, **m)
+    state = state.replace(position=position, heading=heading, **m)  # m holds the heading's sin, cos
 
     # Exploration: ground samples every ground_period.
     g = sensors.ground(state.position, setting.pattern, params)
