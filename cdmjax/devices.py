@@ -17,6 +17,7 @@ from __future__ import annotations
 import os
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
@@ -87,12 +88,14 @@ def padded_size(batch: int) -> int:
     return -(-batch // n) * n
 
 
-def pad_to_devices(tree, batch: int):
-    """Repeat the last entry along the leading axis up to padded_size(batch)."""
-    extra = padded_size(batch) - batch
+def pad_to(tree, batch: int, size: int):
+    """Repeat the last of `batch` entries along the leading axis up to `size` entries."""
+    extra = size - batch
     if extra == 0:
         return tree
-    import jax.numpy as jnp
+    return jax.tree_util.tree_map(lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], extra, axis=0)]), tree)
 
-    return jax.tree_util.tree_map(
-        lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], extra, axis=0)]), tree)
+
+def pad_to_devices(tree, batch: int):
+    """Repeat the last entry along the leading axis up to padded_size(batch)."""
+    return pad_to(tree, batch, padded_size(batch))

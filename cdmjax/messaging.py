@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from cdmjax.sensors import trailing
+from cdmjax.layout import off_diagonal, trailing
 
 
 def deliver(queue_ids, queue_ops, queue_count, opinion, sender, listener, in_range):
@@ -31,8 +31,7 @@ def deliver(queue_ids, queue_ops, queue_count, opinion, sender, listener, in_ran
     slots = trailing(jnp.arange(q), nb)  # (Q, 1...)
     filled = slots[None] < jnp.minimum(queue_count, q)[:, None]  # (N, Q, *batch)
     known = jnp.any((queue_ids[:, :, None] == ids[None, None]) & filled[:, :, None], axis=1)  # (N, N, *b)
-    not_self = trailing(jnp.arange(n)[:, None] != jnp.arange(n)[None, :], nb)
-    new = listener[:, None] & sender[None, :] & in_range & not_self & ~known
+    new = listener[:, None] & sender[None, :] & in_range & off_diagonal(n, nb) & ~known
     # Order of insertion among this round's new senders: a prefix sum over senders,
     # unrolled (N is static) so that it stays elementwise over the batch axis.
     counts, running = [], jnp.zeros(new.shape[:1] + new.shape[2:], jnp.int32)

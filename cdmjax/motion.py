@@ -6,6 +6,7 @@ import jax.numpy as jnp
 
 from cdmjax import trig
 from cdmjax.config import ModelParams, SimConfig
+from cdmjax.layout import off_diagonal
 
 STRAIGHT, ROTATE, AVOID, UNSTUCK = 0, 1, 2, 3
 
@@ -104,7 +105,6 @@ def resolve_contacts(position: jnp.ndarray, params: ModelParams) -> jnp.ndarray:
     rel = position[:, None] - position[None, :]  # (i, j, 2, *batch): i minus j
     d = jnp.sqrt(rel[:, :, 0] * rel[:, :, 0] + rel[:, :, 1] * rel[:, :, 1] + 1e-12)
     n = position.shape[0]
-    other = ~jnp.eye(n, dtype=bool).reshape((n, n) + (1,) * (position.ndim - 2))
-    overlap = jnp.where(other, jnp.maximum(2 * r - d, 0.0), 0.0)
+    overlap = jnp.where(off_diagonal(n, position.ndim - 2), jnp.maximum(2 * r - d, 0.0), 0.0)
     push = jnp.sum((0.5 * overlap / d)[:, :, None] * rel, axis=1)
     return jnp.clip(position + push, r, size - r)

@@ -1,9 +1,7 @@
 """Robot sensors: five proximity rays (ray-disc and ray-wall intersection) and the ground sensor.
 
-Array layout (all of the simulator): the robot axis first, then per-robot axes (the
-x/y component, the ray), then any batch axes of independent swarms last. Keeping the
-batch axis minor lets XLA vectorise every elementwise op over swarms, and reductions
-over robots or rays run over major axes; a single swarm simply has no batch axes.
+Arrays follow the kernel's layout (cdmjax/layout.py): robot axis first, then per-robot
+axes (the x/y component, the ray), then any batch axes of independent swarms.
 """
 
 from __future__ import annotations
@@ -12,13 +10,9 @@ import jax.numpy as jnp
 
 from cdmjax import trig
 from cdmjax.config import ModelParams
+from cdmjax.layout import off_diagonal, trailing
 
 _FAR = 1e6
-
-
-def trailing(x: jnp.ndarray, batch_ndim: int) -> jnp.ndarray:
-    """`x` with `batch_ndim` singleton axes appended (to broadcast against batch axes)."""
-    return x.reshape(x.shape + (1,) * batch_ndim)
 
 
 def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams, heading_sincos=None):
@@ -52,14 +46,12 @@ def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams, 
     d_wall = jnp.minimum(wall(px[None], dx), wall(py[None], dy))  # (R, N, *batch)
 
     # Other robots: |p + s d - c| = r  ->  s = b - sqrt(b^2 - c2), b = d.(c - p).
-    rx, ry = px[None, :] - px[:, None], py[None, :] - py[:, None]  # (i, j, *batch): j relative to i
+    rx, ry = pair_offsets(position)
     c2 = (rx * rx + ry * ry - params.robot_radius**2)[None]  # (1, i, j, *batch)
     b = dx[:, :, None] * rx[None] + dy[:, :, None] * ry[None]  # (R, i, j, *batch)
     disc = b * b - c2
     s = jnp.where(c2 < 0, 0.0, b - jnp.sqrt(jnp.maximum(disc, 0.0)))
-    ids = jnp.arange(n)
-    other = trailing(ids[:, None] != ids[None, :], nb)[None]
-    valid = other & (disc >= 0) & ((b > 0) | (c2 < 0))
+    valid = off_diagonal(n, nb)[None] & (disc >= 0) & ((b > 0) | (c2 < 0))
     d_robot = jnp.min(jnp.where(valid, s, _FAR), axis=2)  # (R, N, *batch)
 
     distance = jnp.minimum(d_wall, d_robot)
@@ -82,6 +74,7 @@ def ground(position: jnp.ndarray, pattern: jnp.ndarray, params: ModelParams) -> 
         return jnp.take_along_axis(table, ix * g + iy, axis=0).astype(jnp.int32)
     # Each row as a bit mask, the robot's row picked by G selects, its tile by a shift:
     # elementwise over the batch, where a gather would be one scalar load per robot.
+    # The masks depend on the pattern only; XLA hoists them out of a rollout's loop.
     nb = pattern.ndim - 2
     rows = jnp.sum(pattern.astype(jnp.int32) << trailing(jnp.arange(g, dtype=jnp.int32), nb)[None], axis=1)
     row = jnp.zeros_like(ix)
@@ -90,8 +83,12 @@ def ground(position: jnp.ndarray, pattern: jnp.ndarray, params: ModelParams) -> 
     return (row >> iy) & 1
 
 
+def pair_offsets(position: jnp.ndarray):
+    """(rx, ry), each (N, N, *batch): centre of robot j relative to robot i, position (N, 2, *batch)."""
+    return (position[None, :, 0] - position[:, None, 0], position[None, :, 1] - position[:, None, 1])
+
+
 def pairwise_sq_distance(position: jnp.ndarray) -> jnp.ndarray:
     """(N, N, *batch) squared centre distances of position (N, 2, *batch)."""
-    rx = position[None, :, 0] - position[:, None, 0]
-    ry = position[None, :, 1] - position[:, None, 1]
+    rx, ry = pair_offsets(position)
     return rx * rx + ry * ry

@@ -2,7 +2,7 @@
 
 `step` advances one swarm, or a batch of independent swarms at once: every array
 of a SwarmState has the robot axis first and the batch axis (if any) last, the
-layout in which XLA vectorises the step over swarms (see cdmjax/sensors.py). The
+layout in which XLA vectorises the step over swarms (see cdmjax/layout.py). The
 decision mechanism, a function of one robot, is vmapped over robots and swarms.
 `simulate` takes a flat leading batch axis (settings x genomes x runs, flattened by
 the caller), moves it last, and advances time with `lax.scan`, accumulating the
@@ -323,11 +323,6 @@ def batch_last(tree):
     return jax.tree_util.tree_map(lambda x: jnp.moveaxis(x, 0, -1) if x.ndim > 1 else x, tree)
 
 
-def batch_first(tree):
-    """Inverse of `batch_last`."""
-    return jax.tree_util.tree_map(lambda x: jnp.moveaxis(x, -1, 0) if x.ndim > 1 else x, tree)
-
-
 def _start(keys, settings, config, params):
     """Initial states and trackers of a batch, and its settings, in the kernel's layout."""
     states = jax.vmap(lambda k, s: reset(k, s, config, params))(keys, settings)
@@ -356,8 +351,7 @@ def _simulate(mechanism, config, n_steps, early_stop, chunk_steps, settings, key
     n_blocks = -(-per_dev // per_block)
     size = -(-per_dev // n_blocks)
     padded = n_dev * n_blocks * size
-    pad = lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], padded - b, axis=0)]) if padded > b else x
-    inputs = jax.tree_util.tree_map(pad, (settings, keys, mech_params))
+    inputs = devices.pad_to((settings, keys, mech_params), b, padded)
 
     def local(inputs):  # one device's runs, block after block
         blocks = jax.tree_util.tree_map(lambda x: x.reshape((n_blocks, size) + x.shape[1:]), inputs)

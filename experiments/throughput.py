@@ -38,14 +38,14 @@ from cdmjax.mechanisms.network import N_GENES
 REPEATS = 3
 
 
-def _time(fn):
-    """(best wall time of REPEATS calls after the first, compile time): the best call is the
-    one least disturbed by anything else running on the machine."""
+def _time(fn, repeats: int = REPEATS):
+    """(best wall time of `repeats` calls after the first, compile time): the best call is
+    the one least disturbed by anything else running on the machine."""
     t0 = time.perf_counter()
     fn()
     first = time.perf_counter() - t0
     walls = []
-    for _ in range(REPEATS):
+    for _ in range(max(1, repeats)):
         t0 = time.perf_counter()
         fn()
         walls.append(time.perf_counter() - t0)
@@ -53,7 +53,8 @@ def _time(fn):
     return wall, max(0.0, first - wall)
 
 
-def measure_benchmark(mechanism: str, batch: int, duration: float, preset: str, robots: int | None = None) -> dict:
+def measure_benchmark(mechanism: str, batch: int, duration: float, preset: str, robots: int | None = None,
+                      repeats: int = REPEATS) -> dict:
     """Benchmark kernel: one batched rollout of a hand-coded rule (optionally with another swarm size)."""
     p = get_preset(preset)
     if robots:
@@ -62,14 +63,14 @@ def measure_benchmark(mechanism: str, batch: int, duration: float, preset: str, 
     keys = jax.random.split(jax.random.PRNGKey(1), batch)
     mech = mechanisms.get(mechanism)
     wall, comp = _time(lambda: jax.block_until_ready(
-        simulator.simulate(mech, settings, keys, p.config, p.params, duration).final_correct_fraction))
+        simulator.simulate(mech, settings, keys, p.config, p.params, duration).final_correct_fraction), repeats)
     steps = batch * p.config.n_steps(duration) * p.config.n_robots
     return dict(kernel="benchmark", mechanism=mechanism, batch=batch, robots=p.config.n_robots,
                 wall_s=wall, compile_s=comp,
                 robot_steps=steps, robot_steps_per_s=steps / wall)
 
 
-def measure_evolution(population: int, runs: int, duration: float, preset: str) -> dict:
+def measure_evolution(population: int, runs: int, duration: float, preset: str, repeats: int = REPEATS) -> dict:
     """Evolution kernel: fitness of runs x population genomes in 6 environments each."""
     p = get_preset(preset)
     task = FitnessTask(patterns=3, rho=0.25, duration=duration)
@@ -77,7 +78,7 @@ def measure_evolution(population: int, runs: int, duration: float, preset: str) 
     settings, keys = jax.vmap(lambda k: environments(k, task, p.config, p.params))(env_keys)
     genomes = jax.random.uniform(jax.random.PRNGKey(3), (runs, population, N_GENES), minval=-2, maxval=2)
     fn = jax.jit(lambda g: evaluate(g, settings, keys, task, p.config, p.params))
-    wall, comp = _time(lambda: jax.block_until_ready(fn(genomes)))
+    wall, comp = _time(lambda: jax.block_until_ready(fn(genomes)), repeats)
     steps = runs * population * task.environments * p.config.n_steps(duration) * p.config.n_robots
     return dict(kernel="evolution", mechanism="ann", batch=runs * population * task.environments,
                 population=population, runs=runs, wall_s=wall, compile_s=comp, robot_steps=steps,
@@ -121,21 +122,21 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=REPEATS, help="timed calls per measurement, best kept (default 3)")
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     args = ap.parse_args(argv)
-    globals()["REPEATS"] = max(1, args.repeats)
 
     rows = []
     say = (lambda r: None) if args.json else (lambda r: print(
         f"{r['kernel']:>9} {r['mechanism']:>4} batch {r['batch']:>6}: {r['robot_steps_per_s'] / 1e6:8.3f} M robot-steps/s "
         f"(compile {r['compile_s']:.1f} s)", flush=True))
     for b in [int(x) for x in args.batches.split(",") if x]:
-        rows.append(measure_benchmark(args.mechanism, b, args.duration, args.preset))
+        rows.append(measure_benchmark(args.mechanism, b, args.duration, args.preset, repeats=args.repeats))
         say(rows[-1])
     for n in [int(x) for x in args.robots.split(",") if x]:
-        rows.append(measure_benchmark(args.mechanism, 1024, args.duration, args.preset, robots=n))
+        rows.append(measure_benchmark(args.mechanism, 1024, args.duration, args.preset, robots=n,
+                                      repeats=args.repeats))
         rows[-1]["kernel"] = f"bench-N{n}"
         say(rows[-1])
     for g in [int(x) for x in args.populations.split(",") if x]:
-        rows.append(measure_evolution(g, args.runs, args.duration, args.preset))
+        rows.append(measure_evolution(g, args.runs, args.duration, args.preset, repeats=args.repeats))
         say(rows[-1])
     if args.numpy_duration > 0:
         rows.append(measure_numpy(args.numpy_duration, args.preset))
