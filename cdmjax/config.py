@@ -9,6 +9,8 @@ see ``docs/model.md`` for each choice and the measurement behind it.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 import math
 
 import jax.numpy as jnp
@@ -16,7 +18,7 @@ from flax import struct
 
 BODY_MODELS = ("overlap", "contact")
 SWITCHES = ("listen_during_exploration", "broadcast_while_receiving", "avoid_from_heading", "refresh_known_sender",
-            "walk_timers_twice")
+            "walk_timers_twice", "vector_avoidance")
 
 
 @struct.dataclass
@@ -51,6 +53,17 @@ class SimConfig:
             down twice per step (2 dt), so its segments last half their nominal time, as
             in the original ARGoS code; False (the default, the model as specified)
             counts them down once.
+        vector_avoidance: the original ARGoS code's obstacle avoidance instead of the
+            paper's: the rays' graded IR readings are summed as a vector (the mean over
+            rays, sensors.vector_reading) and, unless it points within
+            `avoid_straight_angle` of straight ahead with a length below `avoid_delta`,
+            the robot pivots on one wheel away from it, overriding the walk (whose
+            timers run on) for as long as the reading says so; no avoidance turn
+            target, no unstuck state. False (the default): the paper's avoidance.
+        contact_passes: passes of the contact solver per step (body_model "contact"):
+            each pushes every overlapping pair apart and keeps the bodies inside the
+            walls. One pass suffices while robots avoid by turning on the spot; robots
+            that pivot forward into each other (vector_avoidance) need more.
 
     The switches are static: each value compiles its own kernel, with no work spent on
     the branch not taken. Constructing a SimConfig validates it (ValueError).
@@ -69,6 +82,8 @@ class SimConfig:
     avoid_from_heading: bool = struct.field(pytree_node=False, default=False)
     refresh_known_sender: bool = struct.field(pytree_node=False, default=True)
     walk_timers_twice: bool = struct.field(pytree_node=False, default=False)
+    vector_avoidance: bool = struct.field(pytree_node=False, default=False)
+    contact_passes: int = struct.field(pytree_node=False, default=1)
 
     def __post_init__(self):
         self.validate()
@@ -106,6 +121,8 @@ class SimConfig:
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
             steps_of(getattr(self, name), self.dt, name)
+        if not (isinstance(self.contact_passes, int) and self.contact_passes >= 1):
+            raise ValueError(f"contact_passes must be an int >= 1, got {self.contact_passes!r}")
         if self.body_model not in BODY_MODELS:
             raise ValueError(f"body_model must be one of {BODY_MODELS}, got {self.body_model!r}")
         for name in SWITCHES:
@@ -146,6 +163,14 @@ class ModelParams:
         receive_time: t_receive, the final listening window of dissemination.
         quality_offset: added to the sample count in rho_hat's denominator
             (0 in the paper's simulator, 1 in the ARGoS code).
+        wheel_base: distance between the wheels (e-puck: 5.3 cm); a pivot on one wheel
+            (SimConfig.vector_avoidance) turns at speed / wheel_base and moves the
+            centre at speed / 2.
+        avoid_delta: with vector_avoidance, the length of the mean IR-reading vector
+            from which an obstacle ahead is avoided (readings in [0, 1]: 0.1 is one
+            central ray reading 0.5, an obstacle half-way into its range).
+        avoid_straight_angle: with vector_avoidance, a reading vector within this angle
+            of straight ahead and shorter than avoid_delta lets the robot go on (10 deg).
     """
 
     arena_size: float = 2.0
@@ -166,6 +191,9 @@ class ModelParams:
     send_mean: float = 10.0
     receive_time: float = 3.0
     quality_offset: float = 0.0
+    wheel_base: float = 0.053
+    avoid_delta: float = 0.1
+    avoid_straight_angle: float = math.radians(10.0)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -210,9 +238,18 @@ def _presets() -> dict[str, Preset]:
             quality_offset=1.0,
         ),
     )
+    argos_code = Preset(
+        "argos-code",
+        "The argos preset closer to the original ARGoS code: its obstacle avoidance (IR "
+        "vector sum, pivot on one wheel) and its random-walk timers counted down twice per "
+        "step (the code's majority-rule ties to a fixed colour are MR's parameter, not the model's); "
+        "4 contact-solver passes per step, as pivoting robots push into each other.",
+        argos.config.replace(vector_avoidance=True, walk_timers_twice=True, contact_passes=4),
+        argos.params,
+    )
     return {"paper": dataclasses.replace(beeground, name="paper",
                                           description="Default: " + beeground.description),
-            "beeground": beeground, "argos": argos}
+            "beeground": beeground, "argos": argos, "argos-code": argos_code}
 
 
 PRESETS: dict[str, Preset] = _presets()
@@ -257,6 +294,12 @@ def model_record(preset: Preset) -> dict:
             v = getattr(obj, f.name)
             out[f.name] = [float(x) for x in jnp.ravel(v)] if hasattr(v, "shape") else v
     return out
+
+
+def model_digest(preset: Preset) -> str:
+    """8 hex digits naming a preset's whole model (its model_record), for cache keys."""
+    rec = json.dumps(model_record(preset), sort_keys=True)
+    return hashlib.sha256(rec.encode()).hexdigest()[:8]
 
 
 def same_model(saved: dict | None, preset: Preset) -> bool:

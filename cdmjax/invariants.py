@@ -22,6 +22,16 @@ from cdmjax.swarm.layout import off_diagonal
 # the contact solver. The check allows 1e-5 m. (The paper presets let bodies overlap by
 # design; there the soak measured up to 1.2 cm and checks nothing.)
 CONTACT_OVERLAP_TOLERANCE = 1e-5
+# With the ARGoS avoidance (vector_avoidance) robots pivot forward into each other and
+# against walls while they turn away; the contact solver's passes then leave overlaps.
+# Measured by the soak (argos-code preset, 4 passes, every mechanism): see
+# docs/model.md; the check allows PIVOT_OVERLAP_TOLERANCE there.
+PIVOT_OVERLAP_TOLERANCE = 5e-3
+
+
+def overlap_tolerance(config: SimConfig) -> float:
+    """The deepest body overlap (m) the contact model may leave under `config`."""
+    return PIVOT_OVERLAP_TOLERANCE if config.vector_avoidance else CONTACT_OVERLAP_TOLERANCE
 POSITION_TOLERANCE = 1e-5
 
 INVARIANTS = ("finite", "inside_arena", "bodies_apart", "queue_count", "queue_slots", "unique_senders", "opinion",
@@ -33,7 +43,7 @@ def violations(state: simulator.SwarmState, config: SimConfig, params: ModelPara
 
     finite: every float field finite; inside_arena: every centre at least a radius from
     the walls; bodies_apart (contact model only): no two bodies overlap by more than
-    CONTACT_OVERLAP_TOLERANCE; queue_count: insertions since the last clear >= 0;
+    overlap_tolerance(config); queue_count: insertions since the last clear >= 0;
     queue_slots: the filled slots are exactly the first min(count, Q); unique_senders:
     no sender twice in a queue, never the robot itself; opinion: in {0, 1};
     quality_range: every quality estimate, own or received, in [0, 1].
@@ -47,7 +57,7 @@ def violations(state: simulator.SwarmState, config: SimConfig, params: ModelPara
     pos = state.body.position  # (N, 2, *b)
     outside = jnp.any((pos < r - POSITION_TOLERANCE) | (pos > size - r + POSITION_TOLERANCE), axis=(0, 1))
     if config.body_model == "contact":
-        bodies = jnp.any(_overlaps(pos, r) > CONTACT_OVERLAP_TOLERANCE, axis=(0, 1))
+        bodies = jnp.any(_overlaps(pos, r) > overlap_tolerance(config), axis=(0, 1))
     else:
         bodies = jnp.zeros_like(outside)
     count, ids = state.queue.count, state.queue.ids  # (N, *b), (N, Q, *b)

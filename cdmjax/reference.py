@@ -68,8 +68,11 @@ MODULATED = {"dc": False}  # rules whose dissemination is not modulated by the q
 
 # --- sensors ------------------------------------------------------------------------------
 
-def proximity(pos, heading, p: ModelParams):
-    """(detected, nearest ray) of every robot: nearest wall or body along each ray."""
+def proximity(pos, heading, p: ModelParams, vector: bool = False):
+    """(detected, nearest ray) of every robot: nearest wall or body along each ray.
+
+    With `vector` (the ARGoS avoidance): (pivot?, pivot direction) from the graded
+    readings' mean vector instead."""
     n = len(pos)
     size, r = p.arena_size, p.robot_radius
     angles = np.asarray(p.ray_angles, float)
@@ -98,7 +101,19 @@ def proximity(pos, heading, p: ModelParams):
             dists.append(best)
         nearest[i] = int(np.argmin(dists))
         detected[i] = min(dists) <= p.ray_range
+        if vector:
+            detected[i], nearest[i] = vector_avoidance(dists, angles, p)
     return detected, nearest
+
+
+def vector_avoidance(dists, angles, p: ModelParams):
+    """(pivot?, +1 anticlockwise / -1 clockwise) of one robot from its ray distances."""
+    reading = [min(max((p.ray_range - d) / (p.ray_range - p.robot_radius), 0.0), 1.0) for d in dists]
+    x = sum(v * math.cos(a) for v, a in zip(reading, angles)) / len(angles)
+    y = sum(v * math.sin(a) for v, a in zip(reading, angles)) / len(angles)
+    angle = math.atan2(y, x) if (x, y) != (0.0, 0.0) else 0.0
+    straight_on = abs(angle) <= p.avoid_straight_angle and math.hypot(x, y) < p.avoid_delta
+    return not straight_on, (-1 if angle > 0 else 1)
 
 
 def ground(pos, pattern, p: ModelParams):
@@ -117,14 +132,19 @@ def step(s: dict, t: int, pattern, rule, u_motion, u_decision, u_rule, c: SimCon
     n, dt, q = c.n_robots, c.dt, c.queue_size
 
     if t % c.every(c.proximity_period) == 0:
-        s["detected"], s["nearest"] = proximity(s["position"], s["heading"], p)
+        s["detected"], s["nearest"] = proximity(s["position"], s["heading"], p, c.vector_avoidance)
 
     for i in range(n):
         # motion transitions (at most one per step)
         u = u_motion[i]
         coin, u2 = (1.0, 2 * u - 1) if u >= 0.5 else (-1.0, 2 * u)
         m = s["motion"][i]
-        if m == STRAIGHT and s["detected"][i]:
+        if c.vector_avoidance:  # straight and rotation on their timers; the pivot overrides below
+            if m == STRAIGHT and s["straight_left"][i] <= 0:
+                s["motion"][i], s["rotate_left"][i], s["turn_dir"][i] = ROTATE, p.rotation_max * u2, coin
+            elif m == ROTATE and s["rotate_left"][i] <= 0:
+                s["motion"][i], s["straight_left"][i] = STRAIGHT, -p.straight_mean * math.log1p(-u)
+        elif m == STRAIGHT and s["detected"][i]:
             s["motion"][i] = AVOID
             ray = 0.0 if c.avoid_from_heading else float(p.ray_angles[s["nearest"][i]])
             s["target"][i] = wrap(s["heading"][i] + ray + math.pi + (2 * u - 1) * p.avoid_offset)
@@ -142,26 +162,32 @@ def step(s: dict, t: int, pattern, rule, u_motion, u_decision, u_rule, c: SimCon
         # motion action
         m = s["motion"][i]
         turn = p.turn_rate * dt
-        if m == AVOID:
+        pivot = c.vector_avoidance and s["detected"][i]
+        if pivot:  # one wheel at speed, the other still
+            s["heading"][i] = wrap(s["heading"][i] + s["nearest"][i] * p.speed / p.wheel_base * dt)
+        elif m == AVOID:
             s["heading"][i] = wrap(s["heading"][i] + np.clip(wrap(s["target"][i] - s["heading"][i]), -turn, turn))
         elif m in (ROTATE, UNSTUCK):
             s["heading"][i] = wrap(s["heading"][i] + s["turn_dir"][i] * turn)
         if m == STRAIGHT:
             s["zeta"][i] = min(s["zeta"][i] + dt, p.zeta_max)
             s["straight_left"][i] -= 2 * dt if c.walk_timers_twice else dt
-            new = s["position"][i] + p.speed * dt * np.array([math.cos(s["heading"][i]), math.sin(s["heading"][i])])
+        elif m in (ROTATE, AVOID):
+            s["zeta"][i] -= dt
+            if m == ROTATE:
+                s["rotate_left"][i] -= 2 * dt if c.walk_timers_twice else dt
+        if m == STRAIGHT or pivot:
+            v = p.speed * (0.5 if pivot else 1.0)
+            new = s["position"][i] + v * dt * np.array([math.cos(s["heading"][i]), math.sin(s["heading"][i])])
             if c.body_model == "overlap":
                 r = p.robot_radius
                 if np.all(new >= r) and np.all(new <= p.arena_size - r):
                     s["position"][i] = new
             else:
                 s["position"][i] = new
-        elif m in (ROTATE, AVOID):
-            s["zeta"][i] -= dt
-            if m == ROTATE:
-                s["rotate_left"][i] -= 2 * dt if c.walk_timers_twice else dt
     if c.body_model == "contact":
-        s["position"] = resolve_contacts(s["position"], p)
+        for _ in range(c.contact_passes):
+            s["position"] = resolve_contacts(s["position"], p)
 
     # exploration and dissemination timers
     g = ground(s["position"], pattern, p)

@@ -5,7 +5,8 @@
 
 Each variant changes one option of the base preset (dt, listening during exploration,
 body model, sensing range, queue size, sending during the receive window, the
-avoidance turn's reference, keeping a known sender's first-heard entry). Writes fidelity.csv
+avoidance turn's reference, keeping a known sender's first-heard entry; for the argos
+preset the original code's timers, avoidance and MR ties). Writes fidelity.csv
 (one row per variant, mechanism, colour and difficulty, with each variant's sensing
 periods) and fidelity.md. The paper's numbers exist for rho* = 0.25 only (the others are
 withheld from our copy), so dT/dE are empty elsewhere. Finished cells are cached in
@@ -16,8 +17,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import hashlib
-import json
 import math
 import sys
 import time
@@ -26,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from cdmjax import benchmark, io, mechanisms, metrics
-from cdmjax.config import get_preset, model_record, override, validate_difficulty
+from cdmjax.config import get_preset, model_digest, override, validate_difficulty
 from cdmjax.swarm.arena import BLACK, BLACK_OPINION, COLOURS, WHITE, WHITE_OPINION
 
 # Table 1 of the paper at rho* = 0.25: (mean T_N in s, E_N in %) per (mechanism, dominant).
@@ -50,17 +49,14 @@ VARIANTS = {
     "keep-first-heard": {"refresh_known_sender": False},
     "walk-timers-twice": {"walk_timers_twice": True},
     "mr-tie-to-dominant": {},  # the model unchanged; MR's ties go to the dominant colour (MR_TIES)
+    "vector-avoidance": {"vector_avoidance": True},
+    # the three together: the `argos-code` preset, MR's ties to the dominant colour
+    "argos-code": {"vector_avoidance": True, "walk_timers_twice": True},
 }
 # Variants that change a mechanism's parameters instead of the model: MR's tie colour is
 # the cell's dominant colour, as in the original ARGoS runs (ties to colour index 0,
 # which was the majority colour there).
-MR_TIES = {"mr-tie-to-dominant"}
-
-
-def model_digest(preset) -> str:
-    """8 hex digits naming the preset's whole model, so that a changed default is not read from the cache."""
-    rec = json.dumps(model_record(preset), sort_keys=True)
-    return hashlib.sha256(rec.encode()).hexdigest()[:8]
+MR_TIES = {"mr-tie-to-dominant", "argos-code"}
 
 
 def cell_cache(out: Path, protocol: benchmark.Protocol) -> benchmark.CellCache:

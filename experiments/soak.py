@@ -79,6 +79,7 @@ def main(argv=None) -> int:
     start = time.time()
     for pname in presets:
         n = get_preset(pname).config.n_robots
+        contact = get_preset(pname).config.body_model == "contact"
         n_steps = int(np.ceil(share / (args.runs * n)))
         for mname in mechs:
             t0 = time.time()
@@ -87,14 +88,14 @@ def main(argv=None) -> int:
             first = {}
             for inv, run, step in r["violations"]:
                 first.setdefault(inv, (run, step))
-            overlap = f", deepest body overlap {100 * r['max_overlap']:.2f} cm" if pname == "argos" else ""
+            overlap = f", deepest body overlap {100 * r['max_overlap']:.2f} cm" if contact else ""
             status = "ok" if not first else "VIOLATED " + "; ".join(
                 f"{inv} (run {run}, step {step})" for inv, (run, step) in first.items())
             print(f"{pname:>9} {mname:>4}: {r['robot_steps'] / 1e6:.1f} M robot-steps ({r['runs']} runs x "
                   f"{r['steps']} steps){overlap} [{time.time() - t0:.0f} s]: {status}", file=sys.stderr, flush=True)
             failed |= bool(first)
             rows.append(dict(preset=pname, mechanism=mname, robot_steps=r["robot_steps"],
-                             max_overlap_m=r["max_overlap"] if pname == "argos" else None,
+                             max_overlap_m=r["max_overlap"] if contact else None,
                              violations=len(r["violations"])))
     print(json.dumps(dict(total_robot_steps=total, wall_s=time.time() - start, failed=failed, rows=rows)))
     return 1 if failed else 0

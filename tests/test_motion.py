@@ -124,3 +124,54 @@ def test_walk_timers_counted_down_twice_halve_the_segments():
     r2, _ = motion.act(r, body(pos, jnp.array([0.0])), P, twice)
     assert np.isclose(float(r1.rotate_left[0]), 1.0 - C.dt) and np.isclose(float(r2.rotate_left[0]), 1.0 - 2 * C.dt)
     assert np.isclose(float(r2.zeta[0]), float(r1.zeta[0]))  # the unstuck buffer is not a walk timer
+
+
+VEC = SimConfig(vector_avoidance=True)
+
+
+def vector_reading(pos, head):
+    dist, _, _ = sensors.proximity(jnp.asarray(pos), jnp.asarray(head), P)
+    avoid, pivot = sensors.vector_reading(dist, P)
+    return bool(avoid[0]), int(pivot[0])
+
+
+def test_vector_reading_goes_on_towards_a_far_wall_and_avoids_a_near_one():
+    # Wall ahead 7 cm from the centre: central ray reads (8 - 7) / 4.5 = 0.22, the 25 deg
+    # rays (7 / cos 25 = 7.72 cm) 0.06, the 50 deg rays nothing: the mean vector points
+    # straight ahead with length (0.22 + 2 * 0.06 * cos 25) / 5 = 0.067 < 0.1: go on.
+    assert vector_reading([[2.0 - 0.07, 1.0]], [0.0])[0] is False
+    # 5 cm: 0.67, 0.55 and 0.05: length 0.35: pivot (its direction, for this symmetric
+    # reading, is left to the rounding of the two side rays)
+    assert vector_reading([[2.0 - 0.05, 1.0]], [0.0])[0] is True
+    # nothing in range: a zero vector counts as straight ahead
+    assert vector_reading([[1.0, 1.0]], [0.0])[0] is False
+
+
+def test_vector_reading_pivots_away_from_a_side_obstacle_however_faint():
+    # Wall 6 cm to the left (heading +x, wall at y = L): only the +50 deg ray reaches it,
+    # at 6 / sin 50 = 7.83 cm, reading 0.04: the vector points 50 deg left, outside the
+    # 10 deg cone, so the robot pivots clockwise (-1) although the vector is short.
+    assert vector_reading([[1.0, 2.0 - 0.06]], [0.0]) == (True, -1)
+    assert vector_reading([[1.0, 0.06]], [0.0]) == (True, 1)  # mirrored: wall on the right
+
+
+def test_pivot_turns_on_one_wheel_and_the_walk_timers_run_on():
+    m = state(1, detected=[True], nearest=[-1], straight_left=[10.0])
+    pos, head = jnp.array([[1.0, 1.0]]), jnp.array([0.0])
+    m2, b = motion.act(m, body(pos, head), P, VEC)
+    dh = -P.speed / P.wheel_base * C.dt  # 0.1 / 0.053 * 0.05 = 0.094 rad clockwise
+    assert np.isclose(float(b.heading[0]), dh, atol=1e-6)
+    step = 0.5 * P.speed * C.dt  # the centre moves at half the wheel speed, along the new heading
+    np.testing.assert_allclose(np.asarray(b.position[0]), [1.0 + step * np.cos(dh), 1.0 + step * np.sin(dh)], atol=1e-7)
+    assert np.isclose(float(m2.straight_left[0]), 10.0 - C.dt)
+    # a rotating robot that must avoid pivots too, its rotation timer counted down
+    r = state(1, mode=[motion.ROTATE], rotate_left=[1.0], detected=[True], nearest=[1])
+    r2, b = motion.act(r, body(pos, head), P, VEC)
+    assert np.isclose(float(b.heading[0]), -dh, atol=1e-6) and np.isclose(float(r2.rotate_left[0]), 1.0 - C.dt)
+
+
+def test_vector_avoidance_has_no_avoid_state_and_rotates_on_time():
+    m = motion.transition(state(1, detected=[True], nearest=[1]), jnp.array([0.3]), jnp.array([0.0]), P, VEC)
+    assert int(m.mode[0]) == motion.STRAIGHT  # the pivot overrides straight motion in act
+    m = motion.transition(state(1, detected=[True], straight_left=[0.0]), jnp.array([0.3]), jnp.array([0.0]), P, VEC)
+    assert int(m.mode[0]) == motion.ROTATE and np.isclose(float(m.rotate_left[0]), P.rotation_max * 0.6)

@@ -22,12 +22,16 @@ def as_dict(state):
 
 
 OPTIONS = dict(broadcast_while_receiving=False, avoid_from_heading=True, refresh_known_sender=False,
-               walk_timers_twice=True)
+               walk_timers_twice=True, vector_avoidance=True)
+PAPER_OPTIONS = {k: v for k, v in OPTIONS.items() if k != "vector_avoidance"}  # it replaces the paper's avoidance
 
 
 @pytest.mark.parametrize("preset_name,rule,options", [("paper", "hc2", {}), ("argos", "mr", {}),
-                                                      ("paper", "mr", OPTIONS), ("paper", "dc", {}),
-                                                      ("argos", "dc", {})])
+                                                      ("paper", "mr", PAPER_OPTIONS), ("paper", "dc", {}),
+                                                      ("argos", "dc", {}),
+                                                      ("argos", "hc2", dict(vector_avoidance=True, walk_timers_twice=True,
+                                                                           contact_passes=4)),
+                                                      ("paper", "vm", dict(vector_avoidance=True))])
 def test_each_step_matches_the_reference(preset_name, rule, options):
     p = get_preset(preset_name)
     # crowd the robots a little so that avoidance, unstuck and messages all happen
@@ -43,7 +47,7 @@ def test_each_step_matches_the_reference(preset_name, rule, options):
     u_rule = np.asarray(jax.vmap(jax.random.uniform)(mech_keys))  # the draw of VM's and DC's pick
     rng = np.random.default_rng(0)
     pattern = np.asarray(setting.pattern)
-    mismatches, seen, adopted = 0, set(), 0
+    mismatches, seen, adopted, pivots = 0, set(), 0, 0
     n_steps = 600
     for t in range(n_steps):
         um = rng.random(c.n_robots).astype(np.float32)
@@ -55,13 +59,17 @@ def test_each_step_matches_the_reference(preset_name, rule, options):
         new = as_dict(state)
         adopted += int(np.sum(new["opinion"] != old["opinion"]))
         seen.update(int(m) for m in new["motion"])
+        pivots += int(np.sum(new["detected"])) if c.vector_avoidance else 0
         for f in reference.FIELDS:
             if f in CONTINUOUS:
                 np.testing.assert_allclose(new[f], ref[f], atol=2e-4, err_msg=f"{f} at step {t}")
             elif not np.array_equal(new[f].astype(ref[f].dtype), ref[f]):
                 mismatches += 1
     assert mismatches == 0
-    assert seen >= {0, 1, 2}  # straight, rotation and avoidance were exercised
+    if c.vector_avoidance:  # straight and rotation, both overridden by pivots
+        assert seen == {0, 1} and pivots > 100
+    else:
+        assert seen >= {0, 1, 2}  # straight, rotation and avoidance were exercised
     assert int(np.asarray(state.queue.count).max()) > 0
     assert adopted > 0  # some decisions changed an opinion
 
@@ -114,6 +122,8 @@ def test_each_option_is_exercised_by_the_reference_check(option):
                    and not np.array_equal(a["queue_ops"], b["queue_ops"])]
     elif option == "walk_timers_twice":
         differs = [t for t, (a, b) in enumerate(zip(base, changed)) if not np.allclose(a["straight_left"], b["straight_left"])]
+    elif option == "vector_avoidance":
+        differs = [t for t, (a, b) in enumerate(zip(base, changed)) if not np.allclose(a["heading"], b["heading"])]
     elif option == "avoid_from_heading":
         differs = [t for t, (a, b) in enumerate(zip(base, changed)) if not np.allclose(a["target"], b["target"])]
     else:

@@ -34,7 +34,8 @@ class Walk:
         turn_dir: +1/-1 rotation direction; target: avoidance target heading.
         zeta: unstuck buffer zeta.
         detected, nearest: the last proximity reading (any hit, index of the nearest
-            ray), held between polls.
+            ray), held between polls. With SimConfig.vector_avoidance: whether the
+            robot pivots, and the pivot's direction (+1/-1; sensors.vector_reading).
     """
 
     mode: jnp.ndarray
@@ -59,6 +60,8 @@ def transition(walk: Walk, u, heading, params: ModelParams, config: SimConfig) -
     (at most one transition happens per robot and step)."""
     motion, detected = walk.mode, walk.detected
     coin, u2 = split_uniform(u)
+    if config.vector_avoidance:
+        return _walk_transition(walk, u, coin, u2, params)
 
     # STRAIGHT: obstacle -> AVOID, away from the nearest hit (or, with avoid_from_heading,
     # from the heading), offset U[-a, a].
@@ -90,6 +93,18 @@ def transition(walk: Walk, u, heading, params: ModelParams, config: SimConfig) -
                         turn_dir=turn_dir, target=target)
 
 
+def _walk_transition(walk: Walk, u, coin, u2, params: ModelParams) -> Walk:
+    """`transition` under vector avoidance: straight and rotation only, on their timers
+    (the pivot, in `act`, overrides their motion without a state of its own)."""
+    to_rotate = (walk.mode == STRAIGHT) & (walk.straight_left <= 0)
+    rot_done = (walk.mode == ROTATE) & (walk.rotate_left <= 0)
+    mode = jnp.where(to_rotate, ROTATE, jnp.where(rot_done, STRAIGHT, walk.mode))
+    return walk.replace(mode=mode,
+                        straight_left=jnp.where(rot_done, exponential(u, params.straight_mean), walk.straight_left),
+                        rotate_left=jnp.where(to_rotate, params.rotation_max * u2, walk.rotate_left),
+                        turn_dir=jnp.where(to_rotate, coin, walk.turn_dir))
+
+
 def act(walk: Walk, body: Body, params: ModelParams, config: SimConfig) -> tuple[Walk, Body]:
     """Apply one step of the current walk state to the bodies."""
     dt = config.dt
@@ -99,6 +114,8 @@ def act(walk: Walk, body: Body, params: ModelParams, config: SimConfig) -> tuple
     diff = wrap_angle(walk.target - heading)
     turn = jnp.where(motion == AVOID, jnp.clip(diff, -max_turn, max_turn),
                      jnp.where(straight, 0.0, walk.turn_dir * max_turn))
+    if config.vector_avoidance:  # pivot on one wheel: the other wheel at speed
+        turn = jnp.where(walk.detected, walk.nearest * (params.speed / params.wheel_base * dt), turn)
     heading = wrap_angle(heading + turn)
     rotating = (motion == ROTATE) | (motion == AVOID)
     zeta = jnp.where(straight, jnp.minimum(walk.zeta + dt, params.zeta_max),
@@ -109,15 +126,21 @@ def act(walk: Walk, body: Body, params: ModelParams, config: SimConfig) -> tuple
                         straight_left=jnp.where(straight, walk.straight_left - tick, walk.straight_left),
                         rotate_left=jnp.where(motion == ROTATE, walk.rotate_left - tick, walk.rotate_left))
 
-    step = params.speed * dt * jnp.stack([cos_h, sin_h], axis=1)
     position = body.position
-    proposed = position + jnp.where(straight[:, None], step, 0.0)
+    if config.vector_avoidance:  # a pivoting robot's centre moves at half the wheel speed
+        advance = jnp.where(walk.detected, 0.5 * params.speed * dt, jnp.where(straight, params.speed * dt, 0.0))
+        proposed = position + advance[:, None] * jnp.stack([cos_h, sin_h], axis=1)
+    else:
+        step = params.speed * dt * jnp.stack([cos_h, sin_h], axis=1)
+        proposed = position + jnp.where(straight[:, None], step, 0.0)
     r, size = params.robot_radius, params.arena_size
     if config.body_model == "overlap":
         inside = jnp.all((proposed >= r) & (proposed <= size - r), axis=1)
         position = jnp.where(inside[:, None], proposed, position)
     else:
-        position = resolve_contacts(proposed, params)
+        position = proposed
+        for _ in range(config.contact_passes):
+            position = resolve_contacts(position, params)
     return walk, Body(position, heading, sin_h, cos_h)
 
 

@@ -60,6 +60,41 @@ def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams, 
     return jnp.moveaxis(distance, 0, 1), detected, nearest
 
 
+def ir_readings(distance: jnp.ndarray, params: ModelParams) -> jnp.ndarray:
+    """Graded IR readings in [0, 1] from ray distances (any shape): 1 at contact (a hit at
+    the body's edge, robot_radius from the centre, or closer), falling linearly to 0 at
+    `params.ray_range` and beyond. The e-puck's 8 IR sensors read a graded, roughly
+    monotone signal of the distance; cdmjax's 5 rays give it this simplest form."""
+    span = params.ray_range - params.robot_radius
+    return jnp.clip((params.ray_range - distance) / span, 0.0, 1.0)
+
+
+def vector_reading(distance: jnp.ndarray, params: ModelParams):
+    """The original ARGoS avoidance's reading of the rays (SimConfig.vector_avoidance).
+
+    The readings summed as vectors along their rays, divided by the number of rays (as
+    the ARGoS controller averages its sensors), give the obstacle vector (x ahead, y to
+    the left). The robot may go on when that vector lies within avoid_straight_angle
+    of straight ahead and is shorter than avoid_delta (a zero vector, nothing in range,
+    counts as straight ahead); otherwise it pivots away from it: clockwise (-1) when
+    the vector's angle, atan2(y, x) in (-pi, pi], is positive, else anticlockwise (+1).
+
+    Args:
+        distance: (N, R, *batch) ray distances, as `proximity` returns them.
+    Returns:
+        avoid: (N, *batch) bool, the robot pivots.
+        pivot: (N, *batch) int32, +1 anticlockwise or -1 clockwise.
+    """
+    nb = distance.ndim - 2
+    v = ir_readings(distance, params)
+    x = jnp.mean(v * trailing(jnp.cos(params.ray_angles), nb), axis=1)
+    y = jnp.mean(v * trailing(jnp.sin(params.ray_angles), nb), axis=1)
+    ahead = jnp.abs(y) <= jnp.tan(params.avoid_straight_angle) * x
+    avoid = ~(ahead & (x * x + y * y < params.avoid_delta**2))
+    positive_angle = (y > 0) | ((y == 0) & (x < 0))
+    return avoid, jnp.where(positive_angle, -1, 1).astype(jnp.int32)
+
+
 def ground(position: jnp.ndarray, pattern: jnp.ndarray, params: ModelParams) -> jnp.ndarray:
     """Ground sensor g: colour of the tile under each robot centre (int32, 1 White, 0 Black).
 

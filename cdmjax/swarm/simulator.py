@@ -165,8 +165,10 @@ def step_with_noise(state: SwarmState, t, setting: Setting, mech_params: Any, me
 
     def poll(walk):  # proximity sensors, polled every proximity_period (held in between)
         body = state.body
-        _, detected, nearest = sensors.proximity(body.position, body.heading, params,
-                                                 (body.sin_heading, body.cos_heading))
+        distance, detected, nearest = sensors.proximity(body.position, body.heading, params,
+                                                        (body.sin_heading, body.cos_heading))
+        if config.vector_avoidance:  # the reading is the pivot decision and its direction
+            detected, nearest = sensors.vector_reading(distance, params)
         return walk.replace(detected=detected, nearest=nearest)
 
     walk = jax.lax.cond(t % every(config.proximity_period) == 0, poll, lambda w: w, state.walk)
@@ -254,6 +256,7 @@ def simulate(
     early_stop: bool = False,
     chunk_steps: int = 200,
     execution: devices.Execution | None = None,
+    run_params: dict | None = None,
 ) -> RunResult:
     """Simulate a batch of runs (leading axis B of `settings`, `keys` and `mech_params`).
 
@@ -272,14 +275,35 @@ def simulate(
         chunk_steps: steps between early-stop checks.
         execution: blocks and devices (default: devices.default_execution()); any
             batch size works, the padding to devices and blocks happens here.
+        run_params: scalar ModelParams fields given per run, {name: (B,) array}, in place
+            of `params`' values (e.g. a communication range per run, so that a sweep's
+            grid points of one shape share a call). Each run is then the run it would
+            be with those values in `params` (tested bit for bit).
     """
     n_steps = config.n_steps(validate_duration(duration))
     if settings.position.ndim != 3 or settings.position.shape[1] != config.n_robots:
         raise ValueError(
             f"settings must be batched (B, {config.n_robots}, 2); got {settings.position.shape}")
+    run_params = check_run_params(run_params, params, keys.shape[0])
     execution = (execution or devices.default_execution()).resolved()
     return _simulate(mechanism, config, n_steps, bool(early_stop), int(chunk_steps), execution,
-                     settings, keys, mech_params, params)
+                     settings, keys, (mech_params, run_params), params)
+
+
+def check_run_params(run_params: dict | None, params: ModelParams, batch: int) -> dict | None:
+    """`run_params` as float32 (B,) arrays; ValueError for a name that is not a scalar
+    ModelParams field or an array of another length."""
+    if not run_params:
+        return None
+    out = {}
+    for name, v in run_params.items():
+        if not hasattr(params, name) or jnp.ndim(getattr(params, name)) != 0:
+            raise ValueError(f"run_params: {name!r} is not a scalar ModelParams field")
+        v = jnp.asarray(v, jnp.float32)
+        if v.shape != (batch,):
+            raise ValueError(f"run_params[{name!r}] must have shape ({batch},), got {v.shape}")
+        out[name] = v
+    return out
 
 
 def batch_last(tree):
@@ -287,9 +311,13 @@ def batch_last(tree):
     return jax.tree_util.tree_map(lambda x: jnp.moveaxis(x, 0, -1) if x.ndim > 1 else x, tree)
 
 
-def start(keys, settings, config, params):
-    """Initial states and trackers of a batch, and its settings, in the kernel's layout."""
-    states = jax.vmap(lambda k, s: reset(k, s, config, params))(keys, settings)
+def start(keys, settings, config, params, run_params=None):
+    """Initial states and trackers of a batch, and its settings, in the kernel's layout
+    (`run_params`: per-run ModelParams fields, leading axis, as `simulate` takes them)."""
+    if run_params:
+        states = jax.vmap(lambda k, s, rp: reset(k, s, config, params.replace(**rp)))(keys, settings, run_params)
+    else:
+        states = jax.vmap(lambda k, s: reset(k, s, config, params))(keys, settings)
     states = batch_last(states.replace(key=None)).replace(key=states.key)
     return states, init_tracker(keys.shape[:1]), batch_last(settings)
 
@@ -299,8 +327,10 @@ def _advance(mechanism, config, params, settings, mech_params, with_inputs=False
 
 
 @partial(jax.jit, static_argnums=(0, 1, 2, 3, 4, 5))
-def _simulate(mechanism, config, n_steps, early_stop, chunk_steps, execution, settings, keys, mech_params, params):
+def _simulate(mechanism, config, n_steps, early_stop, chunk_steps, execution, settings, keys, per_run, params):
     """`simulate` of a flat batch: the one place that pads it, to the devices and blocks.
+
+    `per_run` = (mech_params, run_params), each with the batch's leading axis (or None).
 
     With a block size, each device (`shard_map` over the batch mesh) simulates its share
     of the runs block after block, each block through all its steps before the next one
@@ -312,13 +342,13 @@ def _simulate(mechanism, config, n_steps, early_stop, chunk_steps, execution, se
     rollout = partial(_rollout, mechanism, config, n_steps, early_stop, chunk_steps, params=params)
     if per_block is None or b <= n_dev * per_block:
         padded = -(-b // n_dev) * n_dev
-        results = rollout(*devices.pad_to((settings, keys, mech_params), b, padded), constrain=execution.shard)
+        results = rollout(*devices.pad_to((settings, keys, per_run), b, padded), constrain=execution.shard)
         return jax.tree_util.tree_map(lambda x: x[:b], results)
     per_dev = -(-b // n_dev)
     n_blocks = -(-per_dev // per_block)
     size = -(-per_dev // n_blocks)
     padded = n_dev * n_blocks * size
-    inputs = devices.pad_to((settings, keys, mech_params), b, padded)
+    inputs = devices.pad_to((settings, keys, per_run), b, padded)
 
     def local(inputs):  # one device's runs, block after block
         blocks = jax.tree_util.tree_map(lambda x: x.reshape((n_blocks, size) + x.shape[1:]), inputs)
@@ -333,12 +363,15 @@ def _simulate(mechanism, config, n_steps, early_stop, chunk_steps, execution, se
     return jax.tree_util.tree_map(lambda x: x[:b], results)
 
 
-def _rollout(mechanism, config, n_steps, early_stop, chunk_steps, settings, keys, mech_params, params,
+def _rollout(mechanism, config, n_steps, early_stop, chunk_steps, settings, keys, per_run, params,
              constrain=True):
     """One batched rollout from the initial states to the RunResult (traced inside `_simulate`)."""
     if constrain:
-        settings, keys, mech_params = devices.constrain_batch((settings, keys, mech_params))
-    states, trackers, settings = start(keys, settings, config, params)
+        settings, keys, per_run = devices.constrain_batch((settings, keys, per_run))
+    mech_params, run_params = per_run
+    states, trackers, settings = start(keys, settings, config, params, run_params)
+    if run_params:  # (B,) values broadcast against the batch-last axis of every step array
+        params = params.replace(**run_params)
     advance = _advance(mechanism, config, params, settings, mech_params)
 
     def body(carry, t):
