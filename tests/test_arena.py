@@ -62,3 +62,32 @@ def test_odd_robot_count_is_rejected(preset):
 def test_bad_dominant_is_rejected(preset):
     with pytest.raises(ValueError, match="dominant"):
         arena.make_settings(jax.random.PRNGKey(0), 2, 0.25, preset.config, preset.params, "Grey")
+
+
+def test_clustered_floors_keep_the_exact_tile_count_and_cluster_more_with_scale():
+    from cdmjax.config import ModelParams, SimConfig
+    c, p = SimConfig(), ModelParams()
+    key = jax.random.PRNGKey(3)
+    uniform = arena.make_settings(key, 40, 0.52, c, p)
+    index = {}
+    for scale in (0.0, 1.0, 3.0):
+        s = arena.make_settings(key, 40, 0.52, c, p, cluster_scale=scale)
+        pats = np.asarray(s.pattern)
+        assert ((~pats).sum(axis=(1, 2)) == arena.minority_tiles(0.52)).all()  # rho* exact
+        index[scale] = np.mean([arena.same_colour_neighbours(x) for x in pats])
+        np.testing.assert_array_equal(np.asarray(s.position), np.asarray(uniform.position))  # same poses
+        black = arena.make_settings(key, 40, 0.52, c, p, dominant="Black", cluster_scale=scale)
+        np.testing.assert_array_equal(np.asarray(black.pattern), ~pats)  # the exact mirror
+    q = arena.minority_tiles(0.52) / 400
+    assert abs(index[0.0] - (1 - 2 * q * (1 - q))) < 0.01  # uniform tiles: independent neighbours
+    assert index[0.0] < index[1.0] - 0.15 < index[3.0] - 0.25
+    with pytest.raises(ValueError, match="cluster_scale"):
+        arena.make_settings(key, 2, 0.52, c, p, cluster_scale=-1.0)
+
+
+def test_same_colour_neighbours_on_hand_made_patterns():
+    halves = np.zeros((4, 4), bool)
+    halves[2:] = True  # two solid halves: 24 pairs, 4 of them across the border
+    assert arena.same_colour_neighbours(halves) == 20 / 24
+    chess = (np.add.outer(np.arange(4), np.arange(4)) % 2).astype(bool)
+    assert arena.same_colour_neighbours(chess) == 0.0

@@ -257,3 +257,30 @@ def test_unmodulated_dissemination_ignores_the_quality():
     e = -np.log1p(-0.3) * prm.send_mean
     np.testing.assert_allclose(np.asarray(mod.phase_left), [0.2 * e + 3.0, 0.9 * e + 3.0], rtol=1e-5)
     np.testing.assert_allclose(np.asarray(flat.phase_left), [e + 3.0, e + 3.0], rtol=1e-5)
+
+
+def test_per_run_model_parameters_equal_separate_calls(preset):
+    """run_params: grid points of one shape in one call, each run as if its values were in params."""
+    s, keys = settings_and_keys(preset, 6)
+    c, prm = preset.config, preset.params
+    mech = mechanisms.get("hc2")
+    comm = np.array([0.3, 0.7, 0.1, 0.3, 0.5, 0.7], np.float32)
+    straight = np.array([40.0, 10.0, 40.0, 5.0, 40.0, 40.0], np.float32)  # used by reset too
+    mixed = simulator.simulate(mech, s, keys, c, prm, 150.0, early_stop=True, chunk_steps=100,
+                               execution=devices.Execution(block_size=2),
+                               run_params=dict(comm_range=comm, straight_mean=straight))
+    for i in range(6):
+        one = jax.tree_util.tree_map(lambda x: x[i:i + 1], s)
+        p_i = prm.replace(comm_range=jnp.float32(comm[i]), straight_mean=jnp.float32(straight[i]))
+        alone = simulator.simulate(mech, one, keys[i:i + 1], c, p_i, 150.0)
+        for f in ("consensus_time", "correct_time", "exit", "final_correct_fraction"):
+            if f == "final_correct_fraction":  # the mixed batch may have stopped early
+                continue
+            np.testing.assert_array_equal(np.asarray(getattr(mixed, f))[i], np.asarray(getattr(alone, f))[0], err_msg=f)
+    plain = simulator.simulate(mech, s, keys, c, prm, 150.0, early_stop=True, chunk_steps=100)
+    changed = np.asarray(mixed.consensus_time) != np.asarray(plain.consensus_time)
+    assert changed[:5].sum() >= 4  # the per-run values were used (run 5 has the defaults)
+    with pytest.raises(ValueError, match="not a scalar ModelParams field"):
+        simulator.simulate(mech, s, keys, c, prm, 10.0, run_params=dict(ray_angles=comm))
+    with pytest.raises(ValueError, match=r"shape \(6,\)"):
+        simulator.simulate(mech, s, keys, c, prm, 10.0, run_params=dict(comm_range=comm[:3]))

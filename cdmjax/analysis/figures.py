@@ -19,12 +19,13 @@ SHADES = {WHITE: "0.75", BLACK: "0.15"}  # bar colour per dominant colour
 
 
 def save(fig, out_base) -> list[str]:
-    """Save a figure as PNG and PDF next to each other; returns the paths."""
+    """Save a figure as <out_base>.png and <out_base>.pdf; returns the paths (a dot in the
+    base name, as in rho0.52, is kept)."""
     out_base = Path(out_base)
     out_base.parent.mkdir(parents=True, exist_ok=True)
     paths = []
     for ext in ("png", "pdf"):
-        p = out_base.with_suffix("." + ext)
+        p = out_base.with_name(f"{out_base.name}.{ext}")
         tmp = p.with_name("." + p.name + ".tmp." + ext)
         fig.savefig(tmp, dpi=150, bbox_inches="tight")
         tmp.replace(p)
@@ -159,4 +160,55 @@ def fig5(input_rows: list[dict], out_base, network: str | None = None) -> list[s
         ax.set_ylabel("input value")
         ax.grid(alpha=0.3)
     fig.tight_layout()
+    return save(fig, out_base)
+
+
+SWEEP_AXES = {"comm_range": "communication range [m]", "n_robots": "swarm size N",
+              "queue_size": r"queue capacity $|Q|_{max}$", "cluster_scale": "floor clustering scale [tiles]"}
+
+
+def sweep_heatmap(rows: list[dict], metric: str, centre, grid: dict, out_base) -> list[str]:
+    """Heat maps of one rho*'s sweep rows: E_N ("E", %) or mean T_N ("T", s) per row
+    (mechanism or network) and axis value, one panel per axis (columns) and dominant
+    colour (rows); each panel holds the other axes at `centre` (a sweep.Point)."""
+    key, label, scale, cmap = {"E": ("exit_probability", r"$E_N$ [%]", 100.0, "viridis"),
+                               "T": ("mean_consensus_time", r"$\overline{T}_N$ [s]", 1.0, "magma_r")}[metric]
+    names = list(dict.fromkeys(r["mechanism"] for r in rows))
+    axes_names = list(SWEEP_AXES)
+    vals = {a: [v for v in grid[a]] for a in axes_names}
+    for a in axes_names:  # the centre value belongs to every axis's panel
+        if getattr(centre, a) not in vals[a]:
+            vals[a] = sorted(vals[a] + [getattr(centre, a)])
+    data = [float(r[key]) * scale for r in rows if r[key] not in ("", None)]
+    finite = [v for v in data if not math.isnan(v)]
+    vmin, vmax = (0.0, 100.0) if metric == "E" else (min(finite, default=0.0), max(finite, default=1.0))
+    fig, axs = plt.subplots(len(COLOURS), len(axes_names), squeeze=False,
+                            figsize=(3.2 * len(axes_names), 0.32 * len(names) * len(COLOURS) + 1.8))
+    image = None
+    for i, dom in enumerate(COLOURS):
+        for j, a in enumerate(axes_names):
+            m = np.full((len(names), len(vals[a])), np.nan)
+            for r in rows:
+                if r["dominant"] != dom or any(float(r[b]) != float(getattr(centre, b)) for b in axes_names if b != a):
+                    continue
+                v = float(r[a])
+                if v in vals[a]:
+                    m[names.index(r["mechanism"]), vals[a].index(v)] = float(r[key]) * scale
+            ax = axs[i, j]
+            image = ax.imshow(m, aspect="auto", cmap=cmap, vmin=vmin, vmax=vmax)
+            for (y, x), v in np.ndenumerate(m):
+                if not math.isnan(v):
+                    ax.text(x, y, f"{v:.0f}", ha="center", va="center", fontsize=6,
+                            color="w" if (v - vmin) < 0.5 * (vmax - vmin) else "k")
+            ax.set_xticks(range(len(vals[a])), [f"{v:g}" for v in vals[a]], fontsize=7)
+            ax.set_yticks(range(len(names)), [LABEL.get(n, n) for n in names] if j == 0 else [], fontsize=7)
+            if i == len(COLOURS) - 1:
+                ax.set_xlabel(SWEEP_AXES[a], fontsize=8)
+            if j == 0:
+                ax.set_ylabel(f"{dom}-dominant", fontsize=8)
+    rho = rows[0]["rho"] if rows else ""
+    fig.suptitle(rf"{label} at $\rho^* = {float(rho):g}$ (other axes at the centre point)", fontsize=10)
+    fig.tight_layout(rect=(0, 0, 0.93, 0.96))
+    cax = fig.add_axes((0.945, 0.15, 0.012, 0.7))
+    fig.colorbar(image, cax=cax).set_label(label, fontsize=8)
     return save(fig, out_base)

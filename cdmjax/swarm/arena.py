@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import math
 from functools import partial
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from cdmjax.config import ModelParams, SimConfig, validate_difficulty
@@ -48,6 +50,37 @@ def make_pattern(key: jax.Array, n_minority: int, grid_tiles: int) -> jnp.ndarra
     return (rank >= n_minority).reshape(grid_tiles, grid_tiles)
 
 
+def clustered_pattern(key: jax.Array, n_minority: int, grid_tiles: int, scale: float) -> jnp.ndarray:
+    """White-dominant (G, G) pattern with exactly `n_minority` Black tiles, in clusters.
+
+    A white-noise field smoothed by a Gaussian of standard deviation `scale` tiles (on
+    a grid padded by 3 scales each side, so the field is stationary up to the walls)
+    is thresholded at its n_minority-th lowest value: the lowest tiles are Black. The
+    larger `scale`, the larger the patches of one colour; the tile counts, hence rho*,
+    are exact whatever the scale."""
+    if not scale > 0:
+        raise ValueError(f"cluster scale must be positive (tiles), got {scale}")
+    h = int(math.ceil(3 * scale))
+    x = jnp.arange(-h, h + 1, dtype=jnp.float32)
+    kernel = jnp.exp(-0.5 * (x / scale) ** 2)
+    kernel = kernel / jnp.sum(kernel)
+    noise = jax.random.normal(key, (grid_tiles + 2 * h, grid_tiles + 2 * h))
+    rows = jax.vmap(lambda r: jnp.convolve(r, kernel, mode="valid"))(noise)  # (G + 2h, G)
+    field = jax.vmap(lambda c: jnp.convolve(c, kernel, mode="valid"), in_axes=1, out_axes=1)(rows)  # (G, G)
+    rank = jnp.argsort(jnp.argsort(field.ravel()))
+    return (rank >= n_minority).reshape(grid_tiles, grid_tiles)
+
+
+def same_colour_neighbours(pattern) -> float:
+    """Fraction of edge-adjacent tile pairs of one colour (a clustering index of a
+    (G, G) pattern: about 1 - 2 p (1 - p) for uniform tiles of minority share p, 1 for
+    two solid halves)."""
+    p = np.asarray(pattern, bool)
+    same = np.sum(p[1:] == p[:-1]) + np.sum(p[:, 1:] == p[:, :-1])
+    g = p.shape[0]
+    return float(same) / (2 * g * (g - 1))
+
+
 def sample_poses(key: jax.Array, config: SimConfig, params: ModelParams, tries: int = 64):
     """Uniform, non-overlapping robot positions inside the arena and uniform headings.
 
@@ -72,10 +105,16 @@ def sample_poses(key: jax.Array, config: SimConfig, params: ModelParams, tries: 
     return pos, heading
 
 
-def make_setting(key: jax.Array, n_minority: int, config: SimConfig, params: ModelParams) -> Setting:
-    """A White-dominant setting: exact-count pattern, poses, and a 50/50 opinion split."""
+def make_setting(key: jax.Array, n_minority: int, config: SimConfig, params: ModelParams,
+                 cluster_scale: float = 0.0) -> Setting:
+    """A White-dominant setting: exact-count pattern (uniform tiles, or clustered at
+    `cluster_scale` tiles), poses, and a 50/50 opinion split. The poses and opinions do
+    not depend on the floor's structure."""
     k_pat, k_pose, k_op = jax.random.split(key, 3)
-    pattern = make_pattern(k_pat, n_minority, config.grid_tiles)
+    if cluster_scale > 0:
+        pattern = clustered_pattern(k_pat, n_minority, config.grid_tiles, cluster_scale)
+    else:
+        pattern = make_pattern(k_pat, n_minority, config.grid_tiles)
     position, heading = sample_poses(k_pose, config, params)
     n = config.n_robots
     opinion = (jax.random.permutation(k_op, n) < n // 2).astype(jnp.int32)
@@ -93,21 +132,26 @@ def mirror(setting: Setting) -> Setting:
 
 def make_settings(
     key: jax.Array, n_settings: int, rho: float, config: SimConfig, params: ModelParams,
-    dominant: str = WHITE,
+    dominant: str = WHITE, cluster_scale: float = 0.0,
 ) -> Setting:
     """A batch of `n_settings` settings (leading axis) for one difficulty and dominant colour.
 
     Setting i depends only on (key, i), and the Black batch is the exact mirror of the
     White batch for the same key, so every mechanism and both colours see the same worlds.
+    `cluster_scale` > 0 draws clustered floors (`clustered_pattern`) at the same rho*.
     """
     if dominant not in COLOURS:
         raise ValueError(f"dominant must be 'White' or 'Black', got {dominant!r}")
+    cluster_scale = float(cluster_scale)
+    if cluster_scale < 0 or math.isnan(cluster_scale):
+        raise ValueError(f"cluster_scale must be >= 0 tiles (0: uniform tiles), got {cluster_scale}")
     n_minority = minority_tiles(rho, config.grid_tiles**2)
-    batch = _make_batch(key, n_settings, n_minority, config, params)
+    batch = _make_batch(key, n_settings, n_minority, config, params, cluster_scale)
     return batch if dominant == WHITE else mirror(batch)
 
 
-@partial(jax.jit, static_argnums=(1, 2, 3))
-def _make_batch(key, n_settings: int, n_minority: int, config: SimConfig, params: ModelParams):
+@partial(jax.jit, static_argnums=(1, 2, 3, 5))
+def _make_batch(key, n_settings: int, n_minority: int, config: SimConfig, params: ModelParams,
+                cluster_scale: float = 0.0):
     keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(jnp.arange(n_settings))
-    return jax.vmap(lambda k: make_setting(k, n_minority, config, params))(keys)
+    return jax.vmap(lambda k: make_setting(k, n_minority, config, params, cluster_scale))(keys)
