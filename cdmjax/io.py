@@ -22,7 +22,13 @@ def check_out_folder(path) -> Path:
 
 
 def atomic_write_bytes(path, data: bytes) -> None:
-    """Write `data` to `path` through a temporary file in the same folder and a rename."""
+    """Write `data` to `path` through a temporary file in the same folder and a rename.
+
+    In a multi-process run only process 0 writes (devices.is_writer)."""
+    from cdmjax.swarm.devices import is_writer
+
+    if not is_writer():
+        return
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")

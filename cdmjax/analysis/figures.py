@@ -21,9 +21,14 @@ SHADES = {WHITE: "0.75", BLACK: "0.15"}  # bar colour per dominant colour
 def save(fig, out_base) -> list[str]:
     """Save a figure as <out_base>.png and <out_base>.pdf; returns the paths (a dot in the
     base name, as in rho0.52, is kept)."""
+    from cdmjax.swarm.devices import is_writer
+
     out_base = Path(out_base)
-    out_base.parent.mkdir(parents=True, exist_ok=True)
     paths = []
+    if not is_writer():  # a multi-process run's other processes write nothing
+        plt.close(fig)
+        return [str(out_base.with_name(f"{out_base.name}.{ext}")) for ext in ("png", "pdf")]
+    out_base.parent.mkdir(parents=True, exist_ok=True)
     for ext in ("png", "pdf"):
         p = out_base.with_name(f"{out_base.name}.{ext}")
         tmp = p.with_name("." + p.name + ".tmp." + ext)

@@ -24,6 +24,7 @@ from cdmjax.config import get_preset, model_record, same_model, validate_difficu
 from cdmjax.evolution import paper_ga
 from cdmjax.evolution.fitness import AGGREGATES, FitnessTask, environments, evaluate
 from cdmjax.mechanisms.network import N_GENES
+from cdmjax.swarm import devices
 from cdmjax.swarm.devices import Execution
 
 NETWORKS = ("ann", "ann_half_empty")  # mechanisms driven by a genome of N_GENES
@@ -132,8 +133,9 @@ class Evolution:
         self.population_based = isinstance(self.es, PopulationBasedAlgorithm)
         root = jax.random.PRNGKey(setup.seed)
         self.run_keys = jax.vmap(lambda r: jax.random.fold_in(root, r))(jnp.arange(setup.runs))
-        self._init = jax.jit(self._init_impl)
-        self._step = jax.jit(self._step_impl)
+        # across processes (jax.distributed) every process holds the whole state
+        self._init = jax.jit(lambda: devices.gather_results(self._init_impl()))
+        self._step = jax.jit(lambda state: devices.gather_results(self._step_impl(state)))
 
     @property
     def robot_steps_per_generation(self) -> int:

@@ -43,6 +43,42 @@ def use_host_cores(n: int | None = None) -> None:
         os.environ["XLA_FLAGS"] = f"{flags} {_FLAG}={n}".strip()
 
 
+DISTRIBUTED_ENV = ("CDMJAX_COORDINATOR", "CDMJAX_NUM_PROCESSES", "CDMJAX_PROCESS_ID")
+
+
+def init_distributed_from_env() -> bool:
+    """Join a multi-process run if CDMJAX_NUM_PROCESSES > 1 (call before JAX starts).
+
+    Reads CDMJAX_COORDINATOR (host:port of process 0), CDMJAX_NUM_PROCESSES and
+    CDMJAX_PROCESS_ID; selects CPU collectives over gloo and calls
+    jax.distributed.initialize. Each process then contributes its own devices (on a CPU
+    one device per process: the host is not split) and `mesh()` spans them all.
+    Returns whether it joined one; ValueError on incomplete or bad values."""
+    env = {k: os.environ.get(k, "").strip() for k in DISTRIBUTED_ENV}
+    if env["CDMJAX_NUM_PROCESSES"] in ("", "1"):
+        return False
+    try:
+        n, pid = int(env["CDMJAX_NUM_PROCESSES"]), int(env["CDMJAX_PROCESS_ID"])
+    except ValueError:
+        raise ValueError("CDMJAX_NUM_PROCESSES and CDMJAX_PROCESS_ID must be integers, got "
+                         f"{env['CDMJAX_NUM_PROCESSES']!r} and {env['CDMJAX_PROCESS_ID']!r}") from None
+    if n < 1 or not 0 <= pid < n:
+        raise ValueError(f"CDMJAX_PROCESS_ID must lie in [0, {n}), got {pid}")
+    if ":" not in env["CDMJAX_COORDINATOR"]:
+        raise ValueError(f"CDMJAX_COORDINATOR must be host:port of process 0, got {env['CDMJAX_COORDINATOR']!r}")
+    # one CPU device per process: drop a host split inherited through XLA_FLAGS
+    os.environ["XLA_FLAGS"] = " ".join(f for f in os.environ.get("XLA_FLAGS", "").split() if not f.startswith(_FLAG))
+    jax.config.update("jax_cpu_collectives_implementation", "gloo")
+    jax.distributed.initialize(env["CDMJAX_COORDINATOR"], num_processes=n, process_id=pid)
+    return True
+
+
+def is_writer() -> bool:
+    """Whether this process writes results: always, except the processes other than 0 of
+    a multi-process run (every process holds the whole result; one writes it)."""
+    return jax.process_count() == 1 or jax.process_index() == 0
+
+
 AUTO = "auto"
 
 
@@ -135,6 +171,16 @@ def constrain_batch(tree):
         return jax.lax.with_sharding_constraint(x, NamedSharding(m, spec))
 
     return jax.tree_util.tree_map(one, tree)
+
+
+def gather_results(tree):
+    """Inside jit: with several processes (jax.distributed), make every array of `tree`
+    replicated on all devices, so that each process can read the whole result (a
+    batch sharded over other hosts' devices cannot be fetched); a no-op in one process."""
+    if jax.process_count() == 1:
+        return tree
+    replicated = NamedSharding(mesh(), PartitionSpec())
+    return jax.tree_util.tree_map(lambda x: jax.lax.with_sharding_constraint(x, replicated), tree)
 
 
 def pad_to(tree, batch: int, size: int):

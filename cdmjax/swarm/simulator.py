@@ -343,7 +343,7 @@ def _simulate(mechanism, config, n_steps, early_stop, chunk_steps, execution, se
     if per_block is None or b <= n_dev * per_block:
         padded = -(-b // n_dev) * n_dev
         results = rollout(*devices.pad_to((settings, keys, per_run), b, padded), constrain=execution.shard)
-        return jax.tree_util.tree_map(lambda x: x[:b], results)
+        return devices.gather_results(jax.tree_util.tree_map(lambda x: x[:b], results))
     per_dev = -(-b // n_dev)
     n_blocks = -(-per_dev // per_block)
     size = -(-per_dev // n_blocks)
@@ -360,7 +360,7 @@ def _simulate(mechanism, config, n_steps, early_stop, chunk_steps, execution, se
     spec = PartitionSpec(devices.BATCH)
     results = jax.shard_map(local, mesh=devices.mesh(), in_specs=(spec,), out_specs=spec,
                             check_vma=False)(inputs)
-    return jax.tree_util.tree_map(lambda x: x[:b], results)
+    return devices.gather_results(jax.tree_util.tree_map(lambda x: x[:b], results))
 
 
 def _rollout(mechanism, config, n_steps, early_stop, chunk_steps, settings, keys, per_run, params,

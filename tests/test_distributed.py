@@ -1,0 +1,65 @@
+"""Two JAX processes (jax.distributed over gloo, one CPU device each) give the results of one."""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from cdmjax import io
+
+BENCH = ["benchmark", "--mechanisms", "hc2,vm", "--difficulties", "0.52", "--settings", "6", "--duration", "60"]
+EVOLVE = ["evolve", "--runs", "2", "--generations", "2", "--population", "6", "--duration", "20"]
+
+
+def _run(cmd, env=None):
+    r = subprocess.run([sys.executable, "-m", *cmd], capture_output=True, text=True, timeout=600,
+                       env=dict(os.environ, **(env or {})))
+    assert r.returncode == 0, r.stderr[-3000:]
+    return r
+
+
+def _single(cmd, out):  # one process, one device
+    return _run(["experiments." + cmd[0], *cmd[1:], "--out", str(out)], env=dict(CDMJAX_HOST_DEVICES="1"))
+
+
+def _two(cmd, out, logs):
+    return _run(["experiments.launch", "--processes", "2", "--logs", str(logs), *cmd, "--out", str(out)])
+
+
+def test_two_processes_run_a_benchmark_and_an_evolution_bit_for_bit(tmp_path):
+    r = _two(BENCH, tmp_path / "b2", tmp_path / "logs_b")
+    assert "process 0 of 2: 1 local device(s), 2 in all" in r.stderr  # the batch did span both processes
+    _single(BENCH, tmp_path / "b1")
+    cells = sorted(p.name for p in (tmp_path / "b1" / "raw").rglob("*.npz"))
+    assert len(cells) == 4 and cells == sorted(p.name for p in (tmp_path / "b2" / "raw").rglob("*.npz"))
+    for name in cells:
+        one = np.load(next((tmp_path / "b1" / "raw").rglob(name)))
+        two = np.load(next((tmp_path / "b2" / "raw").rglob(name)))
+        for f in one.files:
+            np.testing.assert_array_equal(one[f], two[f], err_msg=f"{name}: {f}")
+    assert io.read_csv(tmp_path / "b1" / "summary.csv") == io.read_csv(tmp_path / "b2" / "summary.csv")
+
+    _two(EVOLVE, tmp_path / "e2", tmp_path / "logs_e")
+    _single(EVOLVE, tmp_path / "e1")
+    strip = lambda rows: [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]
+    assert strip(io.read_csv(tmp_path / "e1" / "log.csv")) == strip(io.read_csv(tmp_path / "e2" / "log.csv"))
+    best = [json.loads((tmp_path / e / "best_individuals.json").read_text())["individuals"] for e in ("e1", "e2")]
+    assert best[0] == best[1]
+    # the second process ran (its log exists) but wrote no results of its own
+    assert (tmp_path / "logs_e" / "process1.log").exists()
+
+
+def test_launch_refuses_an_unknown_command(capsys):
+    from experiments import launch
+    assert launch.main(["--processes", "2", "nonsense"]) == 2
+    assert "unknown command" in capsys.readouterr().err
+
+
+def test_bad_distributed_environment_is_a_clear_error():
+    r = subprocess.run([sys.executable, "-m", "experiments.benchmark", "--help"], capture_output=True, text=True,
+                       env=dict(os.environ, CDMJAX_NUM_PROCESSES="2", CDMJAX_PROCESS_ID="5",
+                                CDMJAX_COORDINATOR="localhost:1"), timeout=120)
+    assert r.returncode == 2 and r.stderr.strip().startswith("error: CDMJAX_PROCESS_ID")
