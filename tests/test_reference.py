@@ -61,6 +61,9 @@ def test_each_step_matches_the_reference(preset_name, rule, options):
         seen.update(int(m) for m in new["motion"])
         pivots += int(np.sum(new["detected"])) if c.vector_avoidance else 0
         for f in reference.FIELDS:
+            if f == "queue_quals" and not mech.uses_quality:  # the kernel sends no qualities then
+                assert not new[f].any()
+                continue
             if f in CONTINUOUS:
                 np.testing.assert_allclose(new[f], ref[f], atol=2e-4, err_msg=f"{f} at step {t}")
             elif not np.array_equal(new[f].astype(ref[f].dtype), ref[f]):

@@ -44,7 +44,7 @@ register(Mechanism("hc1", hc1, absorbing=False))
 register(Mechanism("hc2", hc2, absorbing=True))
 # DC keeps o unless a sender's opinion differs and its quality is higher: with every
 # entry equal to o it returns o (absorbing). Its dissemination is not modulated.
-register(Mechanism("dc", direct_comparison, absorbing=True, modulated=False))
+register(Mechanism("dc", direct_comparison, absorbing=True, modulated=False, uses_quality=True))
 register(Mechanism("ann", ann, absorbing=False))
 register(Mechanism("ann_half_empty", ann_half_empty, absorbing=False))
 

@@ -60,12 +60,16 @@ class Mechanism:
         modulated: the robots' dissemination lasts Exp(T_send * rho_hat) (direct
             modulation of positive feedback, every rule of the paper); False: Exp(T_send)
             whatever the quality (direct comparison, which sends the quality instead).
+        uses_quality: the mechanism reads `quality` (the qualities its queue's senders
+            sent); only then does the kernel carry qualities in the messages (a rule
+            that reads it without this flag sees zeros). `own_quality` is always there.
     """
 
     name: str
     fn: MechanismFn
     absorbing: bool = False
     modulated: bool = True
+    uses_quality: bool = False
 
     def __call__(self, key, inputs, params=None):
         return self.fn(key, inputs, params)

@@ -55,13 +55,12 @@ def deliver(queue: Queue, opinion, sender, listener, in_range, refresh: bool = F
         refresh: (static) overwrite a known sender's opinion (and quality) with the one
             it sends now (its slot and the insertion order stay); False keeps the
             first-heard entry.
-        quality: (N, *batch) float32 quality estimates sent with the opinions (None: 0).
+        quality: (N, *batch) float32 quality estimates sent with the opinions; None sends
+            none (the queues' qualities stay as they are, and no work is spent on them).
     Returns:
         the queues after the round.
     """
     queue_ids, queue_ops, queue_quals, queue_count = queue.ids, queue.ops, queue.quals, queue.count
-    if quality is None:
-        quality = jnp.zeros(opinion.shape, queue_quals.dtype)
     n, q = queue_ids.shape[:2]
     nb = queue_ids.ndim - 2
     ids = trailing(jnp.arange(n, dtype=jnp.int32), nb)  # (N, 1...)
@@ -73,7 +72,8 @@ def deliver(queue: Queue, opinion, sender, listener, in_range, refresh: bool = F
         upd = match & heard[:, None]
         any_upd = jnp.any(upd, axis=2)
         queue_ops = jnp.where(any_upd, jnp.sum(jnp.where(upd, opinion[None, None], 0), axis=2), queue_ops)
-        queue_quals = jnp.where(any_upd, jnp.sum(jnp.where(upd, quality[None, None], 0.0), axis=2), queue_quals)
+        if quality is not None:
+            queue_quals = jnp.where(any_upd, jnp.sum(jnp.where(upd, quality[None, None], 0.0), axis=2), queue_quals)
     new = heard & ~known
     # Order of insertion among this round's new senders: a prefix sum over senders,
     # unrolled (N is static) so that it stays elementwise over the batch axis.
@@ -89,9 +89,10 @@ def deliver(queue: Queue, opinion, sender, listener, in_range, refresh: bool = F
     any_hit = jnp.any(hit, axis=2)
     new_ids = jnp.sum(jnp.where(hit, ids[None, None], 0), axis=2)
     new_ops = jnp.sum(jnp.where(hit, opinion[None, None], 0), axis=2)
-    new_quals = jnp.sum(jnp.where(hit, quality[None, None], 0.0), axis=2)
-    return Queue(jnp.where(any_hit, new_ids, queue_ids), jnp.where(any_hit, new_ops, queue_ops),
-                 jnp.where(any_hit, new_quals, queue_quals).astype(queue_quals.dtype),
+    if quality is not None:
+        new_quals = jnp.sum(jnp.where(hit, quality[None, None], 0.0), axis=2)
+        queue_quals = jnp.where(any_hit, new_quals, queue_quals).astype(queue_quals.dtype)
+    return Queue(jnp.where(any_hit, new_ids, queue_ids), jnp.where(any_hit, new_ops, queue_ops), queue_quals,
                  queue_count + n_new.astype(jnp.int32))
 
 

@@ -182,7 +182,8 @@ def step_with_noise(state: SwarmState, t, setting: Setting, mech_params: Any, me
     def broadcast(queue):  # every broadcast_period, to every listener in range
         in_range = sensors.pairwise_sq_distance(body.position) <= params.comm_range**2  # after this step's move
         return messaging.deliver(queue, state.opinion, roles.sender, roles.listener, in_range,
-                                 refresh=config.refresh_known_sender, quality=state.phase.quality)
+                                 refresh=config.refresh_known_sender,
+                                 quality=state.phase.quality if mechanism.uses_quality else None)
 
     queue = jax.lax.cond(t % every(config.broadcast_period) == 0, broadcast, lambda q: q, state.queue)
 
