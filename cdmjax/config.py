@@ -313,6 +313,14 @@ def same_model(saved: dict | None, preset: Preset) -> bool:
     return {**now, **saved} == now
 
 
+def resized(preset: Preset, n_robots: int, fixed_arena: bool = False) -> Preset:
+    """`preset` with another swarm size, the arena grown (or shrunk) at the preset's tile
+    size to keep its robot density (tiles per side rounded), or kept with `fixed_arena`."""
+    g0, n0 = preset.config.grid_tiles, preset.config.n_robots
+    g = g0 if fixed_arena else max(1, int(round(g0 * math.sqrt(n_robots / n0))))
+    return override(preset, n_robots=n_robots, grid_tiles=g, arena_size=float(preset.params.arena_size) * g / g0)
+
+
 def override(preset: Preset, **changes) -> Preset:
     """A copy of `preset` with fields of its SimConfig or ModelParams replaced by name."""
     cfg_fields = {f.name for f in dataclasses.fields(SimConfig)}

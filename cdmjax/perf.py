@@ -9,7 +9,7 @@ import jax
 import numpy as np
 
 from cdmjax import benchmark, mechanisms, reference
-from cdmjax.config import get_preset, override
+from cdmjax.config import get_preset, resized
 from cdmjax.evolution.fitness import FitnessTask, environments, evaluate
 from cdmjax.evolution.loop import EvolutionSetup
 from cdmjax.mechanisms.network import N_GENES
@@ -34,19 +34,24 @@ def time_best(fn, repeats: int = REPEATS):
 
 
 def measure_benchmark(mechanism: str, batch: int, duration: float, preset: str, robots: int | None = None,
-                      repeats: int = REPEATS) -> dict:
-    """Benchmark kernel: one batched rollout of a hand-coded rule (optionally with another swarm size)."""
+                      repeats: int = REPEATS, grow_arena: bool = False) -> dict:
+    """Benchmark kernel: one batched rollout of a hand-coded rule (optionally with another
+    swarm size, in the preset's arena or, with `grow_arena`, one of the same density)."""
     p = get_preset(preset)
     if robots:
-        p = override(p, n_robots=robots)
+        p = resized(p, robots, fixed_arena=not grow_arena)
     settings = arena.make_settings(jax.random.PRNGKey(0), batch, 0.25, p.config, p.params)
     keys = jax.random.split(jax.random.PRNGKey(1), batch)
     mech = mechanisms.get(mechanism)
+    mp = None
+    if mech.name in ("ann", "ann_half_empty"):  # one random genome per run
+        mp = jax.random.uniform(jax.random.PRNGKey(3), (batch, N_GENES), minval=-2, maxval=2)
     wall, comp = time_best(lambda: jax.block_until_ready(
-        simulator.simulate(mech, settings, keys, p.config, p.params, duration).final_correct_fraction), repeats)
+        simulator.simulate(mech, settings, keys, p.config, p.params, duration, mech_params=mp).final_correct_fraction),
+        repeats)
     steps = batch * p.config.n_steps(duration) * p.config.n_robots
     return dict(kernel="benchmark", mechanism=mechanism, batch=batch, robots=p.config.n_robots,
-                wall_s=wall, compile_s=comp,
+                arena_m=float(p.params.arena_size), wall_s=wall, compile_s=comp,
                 robot_steps=steps, robot_steps_per_s=steps / wall)
 
 

@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from cdmjax import benchmark, mechanisms, metrics
-from cdmjax.config import Preset, model_digest, override, validate_difficulty
+from cdmjax.config import Preset, model_digest, override, resized, validate_difficulty
 from cdmjax.evolution.individuals import network_name
 from cdmjax.swarm import arena, devices
 from cdmjax.swarm.arena import COLOURS, WHITE
@@ -112,10 +112,7 @@ def point_preset(base: Preset, point: Point, fixed_arena: bool = False) -> Prese
     """The model of a point (its communication range left to the runs): the swarm size,
     the queue, and the arena, grown to keep the base density at the base tile size
     (tiles per side rounded) unless `fixed_arena`."""
-    g0, size0, n0 = base.config.grid_tiles, float(base.params.arena_size), base.config.n_robots
-    g = g0 if fixed_arena else max(1, int(round(g0 * math.sqrt(point.n_robots / n0))))
-    return override(base, n_robots=point.n_robots, queue_size=point.queue_size, grid_tiles=g,
-                    arena_size=size0 * g / g0)
+    return override(resized(base, point.n_robots, fixed_arena), queue_size=point.queue_size)
 
 
 def groups(base: Preset, points: list[Point], fixed_arena: bool = False) -> dict[tuple, list[Point]]:

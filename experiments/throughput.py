@@ -37,6 +37,11 @@ def main(argv=None) -> int:
     ap.add_argument("--populations", default="10,50", help="evolution-kernel populations (x 10 runs x 6 envs)")
     ap.add_argument("--robots", default="", help="also time the benchmark kernel at these swarm sizes "
                     "(batch 1024), e.g. 10,40")
+    ap.add_argument("--robots-batch", type=int, default=1024, help="batch of the --robots measurements (default 1024)")
+    ap.add_argument("--grow-arena", action="store_true",
+                    help="with --robots: grow the arena at 10 cm tiles to keep the density (default: same arena)")
+    ap.add_argument("--mechanisms", default="", help="also time the benchmark kernel of each of these "
+                    "mechanisms at batch 1024, e.g. vm,mr,hc1,hc2,dc,ann (the ANN with a random genome)")
     ap.add_argument("--runs", type=int, default=10, help="evolutionary runs batched together (default 10)")
     ap.add_argument("--duration", type=float, default=20.0, help="simulated seconds per measurement (default 20)")
     ap.add_argument("--numpy-duration", type=float, default=5.0, help="seconds simulated by the NumPy reference")
@@ -54,9 +59,13 @@ def main(argv=None) -> int:
         rows.append(measure_benchmark(args.mechanism, b, args.duration, args.preset, repeats=args.repeats))
         say(rows[-1])
     for n in [int(x) for x in args.robots.split(",") if x]:
-        rows.append(measure_benchmark(args.mechanism, 1024, args.duration, args.preset, robots=n,
-                                      repeats=args.repeats))
+        rows.append(measure_benchmark(args.mechanism, args.robots_batch, args.duration, args.preset, robots=n,
+                                      repeats=args.repeats, grow_arena=args.grow_arena))
         rows[-1]["kernel"] = f"bench-N{n}"
+        say(rows[-1])
+    for m in [x.strip() for x in args.mechanisms.split(",") if x.strip()]:
+        rows.append(measure_benchmark(m, 1024, args.duration, args.preset, repeats=args.repeats))
+        rows[-1]["kernel"] = f"mech-{m}"
         say(rows[-1])
     for g in [int(x) for x in args.populations.split(",") if x]:
         rows.append(measure_evolution(g, args.runs, args.duration, args.preset, repeats=args.repeats))
