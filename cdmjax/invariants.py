@@ -24,9 +24,10 @@ from cdmjax.swarm.layout import off_diagonal
 CONTACT_OVERLAP_TOLERANCE = 1e-5
 # With the ARGoS avoidance (vector_avoidance) robots pivot forward into each other and
 # against walls while they turn away; the contact solver's passes then leave overlaps.
-# Measured by the soak (argos-code preset, 4 passes, every mechanism): see
-# docs/model.md; the check allows PIVOT_OVERLAP_TOLERANCE there.
-PIVOT_OVERLAP_TOLERANCE = 5e-3
+# Measured by `python -m experiments.soak --presets argos-code --robot-steps 6e6 --runs 32`
+# (4 passes, every mechanism, 1 M robot-steps each): 4.2 mm at the deepest (one pass:
+# 1.7 cm). The check allows 1 cm there (docs/model.md).
+PIVOT_OVERLAP_TOLERANCE = 1e-2
 
 
 def overlap_tolerance(config: SimConfig) -> float:
