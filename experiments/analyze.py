@@ -52,7 +52,7 @@ def evaluation_rows(path) -> list[dict]:
     evaluations"), re-simulated from the evolution setup stored with the individuals;
     [] when the file has no setup. ValueError if a re-simulated fitness differs."""
     from cdmjax.evolution.individuals import FILENAME
-    from cdmjax.evolution.fitness import swarm_fitness
+    from cdmjax.evolution.fitness import VARIANTS, swarm_fitness
     from cdmjax.evolution.loop import Evolution, EvolutionSetup, saved_setup
 
     path = Path(path)
@@ -70,7 +70,9 @@ def evaluation_rows(path) -> list[dict]:
         res = evo.evaluation_runs(genomes, gen)
         for i in group:
             r = i["run"]
-            f = float(swarm_fitness(res.final_correct_fraction[r], evo.setup.fitness))
+            late = VARIANTS[evo.setup.fitness][0] == "late"
+            f = float(swarm_fitness((res.late_correct_fraction if late else res.final_correct_fraction)[r],
+                                    evo.setup.fitness))
             if not np.isclose(f, i["fitness"], atol=1e-6):
                 raise ValueError(f"run {r}: re-simulated fitness {f} differs from the stored {i['fitness']}")
             t = res.consensus_time[r]

@@ -28,6 +28,7 @@ import numpy as np
 from cdmjax import io
 from cdmjax.config import PRESETS
 from cdmjax.evolution.individuals import FILENAME, save_individuals
+from cdmjax.evolution.fitness import VARIANTS
 from cdmjax.evolution.loop import Evolution, EvolutionSetup, load_checkpoint, save_checkpoint, strategy_names
 
 LOG_FIELDS = ["run", "generation", "best_fitness", "mean_fitness", "min_fitness", "wall_s"]
@@ -50,9 +51,20 @@ def parse_args(argv=None):
     p.add_argument("--rho", type=float, default=d.rho,
                    help=f"difficulty rho* of the evaluation patterns (default {d.rho:g}, the paper's)")
     p.add_argument("--duration", type=float, default=d.duration, help=f"seconds per evaluation (default {d.duration:g})")
-    p.add_argument("--fitness", default=d.fitness, choices=["min", "mean"],
-                   help="F of a genome from its evaluations' final fractions correct: min (the paper's, "
-                        "default) or mean")
+    p.add_argument("--fitness", default=d.fitness, choices=list(VARIANTS),
+                   help="F of a genome from its evaluations: min (the paper's, default: the lowest fraction "
+                        "of robots correct at the end of an evaluation), mean (their mean), late (the lowest "
+                        "fraction correct averaged over the last --late-window seconds of an evaluation), "
+                        "late-mean (the mean of those)")
+    p.add_argument("--late-window", type=float, default=d.late_window,
+                   help=f"seconds averaged by the late variants (default {d.late_window:g})")
+    p.add_argument("--difficulties", default="",
+                   help="evaluate at these rho*, e.g. 0.25,0.52,0.67,0.82 (P patterns and their inverses "
+                        "each; default: --rho alone, the paper's)")
+    p.add_argument("--durations", default="",
+                   help="seconds per evaluation at each of --difficulties (default: --duration scaled with "
+                        "HC2's mean consensus time, 200, 280, 350, 430 s at the paper's four: as many "
+                        "consensus times at every difficulty as the paper's 200 s at 0.25)")
     p.add_argument("--network", default=d.network, choices=["ann", "ann_half_empty"],
                    help="ann (the paper's, default) or ann_half_empty (w = 0.5 instead of 0 when the queue "
                         "is empty: a colour-symmetric input)")
@@ -66,16 +78,25 @@ def parse_args(argv=None):
     return p.parse_args(argv)
 
 
+def _floats(text: str, flag: str) -> tuple:
+    try:
+        return tuple(float(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise ValueError(f"{flag} takes comma-separated numbers, got {text!r}") from None
+
+
 def main(argv=None) -> int:
     args = parse_args(argv)
-    setup = EvolutionSetup(runs=args.runs, generations=args.generations, population=args.population,
-                           strategy=args.strategy, seed=args.seed, preset=args.preset, patterns=args.patterns,
-                           rho=args.rho,
-                           duration=args.duration, fresh_environments=not args.fixed_environments,
-                           fitness=args.fitness, network=args.network)
     out = Path(args.out)
     ckpt = out / "checkpoint.npz"
     try:
+        setup = EvolutionSetup(runs=args.runs, generations=args.generations, population=args.population,
+                               strategy=args.strategy, seed=args.seed, preset=args.preset, patterns=args.patterns,
+                               rho=args.rho,
+                               duration=args.duration, fresh_environments=not args.fixed_environments,
+                               fitness=args.fitness, network=args.network,
+                               difficulties=_floats(args.difficulties, "--difficulties"),
+                               durations=_floats(args.durations, "--durations"), late_window=args.late_window)
         if args.strategy not in strategy_names():
             raise ValueError(f"unknown strategy {args.strategy!r}; known: {', '.join(strategy_names())}")
         if args.checkpoint_every < 1:

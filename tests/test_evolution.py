@@ -251,3 +251,82 @@ def test_snapshots_follow_accuracy_and_bias_over_generations(tmp_path):
     assert float(summary[1]["median_colour_bias"]) == pytest.approx(bias)
     assert (out / "fig_snapshots.png").stat().st_size > 0
     assert snapshots.main(["--evolution", str(tmp_path / "none"), "--out", str(tmp_path / "x")]) == 2
+
+
+def test_fitness_variants_on_hand_made_fractions():
+    f = jnp.array([[1.0, 0.9, 0.5, 0.8]])
+    assert np.isclose(float(swarm_fitness(f, "min")[0]), 0.5)
+    assert np.isclose(float(swarm_fitness(f, "mean")[0]), 0.8)
+    assert np.isclose(float(swarm_fitness(f, "late")[0]), 0.5)  # the same aggregates, of late fractions
+    assert np.isclose(float(swarm_fitness(f, "late-mean")[0]), 0.8)
+    with pytest.raises(ValueError, match="fitness"):
+        swarm_fitness(f, "median")
+
+
+def test_default_durations_keep_the_papers_number_of_consensus_times():
+    from cdmjax.evolution.fitness import default_durations
+    assert default_durations((0.25, 0.52, 0.67, 0.82)) == (200.0, 280.0, 350.0, 430.0)
+    assert default_durations((0.25,), 100.0) == (100.0,)
+    t = FitnessTask(difficulties=(0.25, 0.82), durations=(60.0, 90.0))
+    assert t.levels == ((0.25, 60.0), (0.82, 90.0)) and t.environments == 12
+
+
+def test_late_fitness_of_a_constant_white_network():
+    p = get_preset("paper")
+    late = FitnessTask(patterns=2, rho=0.25, duration=150.0, aggregate="late-mean", late_window=20.0)
+    settings, keys = environments(jax.random.PRNGKey(0), late, p.config, p.params)
+    g = constant_white_genome()[None]
+    # every robot White from its first decision on (all decided well before the last 20 s):
+    # late fractions 1, 1, 0, 0 -> late-mean 0.5, late (min) 0
+    assert np.isclose(float(evaluate(g, settings, keys, late, p.config, p.params)[0]), 0.5)
+    assert float(evaluate(g, settings, keys, late.replace(aggregate="late"), p.config, p.params)[0]) == 0.0
+
+
+def test_several_difficulties_each_with_its_own_length():
+    from cdmjax import mechanisms
+    from cdmjax.swarm import arena
+    from cdmjax.swarm.simulator import simulate
+    p = get_preset("paper")
+    multi = FitnessTask(patterns=2, difficulties=(0.25, 0.82), durations=(40.0, 60.0), aggregate="mean")
+    settings, keys = environments(jax.random.PRNGKey(5), multi, p.config, p.params)
+    assert keys.shape[0] == 8
+    single, k1 = environments(jax.random.PRNGKey(5), TINY, p.config, p.params)  # the first block: the paper's draw
+    np.testing.assert_array_equal(np.asarray(settings.pattern[:4]), np.asarray(single.pattern))
+    black = (~np.asarray(settings.pattern)).sum(axis=(1, 2))
+    assert black[:2].tolist() == [arena.minority_tiles(0.25)] * 2 and black[4:6].tolist() == [arena.minority_tiles(0.82)] * 2
+    genomes = paper_ga.initial_population(jax.random.PRNGKey(2), 3, N_GENES) * 8
+    got = np.asarray(evaluate(genomes, settings, keys, multi, p.config, p.params))
+    want = []
+    for gnm in genomes:
+        fr = []
+        for lo, dur in ((0, 40.0), (4, 60.0)):
+            s = jax.tree_util.tree_map(lambda x: x[lo:lo + 4], settings)
+            res = simulate(mechanisms.get("ann"), s, keys[lo:lo + 4], p.config, p.params, dur,
+                           mech_params=jnp.broadcast_to(gnm, (4, N_GENES)))
+            fr.append(np.asarray(res.final_correct_fraction))
+        want.append(np.concatenate(fr).mean())
+    np.testing.assert_allclose(got, want, rtol=1e-6)
+
+
+@pytest.mark.parametrize("kw,match", [(dict(difficulties=(0.25, 0.82), durations=(100.0,)), "one per difficulty"),
+                                      (dict(difficulties=(0.25, 1.5)), "rho"),
+                                      (dict(fitness="late", late_window=300.0), "late_window"),
+                                      (dict(difficulties=(0.25,), durations=(float("inf"),)), "duration")])
+def test_bad_multi_difficulty_setups_are_refused(kw, match):
+    with pytest.raises(ValueError, match=match):
+        EvolutionSetup(**kw).validate()
+
+
+def test_multi_difficulty_late_evolution_end_to_end_resumes_and_re_simulates(tmp_path):
+    from experiments import analyze, evolve
+    args = ["--runs", "2", "--population", "4", "--difficulties", "0.25,0.82", "--durations", "20,30",
+            "--fitness", "late", "--late-window", "10", "--patterns", "1", "--out", str(tmp_path / "e")]
+    assert evolve.main(args + ["--generations", "2"]) == 0
+    assert evolve.main(args + ["--generations", "3", "--resume"]) == 0
+    log = io.read_csv(tmp_path / "e" / "log.csv")
+    assert sorted({int(r["generation"]) for r in log}) == [1, 2, 3]
+    # analyze re-simulates each best network in its last evaluations and checks its stored F
+    assert analyze.main(["--evolved", str(tmp_path / "e"), "--duration", "20", "--out", str(tmp_path / "a")]) == 0
+    rows = io.read_csv(tmp_path / "a" / "evaluations.csv")
+    assert len(rows) == 2 and {r["evaluations"] for r in rows} == {"4"}
+    assert evolve.main(["--difficulties", "0.25,x", "--out", str(tmp_path / "bad")]) == 2

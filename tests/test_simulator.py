@@ -131,13 +131,49 @@ def test_tracker_on_hand_made_histories():
 
 
 def test_results_from_tracker():
-    trackers = Tracker(jnp.array([40, -1, 10]), jnp.array([1, -1, 0]), jnp.array([40, -1, 60]))
+    trackers = Tracker(jnp.array([40, -1, 10]), jnp.array([1, -1, 0]), jnp.array([40, -1, 60]), jnp.zeros(3))
     res = simulator._results(trackers, jnp.ones((4, 3), jnp.int32), jnp.array([1, 1, 1]),
                              jnp.array([100, 100, 100]), 0.05)
     np.testing.assert_allclose(np.asarray(res.consensus_time), [2.0, np.nan, 0.5])
     assert np.asarray(res.exit).tolist() == [True, False, True]
     assert np.asarray(res.consensus_correct).tolist() == [True, False, False]
     np.testing.assert_allclose(np.asarray(res.correct_time), [2.0, np.nan, 3.0])
+
+
+def test_late_window_averages_the_fraction_correct_of_its_steps():
+    """Hand-made opinions: 4 robots, White dominant, over 6 steps (1-based)."""
+    ops = [[0, 0, 0, 0], [1, 0, 0, 0], [1, 1, 0, 0], [1, 1, 1, 0], [1, 1, 1, 1], [0, 1, 1, 1]]
+    t = init_tracker()
+    for k, o in enumerate(ops, start=1):
+        t = track(t, jnp.asarray(o), 1, k, late_after=3)  # the last 3 steps: 3/4, 1, 3/4
+    assert np.isclose(float(t.late_sum), 2.5)
+    res = simulator._results(jax.tree_util.tree_map(lambda x: x[None], t), jnp.asarray(ops[-1])[:, None],
+                             jnp.array([1]), jnp.array([6]), 0.05, late_steps=3)
+    assert np.isclose(float(res.late_correct_fraction[0]), 2.5 / 3)
+    assert np.isclose(float(res.final_correct_fraction[0]), 0.75)
+    t0 = init_tracker()
+    for k, o in enumerate(ops, start=1):
+        t0 = track(t0, jnp.asarray(o), 1, k)  # no window: nothing accumulated
+    assert float(t0.late_sum) == 0.0
+
+
+def test_late_window_in_a_rollout_and_its_checks(preset):
+    s, keys = settings_and_keys(preset, 3)
+    c, prm = preset.config, preset.params
+    mech = mechanisms.get("hc2")
+    plain = simulator.simulate(mech, s, keys, c, prm, 30.0)
+    late = simulator.simulate(mech, s, keys, c, prm, 30.0, late_window=10.0)
+    np.testing.assert_array_equal(np.asarray(plain.late_correct_fraction), np.asarray(plain.final_correct_fraction))
+    for f in ("consensus_time", "exit", "final_correct_fraction"):  # the window changes nothing else
+        np.testing.assert_array_equal(np.asarray(getattr(plain, f)), np.asarray(getattr(late, f)))
+    # the window's average, from the trajectory of run 0: its last 10 s = 200 steps
+    trace, _ = simulator.trajectory(mech, jax.tree_util.tree_map(lambda x: x[0], s), keys[0], c, prm, 30.0)
+    frac = np.mean(np.asarray(trace.opinion) == int(s.dominant[0]), axis=1)
+    assert np.isclose(float(late.late_correct_fraction[0]), frac[-c.n_steps(10.0):].mean(), atol=1e-6)
+    with pytest.raises(ValueError, match="early_stop"):
+        simulator.simulate(mech, s, keys, c, prm, 30.0, late_window=10.0, early_stop=True)
+    with pytest.raises(ValueError, match="late_window"):
+        simulator.simulate(mech, s, keys, c, prm, 30.0, late_window=40.0)
 
 
 def test_queue_is_filled_only_within_range_and_cleared(preset):

@@ -1,4 +1,12 @@
-"""Fitness of decision networks: min over 3 patterns and their inverses of the final fraction correct."""
+"""Fitness of decision networks: by default (the paper's) the minimum, over 3 patterns and their
+inverses at rho* = 0.25, of the fraction of robots correct at the end of a 200 s run.
+
+Variants (FitnessTask.aggregate, `experiments.evolve --fitness`): "min" (the paper's),
+"mean" (the mean over the evaluations instead of the minimum), "late" and "late-mean"
+(the fraction correct averaged over the last `late_window` seconds of each run instead of
+its last step, then the minimum or the mean). `difficulties` evaluates at several rho*
+(P patterns and their inverses each), with an evaluation length per difficulty.
+"""
 
 from __future__ import annotations
 
@@ -32,30 +40,73 @@ class FitnessTask:
     duration: float = struct.field(pytree_node=False, default=200.0)
     aggregate: str = struct.field(pytree_node=False, default="min")
     mechanism: str = struct.field(pytree_node=False, default="ann")
+    difficulties: tuple = struct.field(pytree_node=False, default=())
+    durations: tuple = struct.field(pytree_node=False, default=())
+    late_window: float = struct.field(pytree_node=False, default=50.0)
+
+    @property
+    def levels(self) -> tuple:
+        """The (rho*, duration) of each difficulty evaluated: (rho, duration) unless
+        `difficulties` is given (then `durations`, one per difficulty, or
+        default_durations)."""
+        if not self.difficulties:
+            return ((self.rho, self.duration),)
+        durations = self.durations or default_durations(self.difficulties, self.duration)
+        return tuple(zip(self.difficulties, durations))
 
     @property
     def environments(self) -> int:
-        return 2 * self.patterns
+        """Evaluations per genome: 2 P per difficulty."""
+        return 2 * self.patterns * len(self.levels)
+
+
+# Mean consensus time of HC2 (benchmark, 1000 settings, docs/results/benchmark): the
+# paper's 200 s evaluation at rho* = 0.25 is about 4 of HC2's consensus times there.
+HC2_CONSENSUS_TIME = ((0.25, 50.7), (0.52, 70.4), (0.67, 88.6), (0.82, 108.1))
+
+
+def default_durations(difficulties, base: float = 200.0) -> tuple:
+    """Evaluation length per difficulty: `base` seconds at rho* = 0.25, scaled with HC2's
+    mean consensus time at each rho* (interpolated, held beyond 0.25 and 0.82) and
+    rounded to 10 s, so that every evaluation lasts as many consensus times as the
+    paper's (200 s -> 200, 280, 350, 430 s at 0.25, 0.52, 0.67, 0.82). At 0.82 many
+    runs of a decent rule have not converged after 200 s, so a fixed 200 s would make a
+    minimum over the evaluations sit near 0 for every network."""
+    import numpy as np
+
+    xs, ys = zip(*HC2_CONSENSUS_TIME)
+    return tuple(float(10 * round(base * float(np.interp(r, xs, ys)) / ys[0] / 10)) for r in difficulties)
 
 
 def environments(key: jax.Array, task: FitnessTask, config: SimConfig, params: ModelParams):
-    """The 2P evaluation settings (P patterns, then their mirrors) and their run keys."""
-    k_set, k_run = jax.random.split(key)
-    white = arena.make_settings(k_set, task.patterns, task.rho, config, params, WHITE)
-    both = jax.tree_util.tree_map(lambda w, b: jnp.concatenate([w, b]), white, arena.mirror(white))
-    keys = jax.random.split(k_run, task.patterns)
-    return both, jnp.concatenate([keys, keys])
+    """The evaluation settings and their run keys: per difficulty, P patterns then their
+    mirrors (2P), difficulty after difficulty (E = 2 P D in all). With one difficulty,
+    the paper's draw; difficulty i > 0 draws from the key folded with i."""
+    parts = []
+    for i, (rho, _) in enumerate(task.levels):
+        k = key if i == 0 else jax.random.fold_in(key, i)
+        k_set, k_run = jax.random.split(k)
+        white = arena.make_settings(k_set, task.patterns, rho, config, params, WHITE)
+        both = jax.tree_util.tree_map(lambda w, b: jnp.concatenate([w, b]), white, arena.mirror(white))
+        keys = jax.random.split(k_run, task.patterns)
+        parts.append((both, jnp.concatenate([keys, keys])))
+    if len(parts) == 1:
+        return parts[0]
+    return jax.tree_util.tree_map(lambda *x: jnp.concatenate(x), *parts)
 
 
 AGGREGATES = {"min": jnp.min, "mean": jnp.mean}
+# fitness variant -> (the per-run signal, the aggregate over a genome's evaluations)
+VARIANTS = {"min": ("final", "min"), "mean": ("final", "mean"), "late": ("late", "min"), "late-mean": ("late", "mean")}
 
 
 def swarm_fitness(final_correct_fraction: jnp.ndarray, aggregate: str = "min") -> jnp.ndarray:
     """F of a genome from its (..., E) per-environment fractions correct: by default the
-    minimum over E (the paper's), or their mean."""
-    if aggregate not in AGGREGATES:
-        raise ValueError(f"unknown fitness aggregate {aggregate!r}; known: {', '.join(AGGREGATES)}")
-    return AGGREGATES[aggregate](final_correct_fraction, axis=-1)
+    minimum over E (the paper's), or their mean ("mean"; "late" and "late-mean" take
+    the minimum and the mean of late-window fractions the same way)."""
+    if aggregate not in VARIANTS:
+        raise ValueError(f"unknown fitness {aggregate!r}; known: {', '.join(VARIANTS)}")
+    return AGGREGATES[VARIANTS[aggregate][1]](final_correct_fraction, axis=-1)
 
 
 def evaluate(genomes: jnp.ndarray, settings: Setting, keys: jax.Array, task: FitnessTask,
@@ -74,7 +125,18 @@ def evaluate(genomes: jnp.ndarray, settings: Setting, keys: jax.Array, task: Fit
         x = jnp.broadcast_to(jnp.expand_dims(x, nl), lead + (g,) + x.shape[nl:])
         return x.reshape((-1,) + x.shape[nl + 2:])
 
-    flat_genomes = jnp.broadcast_to(genomes[..., :, None, :], lead + (g, e, d)).reshape(-1, d)
-    res = simulate(mechanisms.get(task.mechanism), jax.tree_util.tree_map(per_genome, settings), per_genome(keys),
-                   config, params, task.duration, mech_params=flat_genomes, execution=execution)
-    return swarm_fitness(res.final_correct_fraction.reshape(lead + (g, e)), task.aggregate)
+    late = VARIANTS[task.aggregate][0] == "late" if task.aggregate in VARIANTS else False
+    per_level = task.environments // len(task.levels)
+    if e != task.environments:
+        raise ValueError(f"the environments hold {e} evaluations, the task {task.environments}")
+    fractions = []
+    for i, (_, duration) in enumerate(task.levels):  # one call per difficulty: its own length
+        sl = lambda x: jax.lax.slice_in_dim(x, i * per_level, (i + 1) * per_level, axis=nl)
+        s_i, k_i = jax.tree_util.tree_map(sl, settings), sl(keys)
+        flat_genomes = jnp.broadcast_to(genomes[..., :, None, :], lead + (g, per_level, d)).reshape(-1, d)
+        res = simulate(mechanisms.get(task.mechanism), jax.tree_util.tree_map(per_genome, s_i), per_genome(k_i),
+                       config, params, duration, mech_params=flat_genomes, execution=execution,
+                       late_window=task.late_window if late else 0.0)
+        frac = res.late_correct_fraction if late else res.final_correct_fraction
+        fractions.append(frac.reshape(lead + (g, per_level)))
+    return swarm_fitness(fractions[0] if len(fractions) == 1 else jnp.concatenate(fractions, axis=-1), task.aggregate)

@@ -22,7 +22,7 @@ from flax import struct
 from cdmjax import io, mechanisms
 from cdmjax.config import get_preset, model_record, same_model, validate_difficulty, validate_duration
 from cdmjax.evolution import paper_ga
-from cdmjax.evolution.fitness import AGGREGATES, FitnessTask, environments, evaluate
+from cdmjax.evolution.fitness import VARIANTS, FitnessTask, environments, evaluate
 from cdmjax.mechanisms.network import N_GENES
 from cdmjax.swarm import devices
 from cdmjax.swarm.devices import Execution
@@ -48,8 +48,15 @@ class EvolutionSetup:
         fresh_environments: draw new evaluation patterns, poses and opinions each
             generation (shared by all genomes of a run's generation); False keeps one
             set per run for the whole evolution.
-        fitness: "min" over the evaluations (the paper's) or "mean".
+        fitness: the fitness variant (fitness.VARIANTS): "min" over the evaluations of
+            the final fraction correct (the paper's), "mean", or "late" / "late-mean"
+            (the fraction correct averaged over the last `late_window` seconds).
         network: the network mechanism evolved ("ann", the paper's, or "ann_half_empty").
+        difficulties: evaluate at these rho* (P patterns and inverses each) instead of
+            `rho` alone; () is the paper's single difficulty.
+        durations: seconds per evaluation at each of `difficulties` (() for
+            fitness.default_durations: `duration` scaled with HC2's consensus time).
+        late_window: seconds averaged by the "late" variants.
     """
 
     runs: int = 10
@@ -64,6 +71,13 @@ class EvolutionSetup:
     fresh_environments: bool = True
     fitness: str = "min"
     network: str = "ann"
+    difficulties: tuple = ()
+    durations: tuple = ()
+    late_window: float = 50.0
+
+    def __post_init__(self):  # lists from a JSON setup become tuples (the task is static)
+        object.__setattr__(self, "difficulties", tuple(float(x) for x in self.difficulties))
+        object.__setattr__(self, "durations", tuple(float(x) for x in self.durations))
 
     def validate(self) -> "EvolutionSetup":
         for name in ("runs", "generations", "population", "patterns"):
@@ -73,13 +87,30 @@ class EvolutionSetup:
             raise ValueError(f"population must be >= 2, got {self.population}")
         validate_duration(self.duration)
         validate_difficulty(self.rho)
-        if self.fitness not in AGGREGATES:
-            raise ValueError(f"unknown fitness {self.fitness!r}; known: {', '.join(AGGREGATES)}")
+        if self.fitness not in VARIANTS:
+            raise ValueError(f"unknown fitness {self.fitness!r}; known: {', '.join(VARIANTS)}")
+        for r in self.difficulties:
+            validate_difficulty(r)
+        if self.durations and len(self.durations) != len(self.difficulties):
+            raise ValueError(f"durations: one per difficulty ({len(self.difficulties)}), got {len(self.durations)}")
+        for d in self.durations:
+            validate_duration(d)
+        shortest = min(d for _, d in self.task().levels)
+        if VARIANTS[self.fitness][0] == "late" and not 0 < self.late_window <= shortest:
+            raise ValueError(f"late_window must lie in (0, {shortest:g}] s (the shortest evaluation), "
+                             f"got {self.late_window}")
         if self.network not in NETWORKS:
             raise ValueError(f"unknown network {self.network!r}; known: {', '.join(NETWORKS)}")
         get_preset(self.preset)
         make_strategy(self.strategy, self.population)
         return self
+
+
+    def task(self) -> FitnessTask:
+        """The fitness task this setup evaluates."""
+        return FitnessTask(patterns=self.patterns, rho=self.rho, duration=self.duration, aggregate=self.fitness,
+                           mechanism=self.network, difficulties=self.difficulties, durations=self.durations,
+                           late_window=self.late_window)
 
 
 def strategy_names() -> list[str]:
@@ -126,8 +157,7 @@ class Evolution:
         self.execution = execution
         preset = get_preset(setup.preset)
         self.config, self.params = preset.config, preset.params
-        self.task = FitnessTask(patterns=setup.patterns, rho=setup.rho, duration=setup.duration,
-                                aggregate=setup.fitness, mechanism=setup.network)
+        self.task = setup.task()
         self.es = make_strategy(setup.strategy, setup.population)
         self.es_params = self.es.default_params if es_params is None else es_params
         self.population_based = isinstance(self.es, PopulationBasedAlgorithm)
@@ -140,7 +170,8 @@ class Evolution:
     @property
     def robot_steps_per_generation(self) -> int:
         s = self.setup
-        return s.runs * s.population * self.task.environments * self.config.n_steps(s.duration) * self.config.n_robots
+        per_level = 2 * s.patterns * sum(self.config.n_steps(d) for _, d in self.task.levels)
+        return s.runs * s.population * per_level * self.config.n_robots
 
     def _environments(self, run_key, generation):
         tag = jnp.where(self.setup.fresh_environments, generation, _FIXED_ENV)
@@ -190,17 +221,25 @@ class Evolution:
     def evaluation_runs(self, genomes: jnp.ndarray, generation: int):
         """Every run's RunResult of one genome per evolutionary run (genomes (R, D)) in the
         environments that generation `generation` (1-based, as EvolutionState.generation)
-        was evaluated in: shape (R, E) per field. min over E of final_correct_fraction is
-        the fitness F that genome got in that generation."""
+        was evaluated in: shape (R, E) per field. fitness.swarm_fitness over E of
+        final_correct_fraction (late_correct_fraction for the "late" variants) is the
+        fitness F that genome got in that generation."""
         from cdmjax.swarm.simulator import simulate
 
         settings, keys = jax.vmap(self._environments, in_axes=(0, None))(self.run_keys, jnp.int32(generation - 1))
         r, e = keys.shape[:2]
-        flat = jax.tree_util.tree_map(lambda x: x.reshape((r * e,) + x.shape[2:]), (settings, keys))
-        mp = jnp.repeat(jnp.asarray(genomes, jnp.float32), e, axis=0)
-        res = simulate(mechanisms.get(self.setup.network), flat[0], flat[1], self.config, self.params, self.task.duration,
-                       mech_params=mp, execution=self.execution)
-        return jax.tree_util.tree_map(lambda x: np.asarray(x).reshape((r, e) + x.shape[1:]), res)
+        per = e // len(self.task.levels)
+        late = VARIANTS[self.task.aggregate][0] == "late"
+        parts = []
+        for i, (_, duration) in enumerate(self.task.levels):  # each difficulty with its own length
+            part = jax.tree_util.tree_map(lambda x: x[:, i * per:(i + 1) * per], (settings, keys))
+            flat = jax.tree_util.tree_map(lambda x: x.reshape((r * per,) + x.shape[2:]), part)
+            mp = jnp.repeat(jnp.asarray(genomes, jnp.float32), per, axis=0)
+            res = simulate(mechanisms.get(self.setup.network), flat[0], flat[1], self.config, self.params, duration,
+                           mech_params=mp, execution=self.execution,
+                           late_window=self.task.late_window if late else 0.0)
+            parts.append(jax.tree_util.tree_map(lambda x: np.asarray(x).reshape((r, per) + x.shape[1:]), res))
+        return parts[0] if len(parts) == 1 else jax.tree_util.tree_map(lambda *x: np.concatenate(x, axis=1), *parts)
 
     def state_template(self) -> EvolutionState:
         """Shapes and dtypes of the state, without computing it (for restoring checkpoints)."""
@@ -233,7 +272,7 @@ def saved_setup(saved: dict) -> dict:
     default (new fields are added only with defaults that reproduce the old behaviour),
     so it resumes under the defaults. Unknown fields are kept, so that they mismatch.
     """
-    return {**dataclasses.asdict(EvolutionSetup()), **saved}
+    return json.loads(json.dumps({**dataclasses.asdict(EvolutionSetup()), **saved}))  # tuples as lists
 
 
 def load_checkpoint(path, evolution: Evolution) -> tuple[EvolutionState, list[dict]]:
@@ -253,7 +292,7 @@ def load_checkpoint(path, evolution: Evolution) -> tuple[EvolutionState, list[di
             saved = saved_setup(json.loads(str(z["setup"])))
         except Exception as e:
             raise ValueError(f"{path} holds an unreadable setup ({type(e).__name__})") from None
-        now = dataclasses.asdict(evolution.setup)
+        now = json.loads(json.dumps(dataclasses.asdict(evolution.setup)))  # tuples as the JSON's lists
         # the generation count may grow (continue a finished run); nothing else may change
         if {k: v for k, v in saved.items() if k != "generations"} != {k: v for k, v in now.items() if k != "generations"}:
             raise ValueError(f"checkpoint {path} was written for another setup: {saved}")

@@ -13,6 +13,7 @@ branches, skipped on the steps where they do not happen.
 
 from __future__ import annotations
 
+import math
 from functools import partial
 from typing import Any
 
@@ -61,11 +62,14 @@ class Tracker:
         consensus_step: first step at which all robots agree (-1: never), T_N.
         consensus_opinion: the opinion of that first consensus (-1: none).
         correct_step: first step at which all robots hold the dominant colour (-1: never).
+        late_sum: sum of the fraction of robots holding the dominant colour over the
+            steps of the late window (simulate's `late_window`; 0 without one).
     """
 
     consensus_step: jnp.ndarray
     consensus_opinion: jnp.ndarray
     correct_step: jnp.ndarray
+    late_sum: jnp.ndarray
 
 
 @struct.dataclass
@@ -92,6 +96,8 @@ class RunResult:
             after a first, wrong consensus).
         final_correct_fraction: fraction of robots holding the dominant colour at the
             last simulated step (the fitness F of one evaluation).
+        late_correct_fraction: that fraction averaged over the steps of the late window
+            (simulate's `late_window`); without one, equal to final_correct_fraction.
         steps: steps simulated (smaller than the duration when stopped early).
     """
 
@@ -101,6 +107,7 @@ class RunResult:
     correct_time: jnp.ndarray
     exit: jnp.ndarray
     final_correct_fraction: jnp.ndarray
+    late_correct_fraction: jnp.ndarray
     steps: jnp.ndarray
 
 
@@ -204,20 +211,26 @@ def step_with_noise(state: SwarmState, t, setting: Setting, mech_params: Any, me
 def init_tracker(batch_shape: tuple = ()) -> Tracker:
     """Tracker of a swarm (or a batch of swarms) before the first step."""
     none = jnp.full(batch_shape, -1, jnp.int32)
-    return Tracker(none, none, none)
+    return Tracker(none, none, none, jnp.zeros(batch_shape, jnp.float32))
 
 
-def track(tracker: Tracker, opinion: jnp.ndarray, dominant, step_no) -> Tracker:
-    """Record first consensus and first correct consensus after step `step_no` (1-based).
+def track(tracker: Tracker, opinion: jnp.ndarray, dominant, step_no, late_after: int | None = None) -> Tracker:
+    """Record first consensus and first correct consensus after step `step_no` (1-based),
+    and, when `late_after` (static) is given, add the fraction correct of every step
+    after it to `late_sum`.
 
     opinion (N, *batch); dominant and the tracker's fields (*batch)."""
     agree = jnp.all(opinion == opinion[0], axis=0)
     first = agree & (tracker.consensus_step < 0)
     correct = agree & (opinion[0] == dominant) & (tracker.correct_step < 0)
+    late_sum = tracker.late_sum
+    if late_after is not None:
+        late_sum = late_sum + jnp.where(step_no > late_after, jnp.mean(opinion == dominant, axis=0), 0.0)
     return Tracker(
         consensus_step=jnp.where(first, step_no, tracker.consensus_step).astype(jnp.int32),
         consensus_opinion=jnp.where(first, opinion[0], tracker.consensus_opinion).astype(jnp.int32),
         correct_step=jnp.where(correct, step_no, tracker.correct_step).astype(jnp.int32),
+        late_sum=late_sum.astype(jnp.float32),
     )
 
 
@@ -258,6 +271,7 @@ def simulate(
     chunk_steps: int = 200,
     execution: devices.Execution | None = None,
     run_params: dict | None = None,
+    late_window: float = 0.0,
 ) -> RunResult:
     """Simulate a batch of runs (leading axis B of `settings`, `keys` and `mech_params`).
 
@@ -280,15 +294,30 @@ def simulate(
             of `params`' values (e.g. a communication range per run, so that a sweep's
             grid points of one shape share a call). Each run is then the run it would
             be with those values in `params` (tested bit for bit).
+        late_window: seconds at the end of the run over which RunResult's
+            late_correct_fraction averages the fraction correct (0: none; not with
+            early_stop, which may end a run before its window).
     """
     n_steps = config.n_steps(validate_duration(duration))
+    late_steps = late_window_steps(late_window, duration, config, early_stop)
     if settings.position.ndim != 3 or settings.position.shape[1] != config.n_robots:
         raise ValueError(
             f"settings must be batched (B, {config.n_robots}, 2); got {settings.position.shape}")
     run_params = check_run_params(run_params, params, keys.shape[0])
     execution = (execution or devices.default_execution()).resolved()
-    return _simulate(mechanism, config, n_steps, bool(early_stop), int(chunk_steps), execution,
+    return _simulate(mechanism, config, n_steps, bool(early_stop), int(chunk_steps), execution, late_steps,
                      settings, keys, (mech_params, run_params), params)
+
+
+def late_window_steps(late_window: float, duration: float, config: SimConfig, early_stop: bool = False) -> int:
+    """The late window in steps; ValueError if it is negative, longer than the run, or
+    asked for together with early stop."""
+    late_window = float(late_window)
+    if not (0.0 <= late_window <= duration) or math.isnan(late_window):
+        raise ValueError(f"late_window must lie in [0, duration = {duration:g}] s, got {late_window}")
+    if late_window > 0 and early_stop:
+        raise ValueError("late_window needs whole runs: it cannot be combined with early_stop")
+    return config.n_steps(late_window) if late_window > 0 else 0
 
 
 def check_run_params(run_params: dict | None, params: ModelParams, batch: int) -> dict | None:
@@ -327,8 +356,9 @@ def _advance(mechanism, config, params, settings, mech_params, with_inputs=False
     return lambda state, t: step(state, t, settings, mech_params, mechanism, config, params, with_inputs)
 
 
-@partial(jax.jit, static_argnums=(0, 1, 2, 3, 4, 5))
-def _simulate(mechanism, config, n_steps, early_stop, chunk_steps, execution, settings, keys, per_run, params):
+@partial(jax.jit, static_argnums=(0, 1, 2, 3, 4, 5, 6))
+def _simulate(mechanism, config, n_steps, early_stop, chunk_steps, execution, late_steps, settings, keys, per_run,
+              params):
     """`simulate` of a flat batch: the one place that pads it, to the devices and blocks.
 
     `per_run` = (mech_params, run_params), each with the batch's leading axis (or None).
@@ -340,7 +370,8 @@ def _simulate(mechanism, config, n_steps, early_stop, chunk_steps, execution, se
     whatever the blocking and the device count (tested).
     """
     b, n_dev, per_block = keys.shape[0], execution.devices, execution.block_size
-    rollout = partial(_rollout, mechanism, config, n_steps, early_stop, chunk_steps, params=params)
+    rollout = partial(_rollout, mechanism, config, n_steps, early_stop, chunk_steps, params=params,
+                      late_steps=late_steps)
     if per_block is None or b <= n_dev * per_block:
         padded = -(-b // n_dev) * n_dev
         results = rollout(*devices.pad_to((settings, keys, per_run), b, padded), constrain=execution.shard)
@@ -365,7 +396,7 @@ def _simulate(mechanism, config, n_steps, early_stop, chunk_steps, execution, se
 
 
 def _rollout(mechanism, config, n_steps, early_stop, chunk_steps, settings, keys, per_run, params,
-             constrain=True):
+             constrain=True, late_steps=0):
     """One batched rollout from the initial states to the RunResult (traced inside `_simulate`)."""
     if constrain:
         settings, keys, per_run = devices.constrain_batch((settings, keys, per_run))
@@ -375,10 +406,12 @@ def _rollout(mechanism, config, n_steps, early_stop, chunk_steps, settings, keys
         params = params.replace(**run_params)
     advance = _advance(mechanism, config, params, settings, mech_params)
 
+    late_after = n_steps - late_steps if late_steps else None
+
     def body(carry, t):
         states, trackers = carry
         states = advance(states, t)
-        return (states, track(trackers, states.opinion, settings.dominant, t + 1)), None
+        return (states, track(trackers, states.opinion, settings.dominant, t + 1, late_after)), None
 
     if not early_stop:
         (states, trackers), _ = jax.lax.scan(body, (states, trackers), jnp.arange(n_steps))
@@ -401,20 +434,22 @@ def _rollout(mechanism, config, n_steps, early_stop, chunk_steps, settings, keys
         t_end, states, trackers = jax.lax.while_loop(cond, chunk_body, (jnp.int32(0), states, trackers))
         steps = jnp.full(keys.shape[:1], jnp.minimum(t_end, n_steps), jnp.int32)
 
-    return _results(trackers, states.opinion, settings.dominant, steps, config.dt)
+    return _results(trackers, states.opinion, settings.dominant, steps, config.dt, late_steps)
 
 
-def _results(trackers: Tracker, opinion, dominant, steps, dt) -> RunResult:
+def _results(trackers: Tracker, opinion, dominant, steps, dt, late_steps: int = 0) -> RunResult:
     """RunResult of a batch from its trackers and final opinions (N, B)."""
     reached = trackers.consensus_step >= 0
     exit_ = trackers.correct_step >= 0
+    final = jnp.mean(opinion == dominant[None], axis=0)
     return RunResult(
         consensus_time=jnp.where(reached, trackers.consensus_step * dt, jnp.nan),
         consensus_opinion=trackers.consensus_opinion,
         consensus_correct=reached & (trackers.consensus_opinion == dominant),
         correct_time=jnp.where(exit_, trackers.correct_step * dt, jnp.nan),
         exit=exit_,
-        final_correct_fraction=jnp.mean(opinion == dominant[None], axis=0),
+        final_correct_fraction=final,
+        late_correct_fraction=trackers.late_sum / late_steps if late_steps else final,
         steps=steps,
     )
 
