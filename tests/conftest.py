@@ -20,3 +20,15 @@ def flat_state(state) -> dict:
                 detected=w.detected, nearest=w.nearest, opinion=state.opinion, disseminating=p.disseminating,
                 phase_left=p.phase_left, samples=p.samples, matches=p.matches, heard_once=p.heard_once,
                 quality=p.quality, queue_ids=q.ids, queue_ops=q.ops, queue_quals=q.quals, queue_count=q.count)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _fresh_jax_caches():
+    """Drop JAX's compiled executables after each test module. One process compiling
+    every kernel variant of the suite crashed XLA's CPU compiler (a segfault inside
+    backend_compile, twice at the same test, which passes alone); dropping the caches
+    bounds what accumulates, at the price of recompiling a few shared kernels."""
+    yield
+    import jax
+
+    jax.clear_caches()
