@@ -11,7 +11,7 @@ import numpy as np
 from cdmjax import benchmark, mechanisms, reference
 from cdmjax.config import get_preset, resized
 from cdmjax.evolution.fitness import FitnessTask, environments, evaluate
-from cdmjax.evolution.loop import EvolutionSetup
+from cdmjax.evolution.loop import NETWORKS, EvolutionSetup
 from cdmjax.mechanisms.network import N_GENES
 from cdmjax.swarm import arena, simulator
 
@@ -44,7 +44,7 @@ def measure_benchmark(mechanism: str, batch: int, duration: float, preset: str, 
     keys = jax.random.split(jax.random.PRNGKey(1), batch)
     mech = mechanisms.get(mechanism)
     mp = None
-    if mech.name in ("ann", "ann_half_empty"):  # one random genome per run
+    if mech.name in NETWORKS:  # one random genome per run
         mp = jax.random.uniform(jax.random.PRNGKey(3), (batch, N_GENES), minval=-2, maxval=2)
     wall, comp = time_best(lambda: jax.block_until_ready(
         simulator.simulate(mech, settings, keys, p.config, p.params, duration, mech_params=mp).final_correct_fraction),

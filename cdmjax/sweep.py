@@ -153,17 +153,13 @@ def floor_index(protocol: benchmark.Protocol, preset: Preset, points: list[Point
     """Each point's mean same-colour-neighbour fraction over its White floors (the Black
     floors are their mirrors, with the same index)."""
     prot = dataclasses.replace(protocol, preset=preset)
-    out = {}
-    for p in points:
-        pats = np.asarray(benchmark.cell_settings(prot, rho, WHITE, p.cluster_scale)[0].pattern)
-        out[p] = float(np.mean([arena.same_colour_neighbours(x) for x in pats]))
-    return out
+    return {p: _mean_index(benchmark.cell_settings(prot, rho, WHITE, p.cluster_scale)[0].pattern) for p in points}
 
 
 def group_batch(protocol: benchmark.Protocol, preset: Preset, points: list[Point], rho: float):
     """Settings, run keys and per-run communication ranges of a group's cells, flat, in the
     order points x colours x settings; with the clustering index of each point's floors."""
-    settings, keys, comm = [], [], []
+    settings, keys, comm, index = [], [], [], {}
     prot = dataclasses.replace(protocol, preset=preset)
     for p in points:
         for dom in COLOURS:
@@ -171,9 +167,14 @@ def group_batch(protocol: benchmark.Protocol, preset: Preset, points: list[Point
             settings.append(s)
             keys.append(k)
             comm.append(np.full(protocol.settings, p.comm_range, np.float32))
+            if dom == WHITE:
+                index[p] = _mean_index(s.pattern)
     cat = lambda *xs: jnp.concatenate(xs)
-    return (jax.tree_util.tree_map(cat, *settings), jnp.concatenate(keys), np.concatenate(comm),
-            floor_index(protocol, preset, points, rho))
+    return jax.tree_util.tree_map(cat, *settings), jnp.concatenate(keys), np.concatenate(comm), index
+
+
+def _mean_index(patterns) -> float:
+    return float(np.mean([arena.same_colour_neighbours(x) for x in np.asarray(patterns)]))
 
 
 def run_group(entry: Entry, protocol: benchmark.Protocol, preset: Preset, points: list[Point], rho: float,

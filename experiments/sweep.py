@@ -31,6 +31,7 @@ from cdmjax import benchmark, io, mechanisms, sweep
 from cdmjax.analysis import figures
 from cdmjax.config import PRESETS, validate_difficulty
 from cdmjax.evolution import individuals as indiv
+from cdmjax.evolution.loop import NETWORKS
 from cdmjax.swarm.arena import COLOURS
 
 
@@ -65,7 +66,7 @@ def main(argv=None) -> int:
         grid = sweep.parse_grid(args.grid)
         rules = [x.strip() for x in args.mechanisms.split(",") if x.strip()]
         for r in rules:
-            if mechanisms.get(r).name in ("ann", "ann_half_empty"):
+            if mechanisms.get(r).name in NETWORKS:
                 raise ValueError(f"{r} needs a genome: give networks with --evolved")
         inds = None if args.evolved.lower() == "none" else indiv.load_individuals(args.evolved)
         network = "ann" if inds is None else indiv.network_of(args.evolved)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from cdmjax import mechanisms
@@ -72,8 +73,6 @@ def default_durations(difficulties, base: float = 200.0) -> tuple:
     paper's (200 s -> 200, 280, 350, 430 s at 0.25, 0.52, 0.67, 0.82). At 0.82 many
     runs of a decent rule have not converged after 200 s, so a fixed 200 s would make a
     minimum over the evaluations sit near 0 for every network."""
-    import numpy as np
-
     xs, ys = zip(*HC2_CONSENSUS_TIME)
     return tuple(float(10 * round(base * float(np.interp(r, xs, ys)) / ys[0] / 10)) for r in difficulties)
 
@@ -125,15 +124,15 @@ def evaluate(genomes: jnp.ndarray, settings: Setting, keys: jax.Array, task: Fit
         x = jnp.broadcast_to(jnp.expand_dims(x, nl), lead + (g,) + x.shape[nl:])
         return x.reshape((-1,) + x.shape[nl + 2:])
 
-    late = VARIANTS[task.aggregate][0] == "late" if task.aggregate in VARIANTS else False
+    late = VARIANTS[task.aggregate][0] == "late"
     per_level = task.environments // len(task.levels)
     if e != task.environments:
         raise ValueError(f"the environments hold {e} evaluations, the task {task.environments}")
+    flat_genomes = jnp.broadcast_to(genomes[..., :, None, :], lead + (g, per_level, d)).reshape(-1, d)
     fractions = []
     for i, (_, duration) in enumerate(task.levels):  # one call per difficulty: its own length
         sl = lambda x: jax.lax.slice_in_dim(x, i * per_level, (i + 1) * per_level, axis=nl)
         s_i, k_i = jax.tree_util.tree_map(sl, settings), sl(keys)
-        flat_genomes = jnp.broadcast_to(genomes[..., :, None, :], lead + (g, per_level, d)).reshape(-1, d)
         res = simulate(mechanisms.get(task.mechanism), jax.tree_util.tree_map(per_genome, s_i), per_genome(k_i),
                        config, params, duration, mech_params=flat_genomes, execution=execution,
                        late_window=task.late_window if late else 0.0)
