@@ -43,7 +43,10 @@ def parse_args(argv=None):
                    help=f"generations, the initial one included (default {d.generations})")
     p.add_argument("--population", type=int, default=d.population, help=f"genomes (default {d.population})")
     p.add_argument("--strategy", default=d.strategy,
-                   help="paper_ga (default) or an evosax algorithm name, e.g. CMA_ES, Open_ES, SimpleGA")
+                   help="paper_ga (default, the paper's GA), Open_ES_Adam (evosax's Open_ES with Adam, "
+                        "learning rate 0.01) or an evosax algorithm name, e.g. CMA_ES, Open_ES, SimpleGA; "
+                        "every strategy starts from the same U[-0.5, 0.5] population (a distribution-based "
+                        "one centred on its best genome)")
     p.add_argument("--seed", type=int, default=d.seed)
     p.add_argument("--preset", default=d.preset, choices=sorted(PRESETS))
     p.add_argument("--patterns", type=int, default=d.patterns,

@@ -39,7 +39,8 @@ class EvolutionSetup:
         runs: independent evolutionary runs (batched together).
         generations: evaluated populations per run, the initial one included.
         population: genomes per generation.
-        strategy: "paper_ga" or the name of an evosax algorithm (e.g. "CMA_ES").
+        strategy: "paper_ga", "Open_ES_Adam" or the name of an evosax algorithm (e.g.
+            "CMA_ES"); see make_strategy.
         seed: root seed.
         preset: model preset.
         patterns: random evaluation patterns (each also evaluated inverted).
@@ -113,18 +114,36 @@ class EvolutionSetup:
                            late_window=self.late_window)
 
 
+# Open_ES with Adam instead of evosax's default plain SGD at 1e-3 (which moves the mean
+# about 0.1 per gene in 100 generations); the learning rate 0.01 is Salimans et al.'s
+# (2017) OpenAI-ES setting. Everything else stays evosax's default (std 1.0, antithetic
+# sampling, centred ranks).
+OPEN_ES_ADAM_LEARNING_RATE = 0.01
+EXTRA_STRATEGIES = ("paper_ga", "Open_ES_Adam")
+
+
 def strategy_names() -> list[str]:
-    """Names accepted by make_strategy."""
+    """Names accepted by make_strategy: this project's and every evosax algorithm."""
     from evosax.algorithms import algorithms
-    return ["paper_ga", *sorted(algorithms)]
+    return [*EXTRA_STRATEGIES, *sorted(algorithms)]
 
 
 def make_strategy(name: str, population: int):
-    """The named algorithm over flat genomes of N_GENES, with its default params."""
+    """The named algorithm over flat genomes of N_GENES, with its default params.
+
+    "paper_ga" is the paper's GA (paper_ga.PaperGA), "Open_ES_Adam" evosax's Open_ES
+    with optax.adam(OPEN_ES_ADAM_LEARNING_RATE); any other name is an evosax algorithm.
+    """
     template = jnp.zeros((N_GENES,))
     if name == "paper_ga":
         return paper_ga.PaperGA(population, template)
     from evosax.algorithms import algorithms
+    if name == "Open_ES_Adam":
+        import optax
+        if population % 2:
+            raise ValueError(f"Open_ES_Adam samples antithetic pairs: population must be even, got {population}")
+        return algorithms["Open_ES"](population_size=population, solution=template,
+                                     optimizer=optax.adam(learning_rate=OPEN_ES_ADAM_LEARNING_RATE))
     if name not in algorithms:
         raise ValueError(f"unknown strategy {name!r}; known: {', '.join(strategy_names())}")
     return algorithms[name](population_size=population, solution=template)
@@ -195,17 +214,22 @@ class Evolution:
         return EvolutionState(states, population, fitness, generation + 1)
 
     def _init_impl(self) -> EvolutionState:
+        # Every strategy's first generation is the same U[-0.5, 0.5] population (the
+        # paper's initial distribution; the same genomes for one seed whatever the
+        # strategy). A population-based algorithm starts from it; a distribution-based one
+        # (CMA_ES, Open_ES, ...) centres its search on that generation's best genome: a
+        # zero mean gives every network output 0.5 (a flat start).
         s = self.setup
         keys = self._gen_keys(jnp.int32(0))
+        init_range = getattr(self.es_params, "init_range", paper_ga.INIT_RANGE)
+        pop = jax.vmap(lambda k: paper_ga.initial_population(k, s.population, N_GENES, init_range))(keys[:, 0])
+        fitness = self._evaluate(pop, jnp.int32(0))
         if self.population_based:
-            # the paper's U[-0.5, 0.5] also for population-based evosax algorithms
-            init_range = getattr(self.es_params, "init_range", paper_ga.INIT_RANGE)
-            pop = jax.vmap(lambda k: paper_ga.initial_population(k, s.population, N_GENES, init_range))(keys[:, 0])
-            fitness = self._evaluate(pop, jnp.int32(0))
             states = jax.vmap(self.es.init, in_axes=(0, 0, 0, None))(keys[:, 1], pop, -fitness, self.es_params)
-            return EvolutionState(states, pop, fitness, jnp.int32(1))
-        states = jax.vmap(self.es.init, in_axes=(0, None, None))(keys[:, 1], jnp.zeros((N_GENES,)), self.es_params)
-        return self._ask_eval_tell(states, jnp.int32(0))
+        else:
+            best = jnp.take_along_axis(pop, jnp.argmax(fitness, axis=1)[:, None, None], axis=1)[:, 0]
+            states = jax.vmap(self.es.init, in_axes=(0, 0, None))(keys[:, 1], best, self.es_params)
+        return EvolutionState(states, pop, fitness, jnp.int32(1))
 
     def _step_impl(self, state: EvolutionState) -> EvolutionState:
         return self._ask_eval_tell(state.strategy_state, state.generation)
