@@ -64,6 +64,13 @@ class SimConfig:
             each pushes every overlapping pair apart and keeps the bodies inside the
             walls. One pass suffices while robots avoid by turning on the spot; robots
             that pivot forward into each other (vector_avoidance) need more.
+        neighbour_slots: 0 (the default) traces the proximity rays against every other
+            robot; M > 0 against neighbour lists of M slots (cdmjax/swarm/neighbours.py),
+            rebuilt when a robot has moved more than neighbour_skin / 2, with the
+            all-pairs rays while a list overflows: the same outcomes (tested), less
+            work for large swarms.
+        neighbour_skin: the lists' margin beyond the rays' reach (ray_range +
+            robot_radius), in m.
 
     The switches are static: each value compiles its own kernel, with no work spent on
     the branch not taken. Constructing a SimConfig validates it (ValueError).
@@ -84,6 +91,8 @@ class SimConfig:
     walk_timers_twice: bool = struct.field(pytree_node=False, default=False)
     vector_avoidance: bool = struct.field(pytree_node=False, default=False)
     contact_passes: int = struct.field(pytree_node=False, default=1)
+    neighbour_slots: int = struct.field(pytree_node=False, default=0)
+    neighbour_skin: float = struct.field(pytree_node=False, default=0.1)
 
     def __post_init__(self):
         self.validate()
@@ -123,6 +132,11 @@ class SimConfig:
             steps_of(getattr(self, name), self.dt, name)
         if not (isinstance(self.contact_passes, int) and self.contact_passes >= 1):
             raise ValueError(f"contact_passes must be an int >= 1, got {self.contact_passes!r}")
+        if not (isinstance(self.neighbour_slots, int) and not isinstance(self.neighbour_slots, bool)
+                and self.neighbour_slots >= 0):
+            raise ValueError(f"neighbour_slots must be an int >= 0, got {self.neighbour_slots!r}")
+        if not self.neighbour_skin > 0:
+            raise ValueError(f"neighbour_skin must be positive, got {self.neighbour_skin}")
         if self.body_model not in BODY_MODELS:
             raise ValueError(f"body_model must be one of {BODY_MODELS}, got {self.body_model!r}")
         for name in SWITCHES:

@@ -9,7 +9,7 @@ import jax
 import numpy as np
 
 from cdmjax import benchmark, mechanisms, reference
-from cdmjax.config import get_preset, resized
+from cdmjax.config import get_preset, override, resized
 from cdmjax.evolution.fitness import FitnessTask, environments, evaluate
 from cdmjax.evolution.loop import NETWORKS, EvolutionSetup
 from cdmjax.mechanisms.network import N_GENES
@@ -34,12 +34,15 @@ def time_best(fn, repeats: int = REPEATS):
 
 
 def measure_benchmark(mechanism: str, batch: int, duration: float, preset: str, robots: int | None = None,
-                      repeats: int = REPEATS, grow_arena: bool = False) -> dict:
+                      repeats: int = REPEATS, grow_arena: bool = False, neighbour_slots: int = 0) -> dict:
     """Benchmark kernel: one batched rollout of a hand-coded rule (optionally with another
-    swarm size, in the preset's arena or, with `grow_arena`, one of the same density)."""
+    swarm size, in the preset's arena or, with `grow_arena`, one of the same density, and
+    with the rays' neighbour lists of `neighbour_slots` slots)."""
     p = get_preset(preset)
     if robots:
         p = resized(p, robots, fixed_arena=not grow_arena)
+    if neighbour_slots:
+        p = override(p, neighbour_slots=neighbour_slots)
     settings = arena.make_settings(jax.random.PRNGKey(0), batch, 0.25, p.config, p.params)
     keys = jax.random.split(jax.random.PRNGKey(1), batch)
     mech = mechanisms.get(mechanism)
@@ -51,7 +54,7 @@ def measure_benchmark(mechanism: str, batch: int, duration: float, preset: str, 
         repeats)
     steps = batch * p.config.n_steps(duration) * p.config.n_robots
     return dict(kernel="benchmark", mechanism=mechanism, batch=batch, robots=p.config.n_robots,
-                arena_m=float(p.params.arena_size), wall_s=wall, compile_s=comp,
+                arena_m=float(p.params.arena_size), neighbour_slots=neighbour_slots, wall_s=wall, compile_s=comp,
                 robot_steps=steps, robot_steps_per_s=steps / wall)
 
 

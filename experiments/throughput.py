@@ -40,6 +40,9 @@ def main(argv=None) -> int:
     ap.add_argument("--robots-batch", type=int, default=1024, help="batch of the --robots measurements (default 1024)")
     ap.add_argument("--grow-arena", action="store_true",
                     help="with --robots: grow the arena at 10 cm tiles to keep the density (default: same arena)")
+    ap.add_argument("--neighbour-slots", type=int, default=0,
+                    help="with --robots: also time each swarm size with the rays' neighbour lists of this many "
+                         "slots (SimConfig.neighbour_slots; same outcomes), right after its all-pairs kernel")
     ap.add_argument("--mechanisms", default="", help="also time the benchmark kernel of each of these "
                     "mechanisms at batch 1024, e.g. vm,mr,hc1,hc2,dc,ann (the ANN with a random genome)")
     ap.add_argument("--runs", type=int, default=10, help="evolutionary runs batched together (default 10)")
@@ -63,6 +66,12 @@ def main(argv=None) -> int:
                                       repeats=args.repeats, grow_arena=args.grow_arena))
         rows[-1]["kernel"] = f"bench-N{n}"
         say(rows[-1])
+        if args.neighbour_slots:
+            rows.append(measure_benchmark(args.mechanism, args.robots_batch, args.duration, args.preset, robots=n,
+                                          repeats=args.repeats, grow_arena=args.grow_arena,
+                                          neighbour_slots=args.neighbour_slots))
+            rows[-1]["kernel"] = f"bench-N{n}-near{args.neighbour_slots}"
+            say(rows[-1])
     for m in [x.strip() for x in args.mechanisms.split(",") if x.strip()]:
         rows.append(measure_benchmark(m, 1024, args.duration, args.preset, repeats=args.repeats))
         rows[-1]["kernel"] = f"mech-{m}"

@@ -8,14 +8,14 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from cdmjax.swarm import trig
+from cdmjax.swarm import neighbours, trig
 from cdmjax.config import ModelParams
 from cdmjax.swarm.layout import off_diagonal, trailing
 
 _FAR = 1e6
 
 
-def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams, heading_sincos=None):
+def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams, heading_sincos=None, near=None):
     """Nearest hit along each proximity ray of every robot of a swarm.
 
     Args:
@@ -23,6 +23,11 @@ def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams, 
         heading: (N, *batch) headings.
         heading_sincos: (sin, cos) of `heading` when already known (the simulator keeps
             them in its state), else computed here.
+        near: neighbour lists (neighbours.Near) holding every robot within reach, to
+            trace the rays against them instead of all robots: every distance within
+            ray_range, `detected`, and `nearest` where detected are the same; a
+            distance beyond ray_range may be larger (a far robot not listed), so
+            `nearest` of a robot that detects nothing may differ (it is not used then).
     Returns:
         distance: (N, R, *batch) distance from the robot centre to the nearest wall or
             other robot body along each ray (a large number when nothing is in range).
@@ -45,13 +50,18 @@ def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams, 
 
     d_wall = jnp.minimum(wall(px[None], dx), wall(py[None], dy))  # (R, N, *batch)
 
-    # Other robots: |p + s d - c| = r  ->  s = b - sqrt(b^2 - c2), b = d.(c - p).
-    rx, ry = pair_offsets(position)
+    # Other robots: |p + s d - c| = r  ->  s = b - sqrt(b^2 - c2), b = d.(c - p); j runs
+    # over all robots, or over the listed neighbours.
+    if near is None:
+        rx, ry = pair_offsets(position)
+        others = off_diagonal(n, nb)
+    else:
+        (rx, ry), others = neighbours.offsets(position, near), near.valid
     c2 = (rx * rx + ry * ry - params.robot_radius**2)[None]  # (1, i, j, *batch)
     b = dx[:, :, None] * rx[None] + dy[:, :, None] * ry[None]  # (R, i, j, *batch)
     disc = b * b - c2
     s = jnp.where(c2 < 0, 0.0, b - jnp.sqrt(jnp.maximum(disc, 0.0)))
-    valid = off_diagonal(n, nb)[None] & (disc >= 0) & ((b > 0) | (c2 < 0))
+    valid = others[None] & (disc >= 0) & ((b > 0) | (c2 < 0))
     d_robot = jnp.min(jnp.where(valid, s, _FAR), axis=2)  # (R, N, *batch)
 
     distance = jnp.minimum(d_wall, d_robot)

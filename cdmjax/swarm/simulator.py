@@ -22,7 +22,7 @@ import jax.numpy as jnp
 from flax import struct
 from jax.sharding import PartitionSpec
 
-from cdmjax.swarm import devices, messaging, motion, phases, rng, sensors, trig
+from cdmjax.swarm import devices, messaging, motion, neighbours, phases, rng, sensors, trig
 from cdmjax.swarm.arena import Setting
 from cdmjax.config import ModelParams, SimConfig, validate_duration
 from cdmjax.mechanisms import Mechanism, make_inputs
@@ -44,6 +44,8 @@ class SwarmState:
         queue: message queues (messaging.Queue).
         key: the run's PRNG key (fixed; each step's numbers are hashed from it and the
             step index, cdmjax/swarm/rng.py).
+        near: the proximity rays' neighbour lists (neighbours.Near) when
+            config.neighbour_slots > 0, else None.
     """
 
     body: motion.Body
@@ -52,6 +54,7 @@ class SwarmState:
     phase: phases.Phase
     queue: messaging.Queue
     key: jax.Array
+    near: Any = None
 
 
 @struct.dataclass
@@ -133,7 +136,13 @@ def reset(key: jax.Array, setting: Setting, config: SimConfig, params: ModelPara
         phase=phases.start(jax.random.uniform(k_exp, (n,)), params),
         queue=messaging.empty(n, q),
         key=k_run,
+        near=_build_near(setting.position.astype(jnp.float32), config, params) if config.neighbour_slots else None,
     )
+
+
+def _build_near(position, config: SimConfig, params: ModelParams):
+    return neighbours.build(position, params.ray_range + params.robot_radius + config.neighbour_skin,
+                            config.neighbour_slots)
 
 
 def step(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: Mechanism,
@@ -170,15 +179,24 @@ def step_with_noise(state: SwarmState, t, setting: Setting, mech_params: Any, me
     nb = state.opinion.ndim - 1
     every = config.every
 
-    def poll(walk):  # proximity sensors, polled every proximity_period (held in between)
+    def poll(walk_near):  # proximity sensors, polled every proximity_period (held in between)
+        walk, near = walk_near
         body = state.body
-        distance, detected, nearest = sensors.proximity(body.position, body.heading, params,
-                                                        (body.sin_heading, body.cos_heading))
+        sincos = (body.sin_heading, body.cos_heading)
+        if near is None:
+            distance, detected, nearest = sensors.proximity(body.position, body.heading, params, sincos)
+        else:  # lists rebuilt once a robot moved too far; all pairs while one overflows
+            near = jax.lax.cond(neighbours.fresh(near, body.position, config.neighbour_skin), lambda: near,
+                                lambda: _build_near(body.position, config, params))
+            distance, detected, nearest = jax.lax.cond(
+                jnp.any(near.overflow), lambda: sensors.proximity(body.position, body.heading, params, sincos),
+                lambda: sensors.proximity(body.position, body.heading, params, sincos, near))
         if config.vector_avoidance:  # the reading is the pivot decision and its direction
             detected, nearest = sensors.vector_reading(distance, params)
-        return walk.replace(detected=detected, nearest=nearest)
+        return walk.replace(detected=detected, nearest=nearest), near
 
-    walk = jax.lax.cond(t % every(config.proximity_period) == 0, poll, lambda w: w, state.walk)
+    walk, near = jax.lax.cond(t % every(config.proximity_period) == 0, poll, lambda wn: wn,
+                              (state.walk, state.near))
     walk = motion.transition(walk, u_motion, state.body.heading, params, config)
     walk, body = motion.act(walk, state.body, params, config)
 
@@ -200,7 +218,7 @@ def step_with_noise(state: SwarmState, t, setting: Setting, mech_params: Any, me
                          quality=jnp.moveaxis(quals, 1, -1), own_quality=state.phase.quality)
     decided = _decide(mechanism, mech_keys, inputs, mech_params, nb)
     opinion = jnp.where(roles.deciding, decided.astype(jnp.int32), state.opinion)
-    new_state = state.replace(body=body, walk=walk, opinion=opinion,
+    new_state = state.replace(body=body, walk=walk, opinion=opinion, near=near,
                               phase=phases.restart(phase, roles, u_decision, params, mechanism.modulated),
                               queue=messaging.clear(queue, roles.deciding))
     if with_inputs:

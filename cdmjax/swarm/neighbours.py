@@ -1,0 +1,81 @@
+"""Neighbour lists for the proximity rays (SimConfig.neighbour_slots > 0).
+
+The rays of robot i can only hit a robot whose centre lies within ray_range +
+robot_radius of i. A list keeps, per robot, the first M robots (ascending index)
+within that reach plus a skin at the time it was built; while no robot has moved more
+than skin / 2 since then, every robot within reach is on its list, so the rays traced
+against the list give the same hits within range as against all robots (see
+sensors.proximity for what may differ beyond it). A list is rebuilt when a robot has
+moved further, and the all-pairs rays are used instead while a list overflowed (a
+robot had more than M robots within reach + skin), so the outcomes never depend on M.
+
+Why lists rebuilt from all pairs and not a grid of cells: the kernel's swarms are a
+batch axis of its arrays, and a cell grid needs each swarm's robots sorted by cell and
+gathered per cell, scalar work per swarm on a CPU; the lists' rebuild is elementwise
+over the batch and, at the speed of these robots, is needed only every few polls.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from cdmjax.swarm.layout import trailing
+
+
+@struct.dataclass
+class Near:
+    """Every robot's neighbour list.
+
+    Attributes:
+        idx: (N, M, *batch) int32 robot indices, ascending, the robot's own index in
+            unused slots.
+        valid: (N, M, *batch) bool, the slot holds a neighbour.
+        anchor: (N, 2, *batch) positions the list was built at.
+        overflow: (*batch) bool, some robot had more than M robots within reach.
+    """
+
+    idx: jnp.ndarray
+    valid: jnp.ndarray
+    anchor: jnp.ndarray
+    overflow: jnp.ndarray
+
+
+def build(position: jnp.ndarray, radius, slots: int) -> Near:
+    """Lists of the first `slots` robots within `radius` of each robot, position (N, 2, *batch)."""
+    n, nb = position.shape[0], position.ndim - 2
+    own = trailing(jnp.arange(n, dtype=jnp.int32), nb)  # (N, 1...)
+    slot = trailing(jnp.arange(slots, dtype=jnp.int32), nb)[None]  # (1, M, 1...)
+    px, py = position[:, 0], position[:, 1]
+
+    # One robot j at a time, for all robots i at once: no (N, N) array is formed, and a
+    # close j goes into slot count_i (ascending j), so the work is N * (N + N * M)
+    # elementwise over the batch, in a loop of N short steps.
+    def add(j, carry):
+        idx, count = carry
+        dx, dy = px - px[j][None], py - py[j][None]
+        close = (dx * dx + dy * dy <= radius * radius) & (own != j)  # (N, *batch)
+        idx = jnp.where(close[:, None] & (slot == count[:, None]), j, idx)
+        return idx, count + close
+
+    idx, count = jax.lax.fori_loop(0, n, add, (jnp.broadcast_to(own[:, None], (n, slots) + px.shape[1:]),
+                                               jnp.zeros(px.shape, jnp.int32)))
+    return Near(idx=idx.astype(jnp.int32), valid=slot < count[:, None], anchor=position,
+                overflow=jnp.any(count > slots, axis=0))
+
+
+def fresh(near: Near, position: jnp.ndarray, skin) -> jnp.ndarray:
+    """Scalar bool: no robot of the whole batch has moved more than skin / 2 since the
+    lists were built (so they still hold every robot within reach)."""
+    d = position - near.anchor
+    return jnp.all(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] <= (0.5 * skin) ** 2)
+
+
+def offsets(position: jnp.ndarray, near: Near):
+    """(rx, ry), each (N, M, *batch): the centre of each listed neighbour relative to
+    its robot (like sensors.pair_offsets over the list's slots)."""
+    px, py = position[:, 0], position[:, 1]  # (N, *batch)
+    cx = jnp.take_along_axis(px[:, None], near.idx, axis=0)
+    cy = jnp.take_along_axis(py[:, None], near.idx, axis=0)
+    return cx - px[:, None], cy - py[:, None]

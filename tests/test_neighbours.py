@@ -1,0 +1,92 @@
+"""The proximity rays' neighbour lists: exact lists, the same hits, the same runs."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from cdmjax import mechanisms
+from cdmjax.config import SimConfig, get_preset, override, resized
+from cdmjax.swarm import arena, neighbours, sensors
+from cdmjax.swarm.simulator import simulate, trajectory
+
+RESULT_FIELDS = ("consensus_time", "consensus_opinion", "correct_time", "exit", "final_correct_fraction", "steps")
+
+
+def _positions(n, batch, size, seed=0):
+    return jax.random.uniform(jax.random.PRNGKey(seed), (n, 2, batch), minval=0.05, maxval=size - 0.05)
+
+
+def test_lists_hold_the_first_robots_within_the_radius_in_index_order():
+    pos = _positions(12, 3, 0.8)
+    radius = 0.3
+    d2 = np.asarray(sensors.pairwise_sq_distance(pos))
+    for slots in (11, 3):
+        near = neighbours.build(pos, radius, slots)
+        idx, valid = np.asarray(near.idx), np.asarray(near.valid)
+        for b in range(3):
+            for i in range(12):
+                close = [j for j in range(12) if j != i and d2[i, j, b] <= radius * radius]
+                assert list(idx[i, valid[i, :, b], b]) == close[:slots]
+                assert np.all(idx[i, ~valid[i, :, b], b] == i)  # unused slots hold the robot itself
+            assert bool(near.overflow[b]) == any(
+                sum(d2[i, j, b] <= radius * radius for j in range(12) if j != i) > slots for i in range(12))
+    assert np.any(np.asarray(neighbours.build(pos, radius, 3).overflow))  # the small lists do overflow here
+
+
+def test_rays_against_fresh_lists_see_the_same_hits_as_against_all_robots():
+    params = get_preset("paper").params
+    reach = float(params.ray_range + params.robot_radius)
+    skin = 0.1
+    pos = _positions(40, 8, 1.0, seed=1)  # dense: many robots within reach
+    heading = jax.random.uniform(jax.random.PRNGKey(2), (40, 8), maxval=2 * np.pi)
+    near = neighbours.build(pos, reach + skin, 39)
+    # every robot moved by up to skin / 2 since the lists were built: still fresh
+    step = jax.random.uniform(jax.random.PRNGKey(3), (40, 2, 8), minval=-1, maxval=1) * (0.5 * skin / np.sqrt(2))
+    for p in (pos, pos + step):
+        assert bool(neighbours.fresh(near, p, skin))
+        d_all, det_all, near_all = (np.asarray(x) for x in sensors.proximity(p, heading, params))
+        d_list, det_list, near_list = (np.asarray(x) for x in sensors.proximity(p, heading, params, near=near))
+        in_range = d_all <= float(params.ray_range)
+        assert in_range.any() and det_all.any() and (~det_all).any()
+        np.testing.assert_array_equal(d_list[in_range], d_all[in_range])
+        assert np.all(d_list[~in_range] > float(params.ray_range))
+        np.testing.assert_array_equal(det_list, det_all)
+        np.testing.assert_array_equal(near_list[det_all], near_all[det_all])
+    assert not bool(neighbours.fresh(near, pos + step * 3, skin))
+
+
+@pytest.mark.parametrize("preset,robots,mech,slots", [
+    ("paper", 50, "hc2", 8),  # a grown arena, lists of 8
+    ("paper", 20, "vm", 3),  # lists of 3 overflow on about a quarter of the polls: both paths
+    ("argos-code", 20, "hc2", 8),  # vector avoidance and the contact solver
+])
+def test_runs_with_lists_equal_all_pairs_runs_bit_for_bit(preset, robots, mech, slots):
+    p = resized(get_preset(preset), robots)
+    settings = arena.make_settings(jax.random.PRNGKey(4), 12, 0.52, p.config, p.params)
+    keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(5), i))(jnp.arange(12))
+    m = mechanisms.get(mech)
+    a = simulate(m, settings, keys, p.config, p.params, 60.0)
+    b = simulate(m, settings, keys, override(p, neighbour_slots=slots).config, p.params, 60.0)
+    for f in RESULT_FIELDS:
+        np.testing.assert_array_equal(np.asarray(getattr(b, f)), np.asarray(getattr(a, f)), err_msg=f)
+
+
+def test_a_trajectory_with_lists_is_the_all_pairs_trajectory():
+    p = resized(get_preset("paper"), 50)
+    setting = jax.tree_util.tree_map(lambda x: x[0], arena.make_settings(jax.random.PRNGKey(6), 1, 0.52,
+                                                                         p.config, p.params))
+    m = mechanisms.get("hc2")
+    ta, ra = trajectory(m, setting, jax.random.PRNGKey(7), p.config, p.params, 40.0)
+    tb, rb = trajectory(m, setting, jax.random.PRNGKey(7), override(p, neighbour_slots=6).config, p.params, 40.0)
+    for f in ("position", "heading", "opinion", "decided"):
+        np.testing.assert_array_equal(np.asarray(getattr(tb, f)), np.asarray(getattr(ta, f)), err_msg=f)
+
+
+def test_bad_neighbour_settings_are_refused():
+    with pytest.raises(ValueError, match="neighbour_slots"):
+        SimConfig(neighbour_slots=-1)
+    with pytest.raises(ValueError, match="neighbour_slots"):
+        SimConfig(neighbour_slots=2.5)
+    with pytest.raises(ValueError, match="neighbour_skin"):
+        SimConfig(neighbour_slots=4, neighbour_skin=0.0)
