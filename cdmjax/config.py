@@ -64,11 +64,11 @@ class SimConfig:
             each pushes every overlapping pair apart and keeps the bodies inside the
             walls. One pass suffices while robots avoid by turning on the spot; robots
             that pivot forward into each other (vector_avoidance) need more.
-        neighbour_slots: 0 (the default) traces the proximity rays against every other
-            robot; M > 0 against neighbour lists of M slots (cdmjax/swarm/neighbours.py),
-            rebuilt when a robot has moved more than neighbour_skin / 2, with the
-            all-pairs rays while a list overflows: the same outcomes (tested), less
-            work for large swarms.
+        neighbour_slots: 0 (the default) traces the proximity rays, and resolves
+            contacts, against every other robot; M > 0 against neighbour lists of M
+            slots (cdmjax/swarm/neighbours.py), rebuilt when a robot has moved more than
+            neighbour_skin / 2, with all pairs while a list overflows: the same outcomes
+            (tested bit for bit), less work from about 100 robots on.
         neighbour_skin: the lists' margin beyond the rays' reach (ray_range +
             robot_radius), in m.
 

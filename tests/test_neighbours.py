@@ -7,7 +7,7 @@ import pytest
 
 from cdmjax import mechanisms
 from cdmjax.config import SimConfig, get_preset, override, resized
-from cdmjax.swarm import arena, neighbours, sensors
+from cdmjax.swarm import arena, motion, neighbours, sensors
 from cdmjax.swarm.simulator import simulate, trajectory
 
 RESULT_FIELDS = ("consensus_time", "consensus_opinion", "correct_time", "exit", "final_correct_fraction", "steps")
@@ -56,10 +56,21 @@ def test_rays_against_fresh_lists_see_the_same_hits_as_against_all_robots():
     assert not bool(neighbours.fresh(near, pos + step * 3, skin))
 
 
+def test_contacts_against_the_lists_push_exactly_as_against_all_robots():
+    params = get_preset("argos").params
+    pos = _positions(40, 8, 0.6, seed=8)  # crowded: many overlapping pairs
+    near = neighbours.build(pos, float(params.ray_range + params.robot_radius) + 0.1, 39)
+    d2 = np.asarray(sensors.pairwise_sq_distance(pos))
+    assert np.sum((d2 < (2 * float(params.robot_radius)) ** 2).sum(1) > 2) > 10  # robots with 2+ overlaps
+    np.testing.assert_array_equal(np.asarray(motion.resolve_contacts(pos, params, near)),
+                                  np.asarray(motion.resolve_contacts(pos, params)))
+
+
 @pytest.mark.parametrize("preset,robots,mech,slots", [
     ("paper", 50, "hc2", 8),  # a grown arena, lists of 8
     ("paper", 20, "vm", 3),  # lists of 3 overflow on about a quarter of the polls: both paths
-    ("argos-code", 20, "hc2", 8),  # vector avoidance and the contact solver
+    ("argos-code", 20, "hc2", 8),  # vector avoidance and the contact solver (4 passes)
+    ("argos", 50, "vm", 8),  # the contact solver, one pass
 ])
 def test_runs_with_lists_equal_all_pairs_runs_bit_for_bit(preset, robots, mech, slots):
     p = resized(get_preset(preset), robots)

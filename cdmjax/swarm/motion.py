@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 from flax import struct
 
 from cdmjax.config import ModelParams, SimConfig
-from cdmjax.swarm import trig
+from cdmjax.swarm import neighbours, trig
 from cdmjax.swarm.rng import split_uniform, exponential
 from cdmjax.swarm.layout import off_diagonal
 
@@ -105,8 +106,10 @@ def _walk_transition(walk: Walk, u, coin, u2, params: ModelParams) -> Walk:
                         turn_dir=jnp.where(to_rotate, coin, walk.turn_dir))
 
 
-def act(walk: Walk, body: Body, params: ModelParams, config: SimConfig) -> tuple[Walk, Body]:
-    """Apply one step of the current walk state to the bodies."""
+def act(walk: Walk, body: Body, params: ModelParams, config: SimConfig, near=None) -> tuple[Walk, Body]:
+    """Apply one step of the current walk state to the bodies (`near`: the rays'
+    neighbour lists, which the contact solver uses while they hold every robot within
+    contact distance; the same positions as without them)."""
     dt = config.dt
     motion, heading = walk.mode, body.heading
     straight = motion == STRAIGHT
@@ -140,18 +143,29 @@ def act(walk: Walk, body: Body, params: ModelParams, config: SimConfig) -> tuple
     else:
         position = proposed
         for _ in range(config.contact_passes):
-            position = resolve_contacts(position, params)
+            if near is None:
+                position = resolve_contacts(position, params)
+            else:  # the lists reach ray_range + robot_radius + skin beyond their anchor
+                slack = 0.5 * (params.ray_range + params.robot_radius + config.neighbour_skin - 2 * params.robot_radius)
+                position = jax.lax.cond(neighbours.fresh(near, position, 2 * slack) & ~jnp.any(near.overflow),
+                                        lambda p: resolve_contacts(p, params, near),
+                                        lambda p: resolve_contacts(p, params), position)
     return walk, Body(position, heading, sin_h, cos_h)
 
 
-def resolve_contacts(position: jnp.ndarray, params: ModelParams) -> jnp.ndarray:
+def resolve_contacts(position: jnp.ndarray, params: ModelParams, near=None) -> jnp.ndarray:
     """Push overlapping bodies apart along their centre line, then keep them inside the walls.
 
-    position (N, 2, *batch)."""
+    position (N, 2, *batch); `near`: neighbour lists holding every robot within contact
+    distance, to test those pairs only."""
     r, size = params.robot_radius, params.arena_size
-    rel = position[:, None] - position[None, :]  # (i, j, 2, *batch): i minus j
+    if near is None:
+        rel = position[:, None] - position[None, :]  # (i, j, 2, *batch): i minus j
+        others = off_diagonal(position.shape[0], position.ndim - 2)
+    else:  # (i, slot, 2, *batch): i minus its listed neighbour
+        rx, ry = neighbours.offsets(position, near)
+        rel, others = jnp.stack([-rx, -ry], axis=2), near.valid
     d = jnp.sqrt(rel[:, :, 0] * rel[:, :, 0] + rel[:, :, 1] * rel[:, :, 1] + 1e-12)
-    n = position.shape[0]
-    overlap = jnp.where(off_diagonal(n, position.ndim - 2), jnp.maximum(2 * r - d, 0.0), 0.0)
+    overlap = jnp.where(others, jnp.maximum(2 * r - d, 0.0), 0.0)
     push = jnp.sum((0.5 * overlap / d)[:, :, None] * rel, axis=1)
     return jnp.clip(position + push, r, size - r)

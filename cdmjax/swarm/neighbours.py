@@ -1,4 +1,4 @@
-"""Neighbour lists for the proximity rays (SimConfig.neighbour_slots > 0).
+"""Neighbour lists for the proximity rays and the contact solver (SimConfig.neighbour_slots > 0).
 
 The rays of robot i can only hit a robot whose centre lies within ray_range +
 robot_radius of i. A list keeps, per robot, the first M robots (ascending index)
@@ -8,6 +8,11 @@ against the list give the same hits within range as against all robots (see
 sensors.proximity for what may differ beyond it). A list is rebuilt when a robot has
 moved further, and the all-pairs rays are used instead while a list overflowed (a
 robot had more than M robots within reach + skin), so the outcomes never depend on M.
+The contact solver (body_model "contact") uses the same lists while every robot is
+within (reach + skin - 2 robot_radius) / 2 of its anchor, which keeps every pair in
+contact on them, and all pairs otherwise. The broadcast keeps all pairs: its 0.7 m range
+would need lists rebuilt about once per broadcast round (robots move 10 cm between
+rounds), which costs what the round itself costs.
 
 Why lists rebuilt from all pairs and not a grid of cells: the kernel's swarms are a
 batch axis of its arrays, and a cell grid needs each swarm's robots sorted by cell and

@@ -198,7 +198,7 @@ def step_with_noise(state: SwarmState, t, setting: Setting, mech_params: Any, me
     walk, near = jax.lax.cond(t % every(config.proximity_period) == 0, poll, lambda wn: wn,
                               (state.walk, state.near))
     walk = motion.transition(walk, u_motion, state.body.heading, params, config)
-    walk, body = motion.act(walk, state.body, params, config)
+    walk, body = motion.act(walk, state.body, params, config, near)
 
     g = sensors.ground(body.position, setting.pattern, params)
     phase, roles = phases.advance(state.phase, state.opinion, g, t % every(config.ground_period) == 0,
