@@ -15,8 +15,8 @@ learning rate 0.01).
 
 Writes into --out: <strategy>/ (a normal experiments.evolve folder, resumable; with
 benchmark/ of its best networks next to VM, MR and HC2 when --benchmark-settings > 0),
-strategies.csv and strategies.md (evaluations to reach best F >= --threshold, final
-best F, and the benchmark counts) and curves.png/pdf (best F per generation, median and
+strategies.csv and strategies.md (evaluations to reach best F >= --threshold, and to
+sustain it over 10 generations, final best F, and the benchmark counts) and curves.png/pdf (best F per generation, median and
 range over seeds). A re-run continues unfinished evolutions and skips finished ones.
 """
 
@@ -144,17 +144,25 @@ def markdown(rows: list[dict], bench: dict, args, best: str | None) -> str:
              f"= {rows[0]['evaluations']} fitness evaluations per seed for every strategy (task: experiments.evolve "
              f"defaults{' + ' + ' '.join(args.extra) if args.extra else ''}, --patterns {args.patterns}). "
              f"Evaluations to reach: the genomes evaluated up to the first generation whose best F >= "
-             f"{args.threshold:g} (median over seeds; inf when half of them or more never did).", "",
-             "| strategy | seeds reaching F >= %g | median evaluations to reach (min-max) | best F, last generation "
-             "(median) | best F, mean of the last 10 (median) |" % args.threshold,
-             "|---|---|---|---|---|"]
+             f"{args.threshold:g}; to sustain: up to the first generation at which the mean best F of the last "
+             f"10 generations >= {args.threshold:g} (every generation meets new evaluation worlds, so one lucky "
+             f"generation reaches it; the initial generation, shared by all strategies, counts). Median over "
+             f"seeds (min-max); never when half of them or more never did.", "",
+             "| strategy | seeds reaching F >= %g | evaluations to reach | seeds sustaining it | evaluations to "
+             "sustain | best F, last generation (median) | best F, mean of the last 10 (median) |" % args.threshold,
+             "|---|---|---|---|---|---|---|"]
+
+    def cell(r, what):
+        med, lo, hi = (r[f"{k}_evaluations_to_{what}"] for k in ("median", "min", "max"))
+        if not np.isfinite(med):
+            return "never" if not np.isfinite(lo) else f"never ({lo:.0f}-never)"
+        return f"{med:.0f} ({lo:.0f}-{hi:.0f})" if np.isfinite(hi) else f"{med:.0f} ({lo:.0f}-never)"
+
     for r in rows:
-        lo, hi = r["min_evaluations_to_reach"], r["max_evaluations_to_reach"]
-        reach = ("never" if not np.isfinite(lo) else
-                 f"{r['median_evaluations_to_reach']:.0f} ({lo:.0f}-{hi:.0f})" if np.isfinite(hi) else
-                 f"{r['median_evaluations_to_reach']:.0f} ({lo:.0f}-never)")
-        lines.append(f"| {r['strategy']} | {r['reached']} / {r['seeds']} | {reach} | {r['final_best_median']:.3f} | {r['tail_best_median']:.3f} |")
-    lines += ["", f"Fewest evaluations to F >= {args.threshold:g}: **{best or 'none reached it'}**."]
+        lines.append(f"| {r['strategy']} | {r['reached']} / {r['seeds']} | {cell(r, 'reach')} | "
+                     f"{r['sustained']} / {r['seeds']} | {cell(r, 'sustain')} | {r['final_best_median']:.3f} | {r['tail_best_median']:.3f} |")
+    lines += ["", f"Fewest evaluations to reach best F >= {args.threshold:g}: **{best[0] or 'none reached it'}**; "
+                  f"to sustain it: **{best[1] or 'none sustained it'}**."]
     if bench:
         rhos = sorted({rho for b in bench.values() for rho in b})
         lines += ["", f"## Their best networks in the benchmark ({args.benchmark_settings} settings per cell)", "",
@@ -209,7 +217,7 @@ def main(argv=None) -> int:
         rows.append(strat.summary_row(name, best, args.population, args.threshold))
         if args.benchmark_settings:
             bench[name] = benchmark_counts(out / name / "benchmark")
-    best_name = strat.fewest_evaluations(rows)
+    best_name = (strat.fewest_evaluations(rows, "reach"), strat.fewest_evaluations(rows, "sustain"))
     io.atomic_write_csv(out / "strategies.csv", rows)
     io.atomic_write_text(out / "strategies.md", markdown(rows, bench, args, best_name))
     if bench:
@@ -217,7 +225,7 @@ def main(argv=None) -> int:
                                                              for n, b in bench.items()})
     strat.curves_figure(curves, args.population, out / "curves", args.threshold)
     print((out / "strategies.md").read_text())
-    print(json.dumps({"fewest_evaluations": best_name}))
+    print(json.dumps({"fewest_evaluations_to_reach": best_name[0], "fewest_evaluations_to_sustain": best_name[1]}))
     return 0
 
 

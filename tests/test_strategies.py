@@ -30,6 +30,13 @@ def test_evaluations_to_reach_a_threshold_on_hand_made_curves():
     assert strat.fewest_evaluations(rows) == "slow"  # same median: more seeds reached it
     assert strat.fewest_evaluations([rows[0], dict(rows[1], median_evaluations_to_reach=100.0)]) == "fast"
     assert strat.fewest_evaluations([strat.summary_row("never", best[[2]], 50)]) is None
+    # sustained: the mean of the last 10 generations; here 0.9 for 9 generations, then 1.0
+    curve = np.array([[0.9] * 9 + [1.0] * 6])
+    np.testing.assert_allclose(strat.running_mean(curve, 10)[0], [0.91, 0.92, 0.93, 0.94, 0.95, 0.96])
+    np.testing.assert_array_equal(strat.evaluations_to_sustain(curve, 50), [14 * 50])
+    np.testing.assert_array_equal(strat.evaluations_to_sustain(np.full((1, 20), 0.94), 50), [np.inf])
+    np.testing.assert_array_equal(strat.evaluations_to_sustain(np.ones((1, 10)), 50), [500])
+    assert strat.fewest_evaluations([strat.summary_row("c", curve, 50)], "sustain") == "c"
     with pytest.raises(ValueError, match="generations 1..G"):
         strat.best_matrix(_log([[0.2, 0.3]])[1:])
 

@@ -35,28 +35,51 @@ def evaluations_to_reach(best: np.ndarray, population: int, threshold: float = T
     return np.where(first > 0, first * population, np.inf).astype(float)
 
 
+def running_mean(best: np.ndarray, window: int) -> np.ndarray:
+    """(runs, G - window + 1): the mean best F of generations g - window + 1 .. g, for
+    g = window .. G (column 0 is generation `window`)."""
+    c = np.cumsum(np.pad(best, ((0, 0), (1, 0))), axis=1)
+    return (c[:, window:] - c[:, :-window]) / window
+
+
+def evaluations_to_sustain(best: np.ndarray, population: int, threshold: float = THRESHOLD,
+                           window: int = 10) -> np.ndarray:
+    """Per run: fitness evaluations used when the mean best F of its last `window`
+    generations first reached `threshold` (a single lucky generation does not count:
+    each generation meets new evaluation worlds); inf when it never did. A run shorter
+    than `window` is averaged over all its generations."""
+    window = min(window, best.shape[1])
+    return evaluations_to_reach(running_mean(best, window), population, threshold) + (window - 1) * population
+
+
 def summary_row(name: str, best: np.ndarray, population: int, threshold: float = THRESHOLD,
                 tail: int = 10) -> dict:
     """One strategy's line: seeds, how many reached the threshold, the median evaluations
-    to reach it (inf when half the seeds or more never did), and the best F of the last
-    generation and averaged over the last `tail` (median over seeds)."""
+    to reach it (inf when half the seeds or more never did), the same for the mean best F
+    of `tail` generations in a row, and the best F of the last generation and averaged
+    over the last `tail` (median over seeds)."""
     ev = evaluations_to_reach(best, population, threshold)
+    sus = evaluations_to_sustain(best, population, threshold, tail)
     return dict(strategy=name, seeds=best.shape[0], generations=best.shape[1], population=population,
                 evaluations=best.shape[1] * population, threshold=threshold,
                 reached=int(np.isfinite(ev).sum()), median_evaluations_to_reach=float(np.median(ev)),
                 min_evaluations_to_reach=float(ev.min()), max_evaluations_to_reach=float(ev.max()),
+                sustained=int(np.isfinite(sus).sum()), median_evaluations_to_sustain=float(np.median(sus)),
+                min_evaluations_to_sustain=float(sus.min()), max_evaluations_to_sustain=float(sus.max()),
                 final_best_median=float(np.median(best[:, -1])),
                 tail_best_median=float(np.median(best[:, -tail:].mean(axis=1))))
 
 
-def fewest_evaluations(rows: list[dict]) -> str | None:
-    """The strategy whose median evaluations to the threshold is lowest (ties: more seeds
-    reached, then fewer evaluations for its slowest seed); None if none reached it."""
-    ok = [r for r in rows if np.isfinite(r["median_evaluations_to_reach"])]
+def fewest_evaluations(rows: list[dict], criterion: str = "reach") -> str | None:
+    """The strategy whose median evaluations to the threshold ("reach": a generation's
+    best F; "sustain": its mean over the last generations) is lowest (ties: more seeds
+    got there, then fewer evaluations for its slowest seed); None if none did."""
+    count = "reached" if criterion == "reach" else "sustained"
+    ok = [r for r in rows if np.isfinite(r[f"median_evaluations_to_{criterion}"])]
     if not ok:
         return None
-    return min(ok, key=lambda r: (r["median_evaluations_to_reach"], -r["reached"],
-                                  r["max_evaluations_to_reach"]))["strategy"]
+    return min(ok, key=lambda r: (r[f"median_evaluations_to_{criterion}"], -r[count],
+                                  r[f"max_evaluations_to_{criterion}"]))["strategy"]
 
 
 def curves_figure(curves: dict, population: int, out_base, threshold: float = THRESHOLD) -> list[str]:
