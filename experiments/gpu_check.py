@@ -13,8 +13,11 @@ bit-identity is not expected; the check passes when
   - E_N and the consensus fraction differ by at most 4 standard errors (binomial), and
   - the fitness values differ by at most 0.05 on average over the genomes (|mean
     difference|) and by at most 0.10 in mean absolute difference (F moves in steps of 1/20),
-and exits 1 naming what disagreed. Then it times the benchmark and evolution kernels at
-growing batch sizes and prints one JSON object.
+and exits 1 naming what disagreed. It also runs a 100-robot cell (HC2, 256 runs, 60 s)
+with and without the rays' neighbour lists (SimConfig.neighbour_slots = 8) on the
+device itself, where every run must come out identical. Then it times the benchmark and
+evolution kernels at growing batch sizes, and the benchmark kernel at --swarm-sizes with
+and without the lists, and prints one JSON object.
 """
 
 from __future__ import annotations
@@ -54,6 +57,25 @@ def small_results() -> dict:
     fit = evaluate(genomes, settings, keys, task, pre.config, pre.params)
     return dict(consensus_time=np.nan_to_num(cell["consensus_time"], nan=-1.0).tolist(),
                 exit=cell["exit"].astype(int).tolist(), fitness=np.asarray(fit).tolist())
+
+
+def lists_check() -> dict:
+    """A 100-robot cell with and without neighbour lists on this device: the share of
+    runs whose outcome (consensus time and opinion, exit) is identical (must be 1)."""
+    from cdmjax.config import override, resized
+    from cdmjax.swarm import arena
+    from cdmjax.swarm.simulator import simulate
+
+    p = resized(get_preset("paper"), 100)
+    settings = arena.make_settings(jax.random.PRNGKey(13), 256, 0.52, p.config, p.params)
+    keys = jax.random.split(jax.random.PRNGKey(14), 256)
+    runs = [simulate(mechanisms.get("hc2"), settings, keys, q.config, q.params, 60.0)
+            for q in (p, override(p, neighbour_slots=8))]
+    same = np.ones(256, bool)
+    for f in ("consensus_time", "consensus_opinion", "exit", "final_correct_fraction"):
+        a, b = (np.nan_to_num(np.asarray(getattr(r, f), float), nan=-1.0) for r in runs)
+        same &= a == b
+    return dict(runs=256, identical_share=float(same.mean()))
 
 
 def _within(diff: float, se: float, floor: float) -> bool:
@@ -105,6 +127,9 @@ def main(argv=None) -> int:
     ap.add_argument("--batches", default="4096,16384,65536", help="benchmark-kernel batch sizes to time")
     ap.add_argument("--populations", default="50,200", help="evolution-kernel populations (x 10 runs x 6 envs)")
     ap.add_argument("--duration", type=float, default=20.0, help="simulated seconds per timing")
+    ap.add_argument("--swarm-sizes", default="100,200",
+                    help="swarm sizes (arena grown to keep the density) timed with and without neighbour lists")
+    ap.add_argument("--swarm-batch", type=int, default=4096, help="batch of the swarm-size timings (default 4096)")
     args = ap.parse_args(argv)
     model = get_preset("paper")
     if not args.write_reference:  # check the reference before any compute
@@ -129,14 +154,24 @@ def main(argv=None) -> int:
         print(json.dumps(dict(out, wrote=str(REFERENCE))))
         return 0
     out["comparison"] = compare(now, ref)
+    out["neighbour_lists"] = lists_check()
+    if out["neighbour_lists"]["identical_share"] < 1.0:
+        out["comparison"]["failed"].append(f"neighbour lists change {1 - out['neighbour_lists']['identical_share']:.1%} "
+                                           f"of the 100-robot runs on this device")
+        out["comparison"]["passed"] = False
     from cdmjax.perf import measure_benchmark, measure_evolution, projection
 
     rows = [measure_benchmark("hc2", int(b), args.duration, "paper") for b in args.batches.split(",") if b]
     rows += [measure_evolution(int(g), 10, args.duration, "paper") for g in args.populations.split(",") if g]
+    for n in [int(x) for x in args.swarm_sizes.split(",") if x]:
+        for slots in (0, 8):
+            rows.append(measure_benchmark("hc2", args.swarm_batch, args.duration, "paper", robots=n, grow_arena=True,
+                                          neighbour_slots=slots))
+            rows[-1]["kernel"] = f"bench-N{n}" + (f"-near{slots}" if slots else "")
     for r in rows:
         print(f"{r['kernel']:>9} batch {r['batch']:>7}: {r['robot_steps_per_s'] / 1e9:.3f} G robot-steps/s "
               f"(compile {r['compile_s']:.1f} s)", file=sys.stderr, flush=True)
-    bench = max((r for r in rows if r["kernel"] == "benchmark"), key=lambda r: r["robot_steps_per_s"])
+    bench = max((r for r in rows if r["kernel"] == "benchmark"), key=lambda r: r["robot_steps_per_s"])  # N = 20
     evo = max((r for r in rows if r["kernel"] == "evolution"), key=lambda r: r["robot_steps_per_s"])
     out.update(robot_steps_per_s=bench["robot_steps_per_s"], evolution_robot_steps_per_s=evo["robot_steps_per_s"],
                projection=projection(bench["robot_steps_per_s"], evo["robot_steps_per_s"], "paper"), rows=rows)
