@@ -297,14 +297,22 @@ def validate_duration(duration: float) -> float:
 LEGACY_MODEL_CHANGES = {"refresh_known_sender": False}
 
 
+# SimConfig fields that say how the kernel computes, never what (tested bit for bit):
+# not part of the model, so results and caches are shared with and without them.
+COMPUTATION_FIELDS = ("neighbour_slots", "neighbour_skin")
+
+
 def model_record(preset: Preset) -> dict:
-    """Every SimConfig and ModelParams value of a preset, JSON-ready (arrays as lists).
+    """Every SimConfig and ModelParams value of a preset (but COMPUTATION_FIELDS),
+    JSON-ready (arrays as lists).
 
     Stored with results and checkpoints so that a change of model (a default, a
     preset) is caught on reuse instead of silently mixing two models."""
     out = {}
     for obj in (preset.config, preset.params):
         for f in dataclasses.fields(obj):
+            if f.name in COMPUTATION_FIELDS:
+                continue
             v = getattr(obj, f.name)
             out[f.name] = [float(x) for x in jnp.ravel(v)] if hasattr(v, "shape") else v
     return out
@@ -324,6 +332,7 @@ def same_model(saved: dict | None, preset: Preset) -> bool:
     no record at all (results from before records existed) means LEGACY_MODEL_CHANGES."""
     now = model_record(preset)
     saved = dict(LEGACY_MODEL_CHANGES) if saved is None else saved
+    saved = {k: v for k, v in saved.items() if k not in COMPUTATION_FIELDS}  # records of December 2026 hold them
     return {**now, **saved} == now
 
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from cdmjax import mechanisms
-from cdmjax.config import SimConfig, get_preset, override, resized
+from cdmjax.config import SimConfig, get_preset, model_digest, model_record, override, resized, same_model
 from cdmjax.swarm import arena, motion, neighbours, sensors
 from cdmjax.swarm.simulator import simulate, trajectory
 
@@ -101,3 +101,12 @@ def test_bad_neighbour_settings_are_refused():
         SimConfig(neighbour_slots=2.5)
     with pytest.raises(ValueError, match="neighbour_skin"):
         SimConfig(neighbour_slots=4, neighbour_skin=0.0)
+
+
+def test_neighbour_lists_are_not_part_of_the_model():
+    p = get_preset("paper")
+    q = override(p, neighbour_slots=8, neighbour_skin=0.2)
+    assert model_record(q) == model_record(p) and model_digest(q) == model_digest(p)
+    # records written while the fields were in the record still describe the model
+    assert same_model(dict(model_record(p), neighbour_slots=0, neighbour_skin=0.1), p)
+    assert not same_model(dict(model_record(p), comm_range=0.5), p)
