@@ -6,7 +6,9 @@
 Writes into --out: raw/<cell>.npz (one per mechanism x rho x dominant, written
 atomically; a re-run with the same protocol skips finished cells), runs.csv.gz (every
 run), summary.csv, table1.md, table1.tex, mannwhitney.csv and fig6.png/pdf
-(fig3.png/pdf too when evolved networks are given with --evolved).
+(fig3.png/pdf too when evolved networks are given with --evolved, and, with HC2 among the
+mechanisms, target.md/.csv: each network against issue 14's target, HC2's E_N and T_N
+with paired tests, and its colour bias).
 """
 
 from __future__ import annotations
@@ -39,6 +41,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--duration", type=float, default=d.duration, help=f"seconds per run (default {d.duration:g})")
     p.add_argument("--seed", type=int, default=d.seed, help=f"seed of settings and runs (default {d.seed})")
     p.add_argument("--preset", default=d.preset, choices=sorted(PRESETS), help=f"model preset (default {d.preset})")
+    p.add_argument("--evolved-runs", default="",
+                   help="with --evolved: only these runs' networks, e.g. 2,4 (default: all)")
     p.add_argument("--evolved", default=None,
                    help="best_individuals.json of python -m experiments.evolve (or its folder): adds evo0..evoK and EVO rows")
     p.add_argument("--dominant", default="White,Black", help="dominant colours (default White,Black)")
@@ -69,9 +73,21 @@ def resolve(args):
         if mech.name.startswith("ann"):
             raise ValueError("'ann' needs genomes: pass evolved networks with --evolved PATH")
         entries.append((name, mech, None))
+    if args.evolved_runs and not args.evolved:
+        raise ValueError("--evolved-runs needs --evolved")
     if args.evolved:
         individuals = load_individuals(args.evolved)
         network = mechanisms.get(network_of(args.evolved))
+        if args.evolved_runs:
+            try:
+                wanted = [int(x) for x in args.evolved_runs.split(",") if x.strip()]
+            except ValueError:
+                raise ValueError(f"--evolved-runs takes comma-separated run numbers, got {args.evolved_runs!r}") from None
+            have = {int(i["run"]) for i in individuals}
+            missing = sorted(set(wanted) - have)
+            if missing:
+                raise ValueError(f"{args.evolved} holds no run {missing}; it holds runs {sorted(have)}")
+            individuals = [i for i in individuals if int(i["run"]) in wanted]
         for ind in individuals:
             entries.append((network_name(ind["run"]), network, np.asarray(ind["genome"], np.float32)))
     if not entries:
@@ -172,6 +188,7 @@ def write_outputs(out: Path, results, names, protocol) -> None:
     if any(is_network(n) for n in names):
         figures.fig3(rows, out / "fig3")
         write_evolved_vs_rules(out, results)
+        write_target(out, results)
 
 
 def write_evolved_vs_rules(out: Path, cells) -> None:
@@ -181,6 +198,20 @@ def write_evolved_vs_rules(out: Path, cells) -> None:
     io.atomic_write_text(out / "evolved_vs_rules.md", evolved.markdown(cells))
     io.atomic_write_csv(out / "evolved_vs_rules.csv", evolved.difficulty_rows(cells))
     io.atomic_write_csv(out / "evolved_networks.csv", evolved.network_rows(cells))
+
+
+
+def write_target(out: Path, cells) -> list[str]:
+    """target.md and .csv (each network against issue 14's target), when the cells hold
+    HC2 and evolved networks; returns the paths written."""
+    from cdmjax.analysis import target
+
+    rows = target.rows(cells)
+    if not rows:
+        return []
+    io.atomic_write_csv(out / "target.csv", rows)
+    io.atomic_write_text(out / "target.md", target.markdown(rows))
+    return [str(out / "target.csv"), str(out / "target.md")]
 
 
 if __name__ == "__main__":

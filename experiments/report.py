@@ -8,7 +8,8 @@ Writes table1.md, table1.tex, fig3/fig4/fig5/fig6 as PNG and PDF (each figure on
 its data is there) and, when runs.csv.gz holds evolved networks and VM/MR, the paper's
 claims about the networks: evolved_vs_rules.md/.csv and evolved_networks.csv (with the
 analysis' symmetry.csv also bias_vs_asymmetry.md: does a network's colour asymmetry on
-the valid inputs predict its measured colour bias?).
+the valid inputs predict its measured colour bias?), and with HC2 among them target.md/.csv
+(each network against issue 14's target).
 """
 
 from __future__ import annotations
@@ -57,11 +58,12 @@ def main(argv=None) -> int:
     runs = find(root, "runs.csv.gz")
     if runs is not None and any(is_network(r["mechanism"]) for r in rows):
         from cdmjax.analysis import evolved
-        from experiments.benchmark import write_evolved_vs_rules
+        from experiments.benchmark import write_evolved_vs_rules, write_target
 
         cells = evolved.cells_from_runs(io.read_csv(runs))
         write_evolved_vs_rules(out, cells)
         written += [str(out / n) for n in ("evolved_vs_rules.md", "evolved_vs_rules.csv", "evolved_networks.csv")]
+        written += write_target(out, cells)
         symmetry = find(root, "symmetry.csv")
         if symmetry is not None:
             b_rows, b_corr = evolved.bias_vs_asymmetry(cells, io.read_csv(symmetry))
