@@ -253,3 +253,27 @@ def test_bias_vs_asymmetry_correlates_lean_with_signed_bias():
     assert corr[0]["spearman"] == pytest.approx(1.0) and corr[0]["networks"] == 4
     md = evolved.bias_markdown(rows, corr)
     assert "| evo3 | -6 | -60.0 pt |" in md
+
+
+def test_target_rows_on_hand_made_cells():
+    from cdmjax.analysis import target
+    t = lambda v, n=10: np.full(n, v, float)  # noqa: E731
+    hc2 = dict(consensus_time=t(50.0), exit=np.ones(10, bool))
+    short = np.ones(10, bool)
+    short[0] = False  # 90 %: 10 points below HC2
+    cells = {("hc2", "White", 0.52): hc2, ("hc2", "Black", 0.52): hc2,
+             ("evo0", "White", 0.52): dict(consensus_time=t(54.0), exit=short),
+             ("evo0", "Black", 0.52): dict(consensus_time=t(56.0), exit=np.ones(10, bool)),
+             ("evo1", "White", 0.52): hc2, ("evo1", "Black", 0.52): hc2}
+    rows = target.rows(cells)
+    assert [(r["network"], r["dominant"]) for r in rows] == [("evo0", "White"), ("evo0", "Black"),
+                                                             ("evo1", "White"), ("evo1", "Black")]
+    w, b = rows[0], rows[1]
+    assert not w["accurate_enough"] and b["accurate_enough"]
+    assert w["fast_enough"] and not b["fast_enough"]  # 1.08 and 1.12 x HC2's T_N
+    assert w["colour_bias"] == pytest.approx(0.1) and not w["unbiased_enough"]
+    summary = {s["network"]: s for s in target.network_summary(rows)}
+    assert summary["evo0"]["worst_E_N_shortfall"] == pytest.approx(0.1) and not summary["evo0"]["met"]
+    assert summary["evo0"]["worst_T_N_ratio"] == pytest.approx(1.12) and summary["evo0"]["accurate_cells"] == 1
+    assert summary["evo1"]["met"] and summary["evo1"]["worst_colour_bias"] == 0
+    assert "| evo1 | 2 / 2 | 2 / 2 | 1 / 1 |" in target.markdown(rows)

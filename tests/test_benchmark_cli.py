@@ -147,3 +147,21 @@ def test_broken_cache_and_file_as_out_are_clear_errors(tmp_path, capsys):
     (tmp_path / "f").write_text("x")
     assert benchmark.main(args[:-1] + [str(tmp_path / "f")]) == 2
     assert "is a file" in capsys.readouterr().err
+
+
+def test_chosen_networks_and_the_target_table(tmp_path, capsys):
+    from cdmjax.evolution.individuals import save_individuals
+    rng = np.random.default_rng(1)
+    save_individuals(tmp_path / "n.json", [dict(run=r, fitness=1.0, genome=rng.uniform(-2, 2, 19)) for r in range(3)])
+    args = ["--mechanisms", "hc2", "--difficulties", "0.52", "--settings", "4", "--duration", "40",
+            "--evolved", str(tmp_path / "n.json"), "--out", str(tmp_path / "o")]
+    assert benchmark.main(args + ["--evolved-runs", "2"]) == 0
+    nets = {r["mechanism"] for r in read(tmp_path / "o" / "summary.csv")} - {"hc2", "EVO"}
+    assert nets == {"evo2"}
+    rows = read(tmp_path / "o" / "target.csv")
+    assert [(r["network"], r["dominant"]) for r in rows] == [("evo2", "White"), ("evo2", "Black")]
+    assert "| evo2 |" in (tmp_path / "o" / "target.md").read_text()
+    for bad in (["--evolved-runs", "5"], ["--evolved-runs", "x"]):
+        assert benchmark.main(args[:-1] + [str(tmp_path / "bad")] + bad) == 2
+        assert not (tmp_path / "bad").exists()
+    assert "holds no run [5]" in capsys.readouterr().err
