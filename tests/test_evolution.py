@@ -189,7 +189,7 @@ def test_checkpoint_older_than_a_setup_field_resumes_under_its_default(tmp_path)
 
 
 def test_evosax_strategy_runs_end_to_end(tmp_path):
-    for strat in ("CMA_ES", "SimpleGA"):
+    for strat in ("CMA_ES", "SimpleGA", "Open_ES_Adam"):
         out = tmp_path / strat
         assert evolve.main(TINY_ARGS + ["--generations", "3", "--strategy", strat, "--out", str(out)]) == 0
         doc = json.loads((out / "best_individuals.json").read_text())
