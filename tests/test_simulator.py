@@ -239,10 +239,10 @@ def test_batched_step_equals_each_swarm_stepped_alone(preset, rule):
     mech = mechanisms.get(rule)
     states, _, st = simulator.start(keys, s, c, prm)
     singles = [simulator.reset(keys[b], jax.tree_util.tree_map(lambda x: x[b], s), c, prm) for b in range(3)]
+    step = jax.jit(lambda state, t, setting: simulator.step(state, t, setting, None, mech, c, prm))  # as simulate runs it
     for t in range(25):  # includes polls, ground samples and a broadcast round
-        states = simulator.step(states, t, st, None, mech, c, prm)
-        singles = [simulator.step(x, t, jax.tree_util.tree_map(lambda y: y[b], s), None, mech, c, prm)
-                   for b, x in enumerate(singles)]
+        states = step(states, t, st)
+        singles = [step(x, t, jax.tree_util.tree_map(lambda y: y[b], s)) for b, x in enumerate(singles)]
     for b, x in enumerate(singles):
         for f in ("position", "heading", "opinion", "queue_ids", "phase_left", "motion"):
             np.testing.assert_array_equal(np.asarray(flat_state(states)[f])[..., b], np.asarray(flat_state(x)[f]))
