@@ -170,3 +170,27 @@ def test_majority_rule_ties_go_to_a_given_colour():
     assert int(mr(key, even, jnp.int32(0))) == 1  # a clear majority ignores the tie colour
     clear = make_inputs(jnp.array([0, 0, 0, 0]), jnp.int32(3), 0, 1, 4)  # 3 Black vs own White
     assert int(mr(key, clear, jnp.int32(1))) == 0
+
+
+def test_hc3_every_input_and_its_colour_symmetry():
+    rows, x = batch_inputs()
+    out = apply("hc3", x)
+    by_input = {}
+    for (ops, size, g, o), d in zip(rows, out):
+        white = sum(ops[:size])
+        black = size - white
+        if size == 0:
+            expected = o
+        elif white == black:
+            expected = g
+        else:
+            majority = int(white > black)
+            unanimous_long = min(white, black) == 0 and size >= 3
+            expected = g if (g == o != majority and not unanimous_long) else majority
+        assert d == expected, (ops, size, g, o)
+        by_input[(tuple(ops[:size]), g, o)] = int(d)
+    # swapping every colour swaps the decision
+    for (ops, g, o), d in by_input.items():
+        assert by_input[(tuple(1 - v for v in ops), 1 - g, 1 - o)] == 1 - d
+    # hand-worked: one White message against Black ground and opinion -> Black; three -> White
+    assert by_input[((1,), 0, 0)] == 0 and by_input[((1, 1, 1), 0, 0)] == 1

@@ -1,5 +1,5 @@
-"""Hand-coded decision mechanisms: voter model, majority rule, HC1, HC2 (MODEL.md), and
-Valentini et al.'s (2016) direct comparison."""
+"""Hand-coded decision mechanisms: voter model, majority rule, HC1, HC2 (MODEL.md),
+Valentini et al.'s (2016) direct comparison, and this project's HC3."""
 
 from __future__ import annotations
 
@@ -36,6 +36,20 @@ def hc2(key: jax.Array, x: DecisionInputs, params=None) -> jnp.ndarray:
     ground = x.g.astype(jnp.int32)
     by_w = jnp.where(x.w >= 0.75, 1, jnp.where(x.w <= 0.25, 0, ground))
     return jnp.where(x.size == 0, x.o.astype(jnp.int32), by_w)
+
+
+def hc3(key: jax.Array, x: DecisionInputs, params=None) -> jnp.ndarray:
+    """HC3 (preliminary; distilled from CMA_ES's evo2 of the strategy comparison and made
+    colour-symmetric): follow the queue's majority colour unless the robot's own opinion
+    and its ground sensor both say the other colour and the queue is not unanimous with
+    3 or more entries; a tied queue goes to g; keep o if Q is empty."""
+    n_white = jnp.round(x.w * x.size)
+    n_black = x.size - n_white
+    majority = (n_white > n_black).astype(jnp.int32)
+    o, g = x.o.astype(jnp.int32), x.g.astype(jnp.int32)
+    overruled = (g == o) & (g != majority) & ~((jnp.minimum(n_white, n_black) == 0) & (x.size >= 3))
+    decided = jnp.where(n_white == n_black, g, jnp.where(overruled, g, majority))
+    return jnp.where(x.size == 0, o, decided)
 
 
 def direct_comparison(key: jax.Array, x: DecisionInputs, params=None) -> jnp.ndarray:
