@@ -23,7 +23,6 @@ range over seeds). A re-run continues unfinished evolutions and skips finished o
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import sys
 import time
@@ -77,7 +76,7 @@ def evolve_args(args, name: str) -> list[str]:
 def check(args) -> list[str]:
     """Every strategy's setup, checked before any compute; returns the strategy names."""
     from experiments import evolve
-    from cdmjax.evolution.loop import EvolutionSetup, strategy_names
+    from cdmjax.evolution.loop import strategy_names
 
     names = [s.strip() for s in args.strategies.split(",") if s.strip()]
     if not names:
@@ -96,13 +95,7 @@ def check(args) -> list[str]:
     for name in names:
         if name not in strategy_names():
             raise ValueError(f"unknown strategy {name!r}; known: {', '.join(strategy_names())}")
-        a = evolve.parse_args(evolve_args(args, name))
-        EvolutionSetup(runs=a.runs, generations=a.generations, population=a.population, strategy=a.strategy,
-                       seed=a.seed, preset=a.preset, patterns=a.patterns, rho=a.rho, duration=a.duration,
-                       fitness=a.fitness, network=a.network,
-                       difficulties=evolve._floats(a.difficulties, "--difficulties"),
-                       durations=evolve._floats(a.durations, "--durations"),
-                       late_window=a.late_window).validate()
+        evolve.setup_from_args(evolve.parse_args(evolve_args(args, name))).validate()
     io.check_out_folder(Path(args.out))
     return names
 
@@ -111,23 +104,15 @@ def finished(folder: Path, generations: int) -> bool:
     log = folder / "log.csv"
     if not (folder / FILENAME).exists() or not log.exists():
         return False
-    with open(log) as f:
-        return max(int(r["generation"]) for r in csv.DictReader(f)) >= generations
-
-
-def read_log(folder: Path) -> list[dict]:
-    with open(folder / "log.csv") as f:
-        return list(csv.DictReader(f))
+    return max(int(r["generation"]) for r in io.read_csv(log)) >= generations
 
 
 def benchmark_counts(folder: Path) -> dict:
     """Per difficulty: networks more accurate than VM and MR in both colours, networks
     with E_N within 1 point of HC2's or above in both colours, the median colour bias."""
-    with open(folder / "evolved_vs_rules.csv") as f:
-        per_rho = {float(r["rho"]): r for r in csv.DictReader(f)}
-    with open(folder / "summary.csv") as f:
-        summary = {(r["mechanism"], r["dominant"], float(r["rho"])): float(r["exit_probability"])
-                   for r in csv.DictReader(f)}
+    per_rho = {float(r["rho"]): r for r in io.read_csv(folder / "evolved_vs_rules.csv")}
+    summary = {(r["mechanism"], r["dominant"], float(r["rho"])): float(r["exit_probability"])
+               for r in io.read_csv(folder / "summary.csv")}
     nets = sorted({m for m, _, _ in summary if m.startswith("evo") and m[3:].isdigit()})
     out = {}
     for rho, r in per_rho.items():
@@ -212,7 +197,7 @@ def main(argv=None) -> int:
 
     curves, rows, bench = {}, [], {}
     for name in names:
-        best = strat.best_matrix(read_log(out / name))[:, :args.generations]
+        best = strat.best_matrix(io.read_csv(out / name / "log.csv"))[:, :args.generations]
         curves[name] = best
         rows.append(strat.summary_row(name, best, args.population, args.threshold))
         if args.benchmark_settings:

@@ -88,18 +88,22 @@ def _floats(text: str, flag: str) -> tuple:
         raise ValueError(f"{flag} takes comma-separated numbers, got {text!r}") from None
 
 
+def setup_from_args(args) -> EvolutionSetup:
+    """The EvolutionSetup of parsed arguments (not yet validated)."""
+    return EvolutionSetup(runs=args.runs, generations=args.generations, population=args.population,
+                          strategy=args.strategy, seed=args.seed, preset=args.preset, patterns=args.patterns,
+                          rho=args.rho, duration=args.duration, fresh_environments=not args.fixed_environments,
+                          fitness=args.fitness, network=args.network,
+                          difficulties=_floats(args.difficulties, "--difficulties"),
+                          durations=_floats(args.durations, "--durations"), late_window=args.late_window)
+
+
 def main(argv=None) -> int:
     args = parse_args(argv)
     out = Path(args.out)
     ckpt = out / "checkpoint.npz"
     try:
-        setup = EvolutionSetup(runs=args.runs, generations=args.generations, population=args.population,
-                               strategy=args.strategy, seed=args.seed, preset=args.preset, patterns=args.patterns,
-                               rho=args.rho,
-                               duration=args.duration, fresh_environments=not args.fixed_environments,
-                               fitness=args.fitness, network=args.network,
-                               difficulties=_floats(args.difficulties, "--difficulties"),
-                               durations=_floats(args.durations, "--durations"), late_window=args.late_window)
+        setup = setup_from_args(args)
         if args.strategy not in strategy_names():
             raise ValueError(f"unknown strategy {args.strategy!r}; known: {', '.join(strategy_names())}")
         if args.checkpoint_every < 1:

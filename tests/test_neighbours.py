@@ -44,7 +44,7 @@ def test_rays_against_fresh_lists_see_the_same_hits_as_against_all_robots():
     # every robot moved by up to skin / 2 since the lists were built: still fresh
     step = jax.random.uniform(jax.random.PRNGKey(3), (40, 2, 8), minval=-1, maxval=1) * (0.5 * skin / np.sqrt(2))
     for p in (pos, pos + step):
-        assert bool(neighbours.fresh(near, p, skin))
+        assert bool(neighbours.fresh(near, p, 0.5 * skin))
         d_all, det_all, near_all = (np.asarray(x) for x in sensors.proximity(p, heading, params))
         d_list, det_list, near_list = (np.asarray(x) for x in sensors.proximity(p, heading, params, near=near))
         in_range = d_all <= float(params.ray_range)
@@ -53,7 +53,7 @@ def test_rays_against_fresh_lists_see_the_same_hits_as_against_all_robots():
         assert np.all(d_list[~in_range] > float(params.ray_range))
         np.testing.assert_array_equal(det_list, det_all)
         np.testing.assert_array_equal(near_list[det_all], near_all[det_all])
-    assert not bool(neighbours.fresh(near, pos + step * 3, skin))
+    assert not bool(neighbours.fresh(near, pos + step * 3, 0.5 * skin))
 
 
 def test_contacts_against_the_lists_push_exactly_as_against_all_robots():

@@ -142,12 +142,13 @@ def act(walk: Walk, body: Body, params: ModelParams, config: SimConfig, near=Non
         position = jnp.where(inside[:, None], proposed, position)
     else:
         position = proposed
+        # the lists hold every pair in contact while no robot moved more than this
+        margin = 0.5 * (neighbours.radius(params, config.neighbour_skin) - 2 * r) if near is not None else None
         for _ in range(config.contact_passes):
             if near is None:
                 position = resolve_contacts(position, params)
-            else:  # the lists reach ray_range + robot_radius + skin beyond their anchor
-                slack = 0.5 * (params.ray_range + params.robot_radius + config.neighbour_skin - 2 * params.robot_radius)
-                position = jax.lax.cond(neighbours.fresh(near, position, 2 * slack) & ~jnp.any(near.overflow),
+            else:
+                position = jax.lax.cond(neighbours.fresh(near, position, margin) & ~jnp.any(near.overflow),
                                         lambda p: resolve_contacts(p, params, near),
                                         lambda p: resolve_contacts(p, params), position)
     return walk, Body(position, heading, sin_h, cos_h)

@@ -70,11 +70,22 @@ def build(position: jnp.ndarray, radius, slots: int) -> Near:
                 overflow=jnp.any(count > slots, axis=0))
 
 
-def fresh(near: Near, position: jnp.ndarray, skin) -> jnp.ndarray:
-    """Scalar bool: no robot of the whole batch has moved more than skin / 2 since the
-    lists were built (so they still hold every robot within reach)."""
+def ray_reach(params):
+    """How far from a robot's centre another robot's centre can be for a ray to hit it."""
+    return params.ray_range + params.robot_radius
+
+
+def radius(params, skin):
+    """The lists' radius: the rays' reach plus the skin."""
+    return ray_reach(params) + skin
+
+
+def fresh(near: Near, position: jnp.ndarray, margin) -> jnp.ndarray:
+    """Scalar bool: no robot of the whole batch has moved more than `margin` since the
+    lists were built; with margin (list radius - d) / 2 the lists still hold every pair
+    within d (d = ray_reach: margin skin / 2)."""
     d = position - near.anchor
-    return jnp.all(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] <= (0.5 * skin) ** 2)
+    return jnp.all(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] <= margin ** 2)
 
 
 def offsets(position: jnp.ndarray, near: Near):

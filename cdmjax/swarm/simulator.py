@@ -141,8 +141,7 @@ def reset(key: jax.Array, setting: Setting, config: SimConfig, params: ModelPara
 
 
 def _build_near(position, config: SimConfig, params: ModelParams):
-    return neighbours.build(position, params.ray_range + params.robot_radius + config.neighbour_skin,
-                            config.neighbour_slots)
+    return neighbours.build(position, neighbours.radius(params, config.neighbour_skin), config.neighbour_slots)
 
 
 def step(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: Mechanism,
@@ -186,7 +185,7 @@ def step_with_noise(state: SwarmState, t, setting: Setting, mech_params: Any, me
         if near is None:
             distance, detected, nearest = sensors.proximity(body.position, body.heading, params, sincos)
         else:  # lists rebuilt once a robot moved too far; all pairs while one overflows
-            near = jax.lax.cond(neighbours.fresh(near, body.position, config.neighbour_skin), lambda: near,
+            near = jax.lax.cond(neighbours.fresh(near, body.position, 0.5 * config.neighbour_skin), lambda: near,
                                 lambda: _build_near(body.position, config, params))
             distance, detected, nearest = jax.lax.cond(
                 jnp.any(near.overflow), lambda: sensors.proximity(body.position, body.heading, params, sincos),
