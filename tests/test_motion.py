@@ -1,3 +1,4 @@
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -175,3 +176,27 @@ def test_vector_avoidance_has_no_avoid_state_and_rotates_on_time():
     assert int(m.mode[0]) == motion.STRAIGHT  # the pivot overrides straight motion in act
     m = motion.transition(state(1, detected=[True], straight_left=[0.0]), jnp.array([0.3]), jnp.array([0.0]), P, VEC)
     assert int(m.mode[0]) == motion.ROTATE and np.isclose(float(m.rotate_left[0]), P.rotation_max * 0.6)
+
+
+def test_wrap_angle_is_the_float_remainder_bit_for_bit():
+    rng_ = np.random.default_rng(0)
+    pi, two_pi = np.float32(np.pi), np.float32(2 * np.pi)
+    edges = []
+    for c in (-two_pi - pi, -pi, pi, two_pi - pi, 2 * two_pi - pi, 3 * pi, -3 * pi):  # where the remainder turns
+        v = np.float32(c)
+        for step in (np.inf, -np.inf):
+            w = v
+            for _ in range(500):
+                w = np.nextafter(w, np.float32(step))
+                edges.append(w)
+    x = np.concatenate([rng_.uniform(-3 * np.pi, 3 * np.pi, 100_000), edges, [0.0, -0.0]]).astype(np.float32)
+    ref = jax.jit(lambda a: (a + jnp.pi) % (2 * jnp.pi) - jnp.pi)
+    np.testing.assert_array_equal(np.asarray(jax.jit(motion.wrap_angle)(x)).view(np.uint32),
+                                  np.asarray(ref(x)).view(np.uint32))
+    far = np.asarray([40.0, -100.0, np.nan], np.float32)  # beyond the elementwise range: the % path
+    np.testing.assert_array_equal(np.asarray(motion.wrap_angle(far)), np.asarray(ref(far)))
+
+
+def test_ray_angle_picks_the_ray():
+    rays = jnp.arange(5, dtype=jnp.int32).reshape(5, 1)
+    np.testing.assert_array_equal(np.asarray(motion.ray_angle(P, rays)), np.asarray(P.ray_angles[rays]))

@@ -35,3 +35,27 @@ def test_uniforms_are_uniform_and_independent_across_steps_and_streams():
     assert abs(np.corrcoef(u[:, :20].ravel(), u[:, 20:].ravel())[0, 1]) < 0.01  # motion vs decision
     mech = np.asarray(rng.step_mechanism_keys(key, 5, 20))
     assert len({tuple(k) for k in mech}) == 20
+
+
+def test_unrolled_threefry_equals_the_primitive_bit_for_bit():
+    from jax.extend.random import threefry2x32_p
+    words = np.random.default_rng(0).integers(0, 2**32, (4, 50_000), dtype=np.uint32)
+    words[:, :4] = [[0, 2**32 - 1, 0, 1]] * 4  # edge words
+    want = threefry2x32_p.bind(*map(jnp.asarray, words))
+    got = jax.jit(rng.threefry2x32)(*words)
+    for w, g in zip(want, got):
+        np.testing.assert_array_equal(np.asarray(w), np.asarray(g))
+
+
+def test_uniform_of_a_key_is_jax_random_uniform_bit_for_bit():
+    keys = jnp.asarray(np.random.default_rng(1).integers(0, 2**32, (50_000, 2), dtype=np.uint32))
+    want = np.asarray(jax.vmap(jax.random.uniform)(keys)).view(np.uint32)
+    np.testing.assert_array_equal(np.asarray(jax.vmap(rng.uniform)(keys)).view(np.uint32), want)
+
+
+def test_exponential_uses_log1p_exactly_and_keeps_its_nans():
+    u = np.concatenate([np.random.default_rng(2).random(20_000, dtype=np.float32), [0.0, np.nextafter(1, 0)]])
+    got = np.asarray(jax.jit(rng.exponential)(jnp.asarray(u, jnp.float32), 10.0))
+    want = np.asarray(jax.jit(lambda u: -10.0 * jnp.log1p(-u))(jnp.asarray(u, jnp.float32)))
+    np.testing.assert_array_equal(got.view(np.uint32), want.view(np.uint32))
+    assert np.isnan(np.asarray(rng.exponential(jnp.asarray([2.0, 0.5], jnp.float32), 1.0))[0])

@@ -7,11 +7,12 @@ import jax
 import jax.numpy as jnp
 
 from cdmjax.mechanisms.base import DecisionInputs
+from cdmjax.swarm import rng
 
 
 def voter_model(key: jax.Array, x: DecisionInputs, params=None) -> jnp.ndarray:
     """VM: adopt the opinion of a uniformly random queue entry; keep o(t-1) if Q is empty."""
-    idx = jnp.floor(jax.random.uniform(key) * x.size).astype(jnp.int32)
+    idx = jnp.floor(rng.uniform(key) * x.size).astype(jnp.int32)
     picked = x.queue[jnp.clip(idx, 0, x.queue.shape[-1] - 1)]
     return jnp.where(x.size > 0, picked, x.o.astype(jnp.int32))
 
@@ -56,6 +57,6 @@ def direct_comparison(key: jax.Array, x: DecisionInputs, params=None) -> jnp.nda
     """DC (Valentini et al. 2016): pick a uniformly random queue entry (as VM does) and
     adopt its opinion if the quality its sender sent is higher than the robot's own;
     keep o(t-1) otherwise or if Q is empty."""
-    idx = jnp.clip(jnp.floor(jax.random.uniform(key) * x.size).astype(jnp.int32), 0, x.queue.shape[-1] - 1)
+    idx = jnp.clip(jnp.floor(rng.uniform(key) * x.size).astype(jnp.int32), 0, x.queue.shape[-1] - 1)
     better = (x.size > 0) & (x.quality[idx] > x.own_quality)
     return jnp.where(better, x.queue[idx], x.o.astype(jnp.int32))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 from flax import struct
 
@@ -63,17 +64,23 @@ def deliver(queue: Queue, opinion, sender, listener, in_range, refresh: bool = F
     queue_ids, queue_ops, queue_quals, queue_count = queue.ids, queue.ops, queue.quals, queue.count
     n, q = queue_ids.shape[:2]
     nb = queue_ids.ndim - 2
-    ids = trailing(jnp.arange(n, dtype=jnp.int32), nb)  # (N, 1...)
     slots = trailing(jnp.arange(q), nb)  # (Q, 1...)
-    match = (queue_ids[:, :, None] == ids[None, None]) & filled(queue)[:, :, None]  # (N, Q, N, *b): slot holds j
-    known = jnp.any(match, axis=1)  # (N, N, *b)
-    heard = listener[:, None] & sender[None, :] & in_range & off_diagonal(n, nb)
-    if refresh:
-        upd = match & heard[:, None]
-        any_upd = jnp.any(upd, axis=2)
-        queue_ops = jnp.where(any_upd, jnp.sum(jnp.where(upd, opinion[None, None], 0), axis=2), queue_ops)
-        if quality is not None:
-            queue_quals = jnp.where(any_upd, jnp.sum(jnp.where(upd, quality[None, None], 0.0), axis=2), queue_quals)
+    full = filled(queue)
+    heard = listener[:, None] & sender[None, :] & in_range & off_diagonal(n, nb)  # (N, N, *b)
+    # known[i, j]: j holds a slot of i's queue; (N, N, *b), built slot by slot.
+    known = jnp.zeros(heard.shape, bool)
+    for s in range(q):
+        known = known | ((queue_ids[:, s][:, None] == trailing(jnp.arange(n, dtype=jnp.int32), nb)[None]) &
+                         full[:, s][:, None])
+    if refresh:  # a known sender's slot takes what it sends now
+        for s in range(q):
+            upd = heard & (queue_ids[:, s][:, None] == trailing(jnp.arange(n, dtype=jnp.int32), nb)[None]) \
+                & full[:, s][:, None]  # (N, N, *b): the heard sender j sits in slot s
+            any_upd = jnp.any(upd, axis=1)
+            queue_ops = queue_ops.at[:, s].set(jnp.where(any_upd, _pick(upd, opinion), queue_ops[:, s]))
+            if quality is not None:
+                queue_quals = queue_quals.at[:, s].set(
+                    jnp.where(any_upd, _pick(upd, quality), queue_quals[:, s]).astype(queue_quals.dtype))
     new = heard & ~known
     # Order of insertion among this round's new senders: a prefix sum over senders,
     # unrolled (N is static) so that it stays elementwise over the batch axis.
@@ -82,18 +89,31 @@ def deliver(queue: Queue, opinion, sender, listener, in_range, refresh: bool = F
         running = running + new[:, j]
         counts.append(running)
     rank = jnp.stack(counts, axis=1) - 1
-    n_new = jnp.sum(new, axis=1)
+    n_new = running
     keep = new & (rank >= (n_new - q)[:, None])  # only the last Q new ones survive
     slot = (queue_count[:, None] + rank) % q
-    hit = keep[:, None] & (slot[:, None] == slots[None, :, None])  # (N, Q, N, *batch)
-    any_hit = jnp.any(hit, axis=2)
-    new_ids = jnp.sum(jnp.where(hit, ids[None, None], 0), axis=2)
-    new_ops = jnp.sum(jnp.where(hit, opinion[None, None], 0), axis=2)
-    if quality is not None:
-        new_quals = jnp.sum(jnp.where(hit, quality[None, None], 0.0), axis=2)
-        queue_quals = jnp.where(any_hit, new_quals, queue_quals).astype(queue_quals.dtype)
-    return Queue(jnp.where(any_hit, new_ids, queue_ids), jnp.where(any_hit, new_ops, queue_ops), queue_quals,
+    # Materialised once (N, N, *b): fused into the per-slot sums below, XLA would
+    # recompute the prefix sum and the pair distances for every slot (4 x the work).
+    keep, slot = jax.lax.optimization_barrier((keep, slot))
+    ids, ops, quals = [], [], []
+    for s in range(q):
+        hit = keep & (slot == s)  # (N, N, *b): new sender j goes to slot s of i (at most one j)
+        any_hit = jnp.any(hit, axis=1)
+        ids.append(jnp.where(any_hit, _pick(hit, jnp.arange(n, dtype=jnp.int32).reshape((n,) + (1,) * nb)),
+                             queue_ids[:, s]))
+        ops.append(jnp.where(any_hit, _pick(hit, opinion), queue_ops[:, s]))
+        if quality is not None:
+            quals.append(jnp.where(any_hit, _pick(hit, quality), queue_quals[:, s]).astype(queue_quals.dtype))
+    queue_quals = jnp.stack(quals, axis=1) if quality is not None else queue_quals
+    return Queue(jnp.stack(ids, axis=1), jnp.stack(ops, axis=1), queue_quals,
                  queue_count + n_new.astype(jnp.int32))
+
+
+def _pick(onehot, values):
+    """sum_j onehot[i, j] * values[j], (N, *b), for a mask with at most one j per i: the
+    value of that j (0 where none); values (N, *b) broadcast over i."""
+    zero = jnp.zeros((), values.dtype)
+    return jnp.sum(jnp.where(onehot, values[None], zero), axis=1)
 
 
 def clear(queue: Queue, mask) -> Queue:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from cdmjax.config import ModelParams, SimConfig
@@ -49,9 +50,34 @@ class Walk:
     nearest: jnp.ndarray
 
 
+_TWO_PI = np.float32(2 * np.pi)
+
+
 def wrap_angle(a: jnp.ndarray) -> jnp.ndarray:
-    """Wrap angles to [-pi, pi)."""
-    return (a + jnp.pi) % (2 * jnp.pi) - jnp.pi
+    """Wrap angles to [-pi, pi): `(a + pi) % (2 pi) - pi`, bit for bit.
+
+    XLA's CPU backend lowers `%` on floats to one scalar fmodf call per element (about
+    13 ns here). For |a + pi| < 4 pi, every angle the walk produces, the same remainder
+    is computed elementwise: fmod(x, y) is x for |x| < y and x -+ y for y <= |x| < 2y,
+    exact (Sterbenz); anything else (a NaN, an angle beyond) takes the `%` path.
+    """
+    x = jnp.asarray(a, jnp.float32) + jnp.pi
+
+    def near(x):
+        fm = jnp.where(jnp.abs(x) < _TWO_PI, x, x - jnp.sign(x) * _TWO_PI)  # fmod (up to the sign of a zero)
+        return jnp.where((fm != 0) & (fm < 0), fm + _TWO_PI, fm) - jnp.pi
+
+    return jax.lax.cond(jnp.all(jnp.abs(x) < 2 * _TWO_PI), near, lambda x: x % _TWO_PI - jnp.pi, x)
+
+
+def ray_angle(params: ModelParams, ray: jnp.ndarray) -> jnp.ndarray:
+    """params.ray_angles[ray] (ray in [0, R)), picked by R selects: elementwise, where a
+    gather is one scalar load per robot."""
+    angles = params.ray_angles
+    out = jnp.broadcast_to(angles[-1], ray.shape)
+    for r in range(angles.shape[0] - 2, -1, -1):
+        out = jnp.where(ray == r, angles[r], out)
+    return out
 
 
 def transition(walk: Walk, u, heading, params: ModelParams, config: SimConfig) -> Walk:
@@ -67,7 +93,7 @@ def transition(walk: Walk, u, heading, params: ModelParams, config: SimConfig) -
     # STRAIGHT: obstacle -> AVOID, away from the nearest hit (or, with avoid_from_heading,
     # from the heading), offset U[-a, a].
     to_avoid = (motion == STRAIGHT) & detected
-    ray = params.ray_angles[walk.nearest]
+    ray = ray_angle(params, walk.nearest)
     offset = (2 * u - 1) * params.avoid_offset
     away = heading + jnp.pi + offset if config.avoid_from_heading else heading + ray + jnp.pi + offset
     target = jnp.where(to_avoid, wrap_angle(away), walk.target)

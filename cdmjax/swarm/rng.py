@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
-from jax.extend.random import threefry2x32_p
 
 _MECH_STREAM = 0x80000000  # counter bit that separates the mechanisms' keys from the uniforms
 
@@ -24,13 +23,37 @@ def _key_words(key: jax.Array):
     return data[..., 0], data[..., 1]
 
 
+_ROTATIONS = ((13, 15, 26, 6), (17, 29, 16, 24))
+
+
+def threefry2x32(k1, k2, x1, x2):
+    """Threefry-2x32 (20 rounds, Salmon et al. 2011), elementwise over broadcastable
+    uint32 arrays: the hash of jax.random's default generator, bit for bit (tested
+    against its primitive).
+
+    Written out here because XLA's CPU lowering of that primitive is a rolled loop of
+    five iterations (a while loop, each iteration a separate kernel), which took 14 %
+    of a simulation step; unrolled, the hash is one elementwise fusion with its users.
+    """
+    k1, k2, x1, x2 = (jnp.asarray(v, jnp.uint32) for v in (k1, k2, x1, x2))
+    ks = (k1, k2, k1 ^ k2 ^ jnp.uint32(0x1BD11BDA))
+    x1, x2 = x1 + ks[0], x2 + ks[1]
+    for i in range(5):
+        for r in _ROTATIONS[i % 2]:
+            x1 = x1 + x2
+            x2 = ((x2 << jnp.uint32(r)) | (x2 >> jnp.uint32(32 - r))) ^ x1
+        x1 = x1 + ks[(i + 1) % 3]
+        x2 = x2 + ks[(i + 2) % 3] + jnp.uint32(i + 1)
+    return x1, x2
+
+
 def _hash(key: jax.Array, t, stream: int, n: int):
     k1, k2 = _key_words(key)
     robot = jnp.arange(n, dtype=jnp.uint32) | jnp.uint32(stream)
     robot = robot.reshape((n,) + (1,) * k1.ndim)
     step = jnp.broadcast_to(jnp.asarray(t).astype(jnp.uint32), robot.shape)
     shape = (n,) + k1.shape
-    return threefry2x32_p.bind(*(jnp.broadcast_to(x, shape) for x in (k1[None], k2[None], step, robot)))
+    return threefry2x32(*(jnp.broadcast_to(x, shape) for x in (k1[None], k2[None], step, robot)))
 
 
 def to_uniform(bits: jnp.ndarray) -> jnp.ndarray:
@@ -51,9 +74,25 @@ def step_mechanism_keys(key: jax.Array, t, n: int) -> jnp.ndarray:
     return jnp.stack([b1, b2], axis=-1)
 
 
+def uniform(key: jax.Array) -> jnp.ndarray:
+    """`jax.random.uniform(key)` (one float32 in [0, 1), the default threefry generator)
+    of a raw (2,) uint32 key, bit for bit (tested), through the unrolled hash: what the
+    built-in rules that draw at their decision (VM, DC) use."""
+    k1, k2 = _key_words(key)
+    b1, b2 = threefry2x32(k1, k2, jnp.uint32(0), jnp.uint32(0))
+    return to_uniform(b1 ^ b2)
+
+
 def exponential(u: jnp.ndarray, mean) -> jnp.ndarray:
     """Exp(mean) sample from a uniform u in [0, 1)."""
-    return -mean * jnp.log1p(-u)
+    return -mean * _log1p(-u)
+
+
+def _log1p(x: jnp.ndarray) -> jnp.ndarray:
+    """jnp.log1p(x), computed in a kernel of its own (a conditional's branch; the other
+    branch, taken only for x < -1, gives the same NaNs): fused into the step's large
+    elementwise kernels, XLA's CPU backend evaluated log1p one lane at a time."""
+    return jax.lax.cond(jnp.all(x >= -1), jnp.log1p, lambda x: jnp.where(x < -1, jnp.nan, jnp.log1p(x)), x)
 
 
 def split_uniform(u: jnp.ndarray):
