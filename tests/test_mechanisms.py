@@ -194,3 +194,10 @@ def test_hc3_every_input_and_its_colour_symmetry():
         assert by_input[(tuple(1 - v for v in ops), 1 - g, 1 - o)] == 1 - d
     # hand-worked: one White message against Black ground and opinion -> Black; three -> White
     assert by_input[((1,), 0, 0)] == 0 and by_input[((1, 1, 1), 0, 0)] == 1
+
+
+def test_pick_is_indexing_clamped_to_the_queue():
+    from cdmjax.mechanisms import pick
+    values = jnp.asarray([3, 5, 7, 9])
+    for i in range(-2, 7):
+        assert int(pick(values, jnp.int32(i))) == int(values[min(max(i, 0), 3)])

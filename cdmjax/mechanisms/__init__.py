@@ -8,7 +8,7 @@ for ONE robot; the simulator vmaps it over robots and settings. Add a rule with
 from __future__ import annotations
 
 from cdmjax.mechanisms.network import N_GENES, ann, ann_half_empty
-from cdmjax.mechanisms.base import DecisionInputs, Mechanism, MechanismFn, make_inputs
+from cdmjax.mechanisms.base import DecisionInputs, Mechanism, MechanismFn, make_inputs, pick
 from cdmjax.mechanisms.hand_coded import direct_comparison, hc1, hc2, hc3, majority_rule, voter_model
 
 _REGISTRY: dict[str, Mechanism] = {}
@@ -50,6 +50,6 @@ register(Mechanism("ann", ann, absorbing=False))
 register(Mechanism("ann_half_empty", ann_half_empty, absorbing=False))
 
 __all__ = [
-    "DecisionInputs", "Mechanism", "MechanismFn", "make_inputs", "register", "get", "names",
+    "DecisionInputs", "Mechanism", "MechanismFn", "make_inputs", "pick", "register", "get", "names",
     "voter_model", "majority_rule", "hc1", "hc2", "hc3", "direct_comparison", "ann", "ann_half_empty", "N_GENES",
 ]

@@ -70,8 +70,13 @@ def step_uniforms(key: jax.Array, t, n: int):
 
 def step_mechanism_keys(key: jax.Array, t, n: int) -> jnp.ndarray:
     """(N, *batch, 2) raw PRNG keys of the robots' decisions at step `t` (independent of the uniforms)."""
-    b1, b2 = _hash(key, t, _MECH_STREAM, n)
-    return jnp.stack([b1, b2], axis=-1)
+    return jnp.stack(step_mechanism_words(key, t, n), axis=-1)
+
+
+def step_mechanism_words(key: jax.Array, t, n: int) -> jnp.ndarray:
+    """The same keys as (2, N, *batch), each key word contiguous over the batch (the
+    kernel's layout: stacked last, XLA interleaved the two words in memory every step)."""
+    return jnp.stack(_hash(key, t, _MECH_STREAM, n), axis=0)
 
 
 def uniform(key: jax.Array) -> jnp.ndarray:

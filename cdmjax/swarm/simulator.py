@@ -155,19 +155,34 @@ def step(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: Me
     """
     n = config.n_robots
     u_motion, u_decision = rng.step_uniforms(state.key, t, n)
-    return step_with_noise(state, t, setting, mech_params, mechanism, config, params,
-                           u_motion, u_decision, rng.step_mechanism_keys(state.key, t, n), with_inputs)
+    return _step(state, t, setting, mech_params, mechanism, config, params, u_motion, u_decision,
+                 rng.step_mechanism_words(state.key, t, n), with_inputs)
 
 
-def _decide(mechanism: Mechanism, keys, inputs, mech_params, batch_ndim: int):
-    """The mechanism of one robot, vmapped over robots and swarms.
+def _decide(mechanism: Mechanism, keys, queue_view, g, o, own_quality, mech_params, queue_max: int, batch_ndim: int):
+    """The mechanism of one robot, with its DecisionInputs, vmapped over robots and swarms.
 
-    keys (N, *batch, 2); inputs (N, *batch) (queue (N, *batch, Q)); -> (N, *batch)."""
-    per_robot = jax.vmap(mechanism.fn, in_axes=(0, 0, None))
+    keys (2, N, *batch), the words of each robot's key; queue_view = (opinions,
+    qualities, |Q|) as messaging.view gives them ((N, Q, *batch) twice, (N, *batch));
+    g, o, own_quality (N, *batch). Returns the decisions (N, *batch) and the ANN
+    features (N, *batch, 4).
+
+    Each robot's inputs are built inside the vmap, so that the batched arrays keep the
+    kernel's layout (queue slots and key words ahead of the batch axis): with the slots
+    or key words minor, XLA transposed them every step and evaluated the decision one
+    lane at a time."""
+    ops, quals, size = queue_view
+
+    def robot(key, ops, quals, size, g, o, own_q, mp):
+        x = make_inputs(ops, size, g, o, queue_max, quality=quals, own_quality=own_q)
+        return mechanism.fn(key, x, mp), x.features()
+
+    per_robot = jax.vmap(robot, in_axes=(1, 0, 0, 0, 0, 0, 0, None))
+    args = (keys, ops, quals, size, g, o, own_quality)
     if batch_ndim == 0:
-        return per_robot(keys, inputs, mech_params)
+        return per_robot(*args, mech_params)
     in_mp = None if mech_params is None else 0
-    return jax.vmap(per_robot, in_axes=(1, 1, in_mp), out_axes=1)(keys, inputs, mech_params)
+    return jax.vmap(per_robot, in_axes=(2, 2, 2, 1, 1, 1, 1, in_mp), out_axes=1)(*args, mech_params)
 
 
 def step_with_noise(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: Mechanism,
@@ -175,6 +190,13 @@ def step_with_noise(state: SwarmState, t, setting: Setting, mech_params: Any, me
                     with_inputs: bool = False):
     """`step` with its random numbers given: (N, *batch) uniforms for motion and decision
     events, and (N, *batch, 2) raw PRNG keys of the robots' decisions."""
+    return _step(state, t, setting, mech_params, mechanism, config, params, u_motion, u_decision,
+                 jnp.moveaxis(mech_keys, -1, 0), with_inputs)
+
+
+def _step(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: Mechanism, config: SimConfig,
+          params: ModelParams, u_motion, u_decision, key_words, with_inputs: bool = False):
+    """`step_with_noise` with the decisions' keys as (2, N, *batch) words."""
     nb = state.opinion.ndim - 1
     every = config.every
 
@@ -212,16 +234,14 @@ def step_with_noise(state: SwarmState, t, setting: Setting, mech_params: Any, me
     queue = jax.lax.cond(t % every(config.broadcast_period) == 0, broadcast, lambda q: q, state.queue)
 
     # Decisions at the end of dissemination, then a new phase where one ended.
-    ops, quals, size = messaging.view(queue)
-    inputs = make_inputs(jnp.moveaxis(ops, 1, -1), size, g, state.opinion, config.queue_size,
-                         quality=jnp.moveaxis(quals, 1, -1), own_quality=state.phase.quality)
-    decided = _decide(mechanism, mech_keys, inputs, mech_params, nb)
+    decided, features = _decide(mechanism, key_words, messaging.view(queue), g, state.opinion, state.phase.quality,
+                                mech_params, config.queue_size, nb)
     opinion = jnp.where(roles.deciding, decided.astype(jnp.int32), state.opinion)
     new_state = state.replace(body=body, walk=walk, opinion=opinion, near=near,
                               phase=phases.restart(phase, roles, u_decision, params, mechanism.modulated),
                               queue=messaging.clear(queue, roles.deciding))
     if with_inputs:
-        return new_state, (roles.deciding, inputs.features())
+        return new_state, (roles.deciding, features)
     return new_state
 
 
