@@ -160,29 +160,22 @@ def step(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: Me
 
 
 def _decide(mechanism: Mechanism, keys, queue_view, g, o, own_quality, mech_params, queue_max: int, batch_ndim: int):
-    """The mechanism of one robot, with its DecisionInputs, vmapped over robots and swarms.
+    """The mechanism of one robot, vmapped over robots and swarms.
 
-    keys (2, N, *batch), the words of each robot's key; queue_view = (opinions,
-    qualities, |Q|) as messaging.view gives them ((N, Q, *batch) twice, (N, *batch));
-    g, o, own_quality (N, *batch). Returns the decisions (N, *batch) and the ANN
-    features (N, *batch, 4).
-
-    Each robot's inputs are built inside the vmap, so that the batched arrays keep the
-    kernel's layout (queue slots and key words ahead of the batch axis): with the slots
-    or key words minor, XLA transposed them every step and evaluated the decision one
-    lane at a time."""
+    keys (2, N, *batch), the words of each robot's key (stacked last, XLA interleaved
+    the two words in memory every step and evaluated a rule that draws, VM or DC, one
+    lane at a time); queue_view = (opinions, qualities, |Q|) as messaging.view gives
+    them ((N, Q, *batch) twice, (N, *batch)); g, o, own_quality (N, *batch). Returns the
+    decisions (N, *batch) and the ANN features (N, *batch, 4).
+    """
     ops, quals, size = queue_view
-
-    def robot(key, ops, quals, size, g, o, own_q, mp):
-        x = make_inputs(ops, size, g, o, queue_max, quality=quals, own_quality=own_q)
-        return mechanism.fn(key, x, mp), x.features()
-
-    per_robot = jax.vmap(robot, in_axes=(1, 0, 0, 0, 0, 0, 0, None))
-    args = (keys, ops, quals, size, g, o, own_quality)
+    inputs = make_inputs(jnp.moveaxis(ops, 1, -1), size, g, o, queue_max, quality=jnp.moveaxis(quals, 1, -1),
+                         own_quality=own_quality)
+    per_robot = jax.vmap(mechanism.fn, in_axes=(1, 0, None))
     if batch_ndim == 0:
-        return per_robot(*args, mech_params)
+        return per_robot(keys, inputs, mech_params), inputs.features()
     in_mp = None if mech_params is None else 0
-    return jax.vmap(per_robot, in_axes=(2, 2, 2, 1, 1, 1, 1, in_mp), out_axes=1)(*args, mech_params)
+    return jax.vmap(per_robot, in_axes=(2, 1, in_mp), out_axes=1)(keys, inputs, mech_params), inputs.features()
 
 
 def step_with_noise(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: Mechanism,
