@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-import jax
+import functools
+
 import jax.numpy as jnp
 from flax import struct
 
@@ -64,18 +65,17 @@ def deliver(queue: Queue, opinion, sender, listener, in_range, refresh: bool = F
     queue_ids, queue_ops, queue_quals, queue_count = queue.ids, queue.ops, queue.quals, queue.count
     n, q = queue_ids.shape[:2]
     nb = queue_ids.ndim - 2
-    slots = trailing(jnp.arange(q), nb)  # (Q, 1...)
+    ids = trailing(jnp.arange(n, dtype=jnp.int32), nb)  # (N, 1...)
     full = filled(queue)
     heard = listener[:, None] & sender[None, :] & in_range & off_diagonal(n, nb)  # (N, N, *b)
-    # known[i, j]: j holds a slot of i's queue; (N, N, *b), built slot by slot.
-    known = jnp.zeros(heard.shape, bool)
-    for s in range(q):
-        known = known | ((queue_ids[:, s][:, None] == trailing(jnp.arange(n, dtype=jnp.int32), nb)[None]) &
-                         full[:, s][:, None])
+    # Every (robot, slot, sender) test is done slot by slot on (N, N, *b) arrays: as one
+    # reduction over (N, Q, N, *b), XLA fused the pair distances and the insertion order
+    # below into it and recomputed them for every slot (a broadcast round 4 x slower).
+    holds = [(queue_ids[:, s][:, None] == ids[None]) & full[:, s][:, None] for s in range(q)]  # j in slot s
+    known = functools.reduce(jnp.logical_or, holds)  # (N, N, *b): j holds a slot of i's queue
     if refresh:  # a known sender's slot takes what it sends now
         for s in range(q):
-            upd = heard & (queue_ids[:, s][:, None] == trailing(jnp.arange(n, dtype=jnp.int32), nb)[None]) \
-                & full[:, s][:, None]  # (N, N, *b): the heard sender j sits in slot s
+            upd = heard & holds[s]  # (N, N, *b): the heard sender j sits in slot s
             any_upd = jnp.any(upd, axis=1)
             queue_ops = queue_ops.at[:, s].set(jnp.where(any_upd, _pick(upd, opinion), queue_ops[:, s]))
             if quality is not None:
@@ -92,20 +92,16 @@ def deliver(queue: Queue, opinion, sender, listener, in_range, refresh: bool = F
     n_new = running
     keep = new & (rank >= (n_new - q)[:, None])  # only the last Q new ones survive
     slot = (queue_count[:, None] + rank) % q
-    # Materialised once (N, N, *b): fused into the per-slot sums below, XLA would
-    # recompute the prefix sum and the pair distances for every slot (4 x the work).
-    keep, slot = jax.lax.optimization_barrier((keep, slot))
-    ids, ops, quals = [], [], []
+    new_ids, ops, quals = [], [], []
     for s in range(q):
         hit = keep & (slot == s)  # (N, N, *b): new sender j goes to slot s of i (at most one j)
         any_hit = jnp.any(hit, axis=1)
-        ids.append(jnp.where(any_hit, _pick(hit, jnp.arange(n, dtype=jnp.int32).reshape((n,) + (1,) * nb)),
-                             queue_ids[:, s]))
+        new_ids.append(jnp.where(any_hit, _pick(hit, ids), queue_ids[:, s]))
         ops.append(jnp.where(any_hit, _pick(hit, opinion), queue_ops[:, s]))
         if quality is not None:
             quals.append(jnp.where(any_hit, _pick(hit, quality), queue_quals[:, s]).astype(queue_quals.dtype))
     queue_quals = jnp.stack(quals, axis=1) if quality is not None else queue_quals
-    return Queue(jnp.stack(ids, axis=1), jnp.stack(ops, axis=1), queue_quals,
+    return Queue(jnp.stack(new_ids, axis=1), jnp.stack(ops, axis=1), queue_quals,
                  queue_count + n_new.astype(jnp.int32))
 
 
