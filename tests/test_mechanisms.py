@@ -201,3 +201,18 @@ def test_pick_is_indexing_clamped_to_the_queue():
     values = jnp.asarray([3, 5, 7, 9])
     for i in range(-2, 7):
         assert int(pick(values, jnp.int32(i))) == int(values[min(max(i, 0), 3)])
+
+
+def test_hc3_multi_is_hc2_but_for_a_three_to_one_queue_that_g_and_o_contradict():
+    rows, x = batch_inputs()
+    out, hc2 = apply("hc3_multi", x), apply("hc2", x)
+    by_input = {}
+    for (ops, size, g, o), d, d2 in zip(rows, out, hc2):
+        white = sum(ops[:size])
+        w = white / size if size else 0.0
+        overruled = size > 0 and ((w == 0.75 and g == o == 0) or (w == 0.25 and g == o == 1))
+        assert d == (g if overruled else d2), (ops, size, g, o)
+        by_input[(tuple(ops[:size]), g, o)] = int(d)
+    for (ops, g, o), d in by_input.items():  # colour-symmetric
+        assert by_input[(tuple(1 - v for v in ops), 1 - g, 1 - o)] == 1 - d
+    assert by_input[((1, 0, 0, 0), 1, 1)] == 1 and by_input[((1, 0, 0, 0), 1, 0)] == 0

@@ -52,6 +52,18 @@ def hc3(key: jax.Array, x: DecisionInputs, params=None) -> jnp.ndarray:
     return jnp.where(x.size == 0, o, decided)
 
 
+def hc3_multi(key: jax.Array, x: DecisionInputs, params=None) -> jnp.ndarray:
+    """HC3 as distilled from the multi-difficulty networks (their best, evo0, is this rule
+    on 57 of the 60 valid inputs): HC2, except that a 3-to-1 queue (w = 0.75 or 0.25) is
+    overruled when the robot's own opinion and its ground sensor both say the minority
+    colour (then g); keep o if Q is empty."""
+    g, o = x.g.astype(jnp.int32), x.o.astype(jnp.int32)
+    white = (x.w > 0.75) | ((x.w >= 0.75) & ~((g == o) & (g == 0)))
+    black = (x.w < 0.25) | ((x.w <= 0.25) & ~((g == o) & (g == 1)))
+    by_w = jnp.where(white, 1, jnp.where(black, 0, g))
+    return jnp.where(x.size == 0, o, by_w)
+
+
 def direct_comparison(key: jax.Array, x: DecisionInputs, params=None) -> jnp.ndarray:
     """DC (Valentini et al. 2016): pick a uniformly random queue entry (as VM does) and
     adopt its opinion if the quality its sender sent is higher than the robot's own;
