@@ -42,8 +42,8 @@ register(Mechanism("vm", voter_model, absorbing=True))
 register(Mechanism("mr", majority_rule, absorbing=True))
 register(Mechanism("hc1", hc1, absorbing=False))
 register(Mechanism("hc2", hc2, absorbing=True))
-register(Mechanism("hc3", hc3, absorbing=True))
-register(Mechanism("hc3_multi", hc3_multi, absorbing=True))  # o = c and a queue all c: w is 0 or 1, g ignored  # o = c and a queue all c (or empty) give c, whatever g
+register(Mechanism("hc3", hc3, absorbing=True))  # o = c and a queue all c (or empty) give c, whatever g
+register(Mechanism("hc3_multi", hc3_multi, absorbing=True))  # the same: w is 0 or 1 there, g ignored
 # DC keeps o unless a sender's opinion differs and its quality is higher: with every
 # entry equal to o it returns o (absorbing). Its dissemination is not modulated.
 register(Mechanism("dc", direct_comparison, absorbing=True, modulated=False, uses_quality=True))

@@ -79,7 +79,7 @@ def pick(values: jnp.ndarray, idx) -> jnp.ndarray:
     """values[idx] for a (Q,) array and an index in [0, Q) (clamped), by Q selects: in
     the kernel a gather is one scalar load per robot, selects stay vectorised over
     swarms (a rule that picks a queue entry should use this)."""
-    out = values[-1]
+    out = jnp.broadcast_to(values[-1], jnp.shape(idx))
     for q in range(values.shape[-1] - 2, -1, -1):
         out = jnp.where(idx <= q, values[q], out)
     return out

@@ -58,8 +58,8 @@ def hc3_multi(key: jax.Array, x: DecisionInputs, params=None) -> jnp.ndarray:
     overruled when the robot's own opinion and its ground sensor both say the minority
     colour (then g); keep o if Q is empty."""
     g, o = x.g.astype(jnp.int32), x.o.astype(jnp.int32)
-    white = (x.w > 0.75) | ((x.w >= 0.75) & ~((g == o) & (g == 0)))
-    black = (x.w < 0.25) | ((x.w <= 0.25) & ~((g == o) & (g == 1)))
+    white = (x.w > 0.75) | ((x.w >= 0.75) & ~((g == 0) & (o == 0)))
+    black = (x.w < 0.25) | ((x.w <= 0.25) & ~((g == 1) & (o == 1)))
     by_w = jnp.where(white, 1, jnp.where(black, 0, g))
     return jnp.where(x.size == 0, o, by_w)
 

@@ -8,6 +8,7 @@ import numpy as np
 from flax import struct
 
 from cdmjax.config import ModelParams, SimConfig
+from cdmjax.mechanisms.base import pick
 from cdmjax.swarm import neighbours, trig
 from cdmjax.swarm.rng import split_uniform, exponential
 from cdmjax.swarm.layout import off_diagonal
@@ -63,21 +64,17 @@ def wrap_angle(a: jnp.ndarray) -> jnp.ndarray:
     """
     x = jnp.asarray(a, jnp.float32) + jnp.pi
 
-    def near(x):
+    def elementwise(x):
         fm = jnp.where(jnp.abs(x) < _TWO_PI, x, x - jnp.sign(x) * _TWO_PI)  # fmod (up to the sign of a zero)
         return jnp.where((fm != 0) & (fm < 0), fm + _TWO_PI, fm) - jnp.pi
 
-    return jax.lax.cond(jnp.all(jnp.abs(x) < 2 * _TWO_PI), near, lambda x: x % _TWO_PI - jnp.pi, x)
+    return jax.lax.cond(jnp.all(jnp.abs(x) < 2 * _TWO_PI), elementwise, lambda x: x % _TWO_PI - jnp.pi, x)
 
 
 def ray_angle(params: ModelParams, ray: jnp.ndarray) -> jnp.ndarray:
-    """params.ray_angles[ray] (ray in [0, R)), picked by R selects: elementwise, where a
-    gather is one scalar load per robot."""
-    angles = params.ray_angles
-    out = jnp.broadcast_to(angles[-1], ray.shape)
-    for r in range(angles.shape[0] - 2, -1, -1):
-        out = jnp.where(ray == r, angles[r], out)
-    return out
+    """params.ray_angles[ray] (ray in [0, R)), by selects (elementwise; a gather is one
+    scalar load per robot)."""
+    return pick(params.ray_angles, ray)
 
 
 def transition(walk: Walk, u, heading, params: ModelParams, config: SimConfig) -> Walk:

@@ -166,16 +166,16 @@ def _decide(mechanism: Mechanism, keys, queue_view, g, o, own_quality, mech_para
     the two words in memory every step and evaluated a rule that draws, VM or DC, one
     lane at a time); queue_view = (opinions, qualities, |Q|) as messaging.view gives
     them ((N, Q, *batch) twice, (N, *batch)); g, o, own_quality (N, *batch). Returns the
-    decisions (N, *batch) and the ANN features (N, *batch, 4).
+    decisions (N, *batch) and the batched DecisionInputs they were made on.
     """
     ops, quals, size = queue_view
     inputs = make_inputs(jnp.moveaxis(ops, 1, -1), size, g, o, queue_max, quality=jnp.moveaxis(quals, 1, -1),
                          own_quality=own_quality)
     per_robot = jax.vmap(mechanism.fn, in_axes=(1, 0, None))
     if batch_ndim == 0:
-        return per_robot(keys, inputs, mech_params), inputs.features()
+        return per_robot(keys, inputs, mech_params), inputs
     in_mp = None if mech_params is None else 0
-    return jax.vmap(per_robot, in_axes=(2, 1, in_mp), out_axes=1)(keys, inputs, mech_params), inputs.features()
+    return jax.vmap(per_robot, in_axes=(2, 1, in_mp), out_axes=1)(keys, inputs, mech_params), inputs
 
 
 def step_with_noise(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: Mechanism,
@@ -227,14 +227,14 @@ def _step(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: M
     queue = jax.lax.cond(t % every(config.broadcast_period) == 0, broadcast, lambda q: q, state.queue)
 
     # Decisions at the end of dissemination, then a new phase where one ended.
-    decided, features = _decide(mechanism, key_words, messaging.view(queue), g, state.opinion, state.phase.quality,
+    decided, inputs = _decide(mechanism, key_words, messaging.view(queue), g, state.opinion, state.phase.quality,
                                 mech_params, config.queue_size, nb)
     opinion = jnp.where(roles.deciding, decided.astype(jnp.int32), state.opinion)
     new_state = state.replace(body=body, walk=walk, opinion=opinion, near=near,
                               phase=phases.restart(phase, roles, u_decision, params, mechanism.modulated),
                               queue=messaging.clear(queue, roles.deciding))
     if with_inputs:
-        return new_state, (roles.deciding, features)
+        return new_state, (roles.deciding, inputs.features())
     return new_state
 
 
