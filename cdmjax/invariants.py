@@ -92,6 +92,7 @@ def max_overlap(state: simulator.SwarmState, params: ModelParams) -> jnp.ndarray
 def _soak(mechanism, config, n_steps, settings, keys, mech_params, params):
     states, _, settings = simulator.start(keys, settings, config, params)
     first = {k: jnp.full(keys.shape[:1], -1, jnp.int32) for k in INVARIANTS}
+    mech_params = mechanism.prepared(mech_params, config.queue_size)
 
     def body(carry, t):
         state, first, deepest = carry

@@ -58,17 +58,19 @@ def measure_benchmark(mechanism: str, batch: int, duration: float, preset: str, 
                 robot_steps=steps, robot_steps_per_s=steps / wall)
 
 
-def measure_evolution(population: int, runs: int, duration: float, preset: str, repeats: int = REPEATS) -> dict:
-    """Evolution kernel: fitness of runs x population genomes in 6 environments each."""
+def measure_evolution(population: int, runs: int, duration: float, preset: str, repeats: int = REPEATS,
+                      network: str = "ann") -> dict:
+    """Evolution kernel: fitness of runs x population genomes in 6 environments each,
+    driving `network` (a mechanism of evolution.loop.NETWORKS)."""
     p = get_preset(preset)
-    task = FitnessTask(patterns=3, rho=0.25, duration=duration)
+    task = FitnessTask(patterns=3, rho=0.25, duration=duration, mechanism=network)
     env_keys = jax.random.split(jax.random.PRNGKey(2), runs)
     settings, keys = jax.vmap(lambda k: environments(k, task, p.config, p.params))(env_keys)
     genomes = jax.random.uniform(jax.random.PRNGKey(3), (runs, population, N_GENES), minval=-2, maxval=2)
     fn = jax.jit(lambda g: evaluate(g, settings, keys, task, p.config, p.params))
     wall, comp = time_best(lambda: jax.block_until_ready(fn(genomes)), repeats)
     steps = runs * population * task.environments * p.config.n_steps(duration) * p.config.n_robots
-    return dict(kernel="evolution", mechanism="ann", batch=runs * population * task.environments,
+    return dict(kernel="evolution", mechanism=network, batch=runs * population * task.environments,
                 population=population, runs=runs, wall_s=wall, compile_s=comp, robot_steps=steps,
                 robot_steps_per_s=steps / wall)
 

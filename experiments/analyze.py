@@ -70,9 +70,7 @@ def evaluation_rows(path) -> list[dict]:
         res = evo.evaluation_runs(genomes, gen)
         for i in group:
             r = i["run"]
-            late = VARIANTS[evo.setup.fitness][0] == "late"
-            f = float(swarm_fitness((res.late_correct_fraction if late else res.final_correct_fraction)[r],
-                                    evo.setup.fitness))
+            f = float(swarm_fitness(res.late_correct_fraction[r], evo.setup.fitness))
             if not np.isclose(f, i["fitness"], atol=1e-6):
                 raise ValueError(f"run {r}: re-simulated fitness {f} differs from the stored {i['fitness']}")
             t = res.consensus_time[r]

@@ -29,7 +29,8 @@ from cdmjax import io
 from cdmjax.config import PRESETS
 from cdmjax.evolution.individuals import FILENAME, save_individuals
 from cdmjax.evolution.fitness import VARIANTS
-from cdmjax.evolution.loop import Evolution, EvolutionSetup, load_checkpoint, save_checkpoint, strategy_names
+from cdmjax.evolution.loop import (NETWORKS, Evolution, EvolutionSetup, load_checkpoint, save_checkpoint,
+                                   strategy_names)
 
 LOG_FIELDS = ["run", "generation", "best_fitness", "mean_fitness", "min_fitness", "wall_s"]
 
@@ -58,7 +59,9 @@ def parse_args(argv=None):
                    help="F of a genome from its evaluations: min (the paper's, default: the lowest fraction "
                         "of robots correct at the end of an evaluation), mean (their mean), late (the lowest "
                         "fraction correct averaged over the last --late-window seconds of an evaluation), "
-                        "late-mean (the mean of those)")
+                        "late-mean (the mean of those), area (the lowest fraction correct averaged "
+                        "over the whole evaluation: the area under its curve over the duration, so a swarm "
+                        "right sooner scores more), area-mean (the mean of those)")
     p.add_argument("--late-window", type=float, default=d.late_window,
                    help=f"seconds averaged by the late variants (default {d.late_window:g})")
     p.add_argument("--difficulties", default="",
@@ -68,9 +71,15 @@ def parse_args(argv=None):
                    help="seconds per evaluation at each of --difficulties (default: --duration scaled with "
                         "HC2's mean consensus time, 200, 280, 350, 430 s at the paper's four: as many "
                         "consensus times at every difficulty as the paper's 200 s at 0.25)")
-    p.add_argument("--network", default=d.network, choices=["ann", "ann_half_empty"],
-                   help="ann (the paper's, default) or ann_half_empty (w = 0.5 instead of 0 when the queue "
-                        "is empty: a colour-symmetric input)")
+    p.add_argument("--network", default=d.network, choices=list(NETWORKS),
+                   help="ann (the paper's, default), ann_half_empty (w = 0.5 instead of 0 when the queue "
+                        "is empty: a colour-symmetric input) or ann_table (the ANN looked up in its decision "
+                        "table, built once per run: faster, and equal to ann except where an output lies "
+                        "within float32 rounding of 0.5)")
+    p.add_argument("--init-from", default="",
+                   help="start from the last population of another evolution (its checkpoint.npz, or the "
+                        "folder holding it; same --runs, --population and --strategy) instead of the "
+                        "U[-0.5, 0.5] one: a second stage under another fitness, say")
     p.add_argument("--fixed-environments", action="store_true",
                    help="keep one set of evaluation environments per run (default: new ones each generation)")
     p.add_argument("--checkpoint-every", type=int, default=10, help="generations between checkpoints (default 10)")
@@ -95,7 +104,16 @@ def setup_from_args(args) -> EvolutionSetup:
                           rho=args.rho, duration=args.duration, fresh_environments=not args.fixed_environments,
                           fitness=args.fitness, network=args.network,
                           difficulties=_floats(args.difficulties, "--difficulties"),
-                          durations=_floats(args.durations, "--durations"), late_window=args.late_window)
+                          durations=_floats(args.durations, "--durations"), late_window=args.late_window,
+                          init_from=_checkpoint_path(args.init_from))
+
+
+def _checkpoint_path(text: str) -> str:
+    """--init-from as the path of a checkpoint file (a folder means its checkpoint.npz)."""
+    if not text:
+        return ""
+    path = Path(text)
+    return str(path / "checkpoint.npz" if path.is_dir() else path)
 
 
 def main(argv=None) -> int:

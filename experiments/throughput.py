@@ -5,7 +5,7 @@
 
 Measures robot-steps per second of
 - the benchmark kernel (a hand-coded rule, `simulate` without early stop) per batch size,
-- the evolution kernel (`evaluate`: genomes x 6 environments, the ANN) per population size,
+- the evolution kernel (`evaluate`: genomes x 6 environments, the ANN or --networks) per population size,
 - the plain NumPy reference (`cdmjax/reference.py`, one swarm),
 each as the best of three identical calls after a first one that compiles (`compile_s`
 is the difference). Also prints the peak resident memory and the projected wall time of the
@@ -45,6 +45,8 @@ def main(argv=None) -> int:
                          "slots (SimConfig.neighbour_slots; same outcomes), right after its all-pairs kernel")
     ap.add_argument("--mechanisms", default="", help="also time the benchmark kernel of each of these "
                     "mechanisms at batch 1024, e.g. vm,mr,hc1,hc2,dc,ann (the ANN with a random genome)")
+    ap.add_argument("--networks", default="ann", help="networks of the evolution kernel, each timed at every "
+                    "--populations (default ann; ann_table: the ANN looked up in its decision table)")
     ap.add_argument("--runs", type=int, default=10, help="evolutionary runs batched together (default 10)")
     ap.add_argument("--duration", type=float, default=20.0, help="simulated seconds per measurement (default 20)")
     ap.add_argument("--numpy-duration", type=float, default=5.0, help="seconds simulated by the NumPy reference")
@@ -76,9 +78,13 @@ def main(argv=None) -> int:
         rows.append(measure_benchmark(m, 1024, args.duration, args.preset, repeats=args.repeats))
         rows[-1]["kernel"] = f"mech-{m}"
         say(rows[-1])
-    for g in [int(x) for x in args.populations.split(",") if x]:
-        rows.append(measure_evolution(g, args.runs, args.duration, args.preset, repeats=args.repeats))
-        say(rows[-1])
+    for net in [x.strip() for x in args.networks.split(",") if x.strip()]:
+        for g in [int(x) for x in args.populations.split(",") if x]:
+            rows.append(measure_evolution(g, args.runs, args.duration, args.preset, repeats=args.repeats,
+                                          network=net))
+            if net != "ann":  # the summary's evolution rate stays the paper's network's
+                rows[-1]["kernel"] = f"evolution-{net}"
+            say(rows[-1])
     if args.numpy_duration > 0:
         rows.append(measure_numpy(args.numpy_duration, args.preset))
         say(rows[-1])

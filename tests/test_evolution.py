@@ -11,7 +11,7 @@ from cdmjax.config import get_preset
 from cdmjax.evolution.individuals import load_individuals
 from cdmjax.evolution import paper_ga
 from cdmjax.evolution.fitness import FitnessTask, environments, evaluate, swarm_fitness
-from cdmjax.evolution.loop import EvolutionSetup, make_strategy
+from cdmjax.evolution.loop import Evolution, EvolutionSetup, load_checkpoint, make_strategy, saved_setup
 from cdmjax.mechanisms.network import N_GENES
 from experiments import evolve
 
@@ -259,6 +259,8 @@ def test_fitness_variants_on_hand_made_fractions():
     assert np.isclose(float(swarm_fitness(f, "mean")[0]), 0.8)
     assert np.isclose(float(swarm_fitness(f, "late")[0]), 0.5)  # the same aggregates, of late fractions
     assert np.isclose(float(swarm_fitness(f, "late-mean")[0]), 0.8)
+    assert np.isclose(float(swarm_fitness(f, "area")[0]), 0.5)  # and of whole-run averages
+    assert np.isclose(float(swarm_fitness(f, "area-mean")[0]), 0.8)
     with pytest.raises(ValueError, match="fitness"):
         swarm_fitness(f, "median")
 
@@ -280,6 +282,44 @@ def test_late_fitness_of_a_constant_white_network():
     # late fractions 1, 1, 0, 0 -> late-mean 0.5, late (min) 0
     assert np.isclose(float(evaluate(g, settings, keys, late, p.config, p.params)[0]), 0.5)
     assert float(evaluate(g, settings, keys, late.replace(aggregate="late"), p.config, p.params)[0]) == 0.0
+
+
+def test_area_fitness_is_the_fraction_correct_averaged_over_every_step():
+    from cdmjax import mechanisms
+    from cdmjax.swarm.simulator import trajectory
+    p = get_preset("paper")
+    task = FitnessTask(patterns=1, difficulties=(0.25, 0.82), durations=(12.0, 16.0), aggregate="area-mean")
+    settings, keys = environments(jax.random.PRNGKey(3), task, p.config, p.params)
+    genome = paper_ga.initial_population(jax.random.PRNGKey(4), 1, N_GENES)[0] * 8
+    want = []
+    for e, dur in enumerate((12.0, 12.0, 16.0, 16.0)):
+        setting = jax.tree_util.tree_map(lambda x: x[e], settings)
+        trace, _ = trajectory(mechanisms.get("ann"), setting, keys[e], p.config, p.params, dur, mech_params=genome)
+        opinions = np.asarray(trace.opinion)  # (steps, N), the opinions after each step
+        want.append((opinions == int(setting.dominant)).mean())
+    got = float(evaluate(genome[None], settings, keys, task, p.config, p.params)[0])
+    assert 0.0 < got < 1.0 and np.isclose(got, np.mean(want), atol=1e-6)
+    assert np.isclose(float(evaluate(genome[None], settings, keys, task.replace(aggregate="area"), p.config,
+                                     p.params)[0]), min(want), atol=1e-6)
+
+
+def test_a_second_stage_starts_from_the_first_stages_last_population(tmp_path):
+    from experiments import evolve
+    first, second = tmp_path / "first", tmp_path / "second"
+    assert evolve.main(TINY_ARGS + ["--generations", "3", "--out", str(first)]) == 0
+    stage2 = TINY_ARGS + ["--fitness", "area-mean", "--seed", "1", "--init-from", str(first), "--out", str(second)]
+    assert evolve.main(stage2 + ["--generations", "1"]) == 0
+    one = EvolutionSetup(**saved_setup(json.loads((first / "setup.json").read_text())))
+    a, _ = load_checkpoint(first / "checkpoint.npz", Evolution(one))
+    two = EvolutionSetup(**saved_setup(json.loads((second / "setup.json").read_text())))
+    assert two.init_from == str(first / "checkpoint.npz") and two.fitness == "area-mean"
+    b, _ = load_checkpoint(second / "checkpoint.npz", Evolution(two))
+    np.testing.assert_array_equal(np.asarray(b.population), np.asarray(a.population))
+    assert int(b.generation) == 1 and not np.array_equal(np.asarray(b.fitness), np.asarray(a.fitness))
+    assert evolve.main(stage2 + ["--generations", "2", "--resume"]) == 0  # resumes like any run
+    # a source of another shape, or none, is refused before any compute
+    assert evolve.main(["--runs", "3"] + TINY_ARGS[2:] + ["--init-from", str(first), "--out", str(tmp_path / "x")]) == 2
+    assert evolve.main(TINY_ARGS + ["--init-from", str(tmp_path / "none"), "--out", str(tmp_path / "y")]) == 2
 
 
 def test_several_difficulties_each_with_its_own_length():
@@ -330,3 +370,12 @@ def test_multi_difficulty_late_evolution_end_to_end_resumes_and_re_simulates(tmp
     rows = io.read_csv(tmp_path / "a" / "evaluations.csv")
     assert len(rows) == 2 and {r["evaluations"] for r in rows} == {"4"}
     assert evolve.main(["--difficulties", "0.25,x", "--out", str(tmp_path / "bad")]) == 2
+
+
+def test_evolving_the_table_network_gives_the_anns_log(tmp_path):
+    # ann_table: the ANN looked up in its decision table, the same fitness here
+    a, b = tmp_path / "ann", tmp_path / "table"
+    assert evolve.main(TINY_ARGS + ["--generations", "3", "--out", str(a)]) == 0
+    assert evolve.main(TINY_ARGS + ["--generations", "3", "--network", "ann_table", "--out", str(b)]) == 0
+    key = lambda r: (r["run"], r["generation"], r["best_fitness"], r["mean_fitness"], r["min_fitness"])
+    assert [key(r) for r in io.read_csv(a / "log.csv")] == [key(r) for r in io.read_csv(b / "log.csv")]

@@ -216,3 +216,54 @@ def test_hc3_multi_is_hc2_but_for_a_three_to_one_queue_that_g_and_o_contradict()
     for (ops, g, o), d in by_input.items():  # colour-symmetric
         assert by_input[(tuple(1 - v for v in ops), 1 - g, 1 - o)] == 1 - d
     assert by_input[((1, 0, 0, 0), 1, 1)] == 1 and by_input[((1, 0, 0, 0), 1, 0)] == 0
+
+
+def test_the_decision_table_lists_every_input_and_equals_the_network_on_each():
+    from cdmjax.mechanisms.network import ann_table, decision_table, table_index, table_inputs
+    rows, inputs = batch_inputs()
+    x = table_inputs(4)
+    assert x.size.shape == (60,)
+    # every queue content maps to the table entry built from its size, White count, g, o
+    for (queue, size, g, o), i in zip(rows, range(len(rows))):
+        j = table_index(size, sum(queue[:size]), g, o)
+        for f in ("w", "l", "g", "o"):
+            assert float(getattr(x, f)[j]) == float(getattr(inputs, f)[i])
+    genomes = jax.random.uniform(jax.random.PRNGKey(7), (300, mechanisms.N_GENES), minval=-2, maxval=2)
+    tables = jax.vmap(lambda g: decision_table(g, 4))(genomes)
+    assert tables.shape == (300, 2) and tables.dtype == jnp.uint32
+    direct = jax.vmap(lambda g: jax.vmap(lambda xi: mechanisms.ann(None, xi, g))(inputs))(genomes)
+    looked_up = jax.vmap(lambda t: jax.vmap(lambda xi: ann_table(None, xi, t))(inputs))(tables)
+    np.testing.assert_array_equal(np.asarray(looked_up), np.asarray(direct))
+    assert 0.2 < float(np.mean(np.asarray(direct))) < 0.8  # both decisions occur
+
+
+def test_ann_table_runs_like_the_ann_in_the_kernel():
+    # the same outcomes on fixed runs (the network of the table and the one evaluated
+    # robot by robot could round a dot product differently only within float32 of 0.5)
+    from cdmjax.config import get_preset
+    from cdmjax.swarm import arena
+    from cdmjax.swarm.simulator import simulate
+    p = get_preset("paper")
+    settings = arena.make_settings(jax.random.PRNGKey(1), 32, 0.52, p.config, p.params)
+    keys = jax.random.split(jax.random.PRNGKey(2), 32)
+    genomes = jax.random.uniform(jax.random.PRNGKey(3), (32, mechanisms.N_GENES), minval=-2, maxval=2)
+    a, b = (simulate(mechanisms.get(m), settings, keys, p.config, p.params, 60.0, mech_params=genomes)
+            for m in ("ann", "ann_table"))
+    for f in ("consensus_time", "correct_time", "final_correct_fraction"):
+        np.testing.assert_array_equal(np.asarray(getattr(a, f)), np.asarray(getattr(b, f)))
+    assert len(set(np.asarray(a.final_correct_fraction).round(3))) > 3  # the genomes behave differently
+
+
+def test_a_mechanism_may_prepare_its_params_once_per_run():
+    from cdmjax.mechanisms import Mechanism
+    from cdmjax.config import get_preset
+    from cdmjax.swarm import arena
+    from cdmjax.swarm.simulator import simulate
+    # params (B,) colours; prepare turns each run's into its opposite, fn adopts it
+    m = Mechanism("test_prepared", lambda key, x, colour: colour, prepare=lambda c, q: (1 - c) * (q == 4))
+    p = get_preset("paper")
+    settings = arena.make_settings(jax.random.PRNGKey(1), 4, 0.52, p.config, p.params)
+    keys = jax.random.split(jax.random.PRNGKey(2), 4)
+    res = simulate(m, settings, keys, p.config, p.params, 120.0, mech_params=jnp.array([0, 1, 0, 1], jnp.int32))
+    np.testing.assert_array_equal(np.asarray(res.consensus_opinion), [1, 0, 1, 0])
+    assert m.prepared(jnp.int32(1), 4, batched=False) == 0 and m.prepared(None, 4) is None

@@ -4,7 +4,9 @@ inverses at rho* = 0.25, of the fraction of robots correct at the end of a 200 s
 Variants (FitnessTask.aggregate, `experiments.evolve --fitness`): "min" (the paper's),
 "mean" (the mean over the evaluations instead of the minimum), "late" and "late-mean"
 (the fraction correct averaged over the last `late_window` seconds of each run instead of
-its last step, then the minimum or the mean). `difficulties` evaluates at several rho*
+its last step, then the minimum or the mean), "area" and "area-mean" (the fraction
+correct averaged over the whole run, the area under its curve over the duration: a
+swarm that is right sooner scores more). `difficulties` evaluates at several rho*
 (P patterns and their inverses each), with an evaluation length per difficulty.
 """
 
@@ -96,7 +98,15 @@ def environments(key: jax.Array, task: FitnessTask, config: SimConfig, params: M
 
 AGGREGATES = {"min": jnp.min, "mean": jnp.mean}
 # fitness variant -> (the per-run signal, the aggregate over a genome's evaluations)
-VARIANTS = {"min": ("final", "min"), "mean": ("final", "mean"), "late": ("late", "min"), "late-mean": ("late", "mean")}
+VARIANTS = {"min": ("final", "min"), "mean": ("final", "mean"), "late": ("late", "min"), "late-mean": ("late", "mean"),
+            "area": ("area", "min"), "area-mean": ("area", "mean")}
+
+
+def window(task: FitnessTask, duration: float) -> float:
+    """Seconds at the end of an evaluation of `duration` that the task's fitness averages
+    the fraction correct over: 0 (the last step alone), `late_window`, or the whole run."""
+    signal = VARIANTS[task.aggregate][0]
+    return {"final": 0.0, "late": task.late_window, "area": duration}[signal]
 
 
 def swarm_fitness(final_correct_fraction: jnp.ndarray, aggregate: str = "min") -> jnp.ndarray:
@@ -124,7 +134,6 @@ def evaluate(genomes: jnp.ndarray, settings: Setting, keys: jax.Array, task: Fit
         x = jnp.broadcast_to(jnp.expand_dims(x, nl), lead + (g,) + x.shape[nl:])
         return x.reshape((-1,) + x.shape[nl + 2:])
 
-    late = VARIANTS[task.aggregate][0] == "late"
     per_level = task.environments // len(task.levels)
     if e != task.environments:
         raise ValueError(f"the environments hold {e} evaluations, the task {task.environments}")
@@ -135,7 +144,7 @@ def evaluate(genomes: jnp.ndarray, settings: Setting, keys: jax.Array, task: Fit
         s_i, k_i = jax.tree_util.tree_map(sl, settings), sl(keys)
         res = simulate(mechanisms.get(task.mechanism), jax.tree_util.tree_map(per_genome, s_i), per_genome(k_i),
                        config, params, duration, mech_params=flat_genomes, execution=execution,
-                       late_window=task.late_window if late else 0.0)
-        frac = res.late_correct_fraction if late else res.final_correct_fraction
+                       late_window=window(task, duration))
+        frac = res.late_correct_fraction  # equal to final_correct_fraction without a window
         fractions.append(frac.reshape(lead + (g, per_level)))
     return swarm_fitness(fractions[0] if len(fractions) == 1 else jnp.concatenate(fractions, axis=-1), task.aggregate)

@@ -22,12 +22,12 @@ from flax import struct
 from cdmjax import io, mechanisms
 from cdmjax.config import get_preset, model_record, same_model, validate_difficulty, validate_duration
 from cdmjax.evolution import paper_ga
-from cdmjax.evolution.fitness import VARIANTS, FitnessTask, environments, evaluate
+from cdmjax.evolution.fitness import VARIANTS, FitnessTask, environments, evaluate, window
 from cdmjax.mechanisms.network import N_GENES
 from cdmjax.swarm import devices
 from cdmjax.swarm.devices import Execution
 
-NETWORKS = ("ann", "ann_half_empty")  # mechanisms driven by a genome of N_GENES
+NETWORKS = ("ann", "ann_half_empty", "ann_table")  # mechanisms driven by a genome of N_GENES
 _FIXED_ENV = 1 << 30  # fold-in tag of the environments used when they are not redrawn
 
 
@@ -50,14 +50,19 @@ class EvolutionSetup:
             generation (shared by all genomes of a run's generation); False keeps one
             set per run for the whole evolution.
         fitness: the fitness variant (fitness.VARIANTS): "min" over the evaluations of
-            the final fraction correct (the paper's), "mean", or "late" / "late-mean"
-            (the fraction correct averaged over the last `late_window` seconds).
+            the final fraction correct (the paper's), "mean", "late" / "late-mean"
+            (the fraction correct averaged over the last `late_window` seconds) or
+            "area" / "area-mean" (averaged over the whole evaluation).
         network: the network mechanism evolved ("ann", the paper's, or "ann_half_empty").
         difficulties: evaluate at these rho* (P patterns and inverses each) instead of
             `rho` alone; () is the paper's single difficulty.
         durations: seconds per evaluation at each of `difficulties` (() for
             fitness.default_durations: `duration` scaled with HC2's consensus time).
         late_window: seconds averaged by the "late" variants.
+        init_from: "" (the paper's U[-0.5, 0.5] start) or the checkpoint.npz of another
+            evolution with the same runs, population and strategy, whose last population
+            (run by run) is this one's first generation, evaluated under this setup's
+            task: a second stage (e.g. another fitness) that starts where the first ended.
     """
 
     runs: int = 10
@@ -75,6 +80,7 @@ class EvolutionSetup:
     difficulties: tuple = ()
     durations: tuple = ()
     late_window: float = 50.0
+    init_from: str = ""
 
     def __post_init__(self):  # lists from a JSON setup become tuples (the task is static)
         object.__setattr__(self, "difficulties", tuple(float(x) for x in self.difficulties))
@@ -180,6 +186,7 @@ class Evolution:
         self.es = make_strategy(setup.strategy, setup.population)
         self.es_params = self.es.default_params if es_params is None else es_params
         self.population_based = isinstance(self.es, PopulationBasedAlgorithm)
+        self._source_population = source_population(setup) if setup.init_from else None
         root = jax.random.PRNGKey(setup.seed)
         self.run_keys = jax.vmap(lambda r: jax.random.fold_in(root, r))(jnp.arange(setup.runs))
         # across processes (jax.distributed) every process holds the whole state
@@ -222,7 +229,10 @@ class Evolution:
         s = self.setup
         keys = self._gen_keys(jnp.int32(0))
         init_range = getattr(self.es_params, "init_range", paper_ga.INIT_RANGE)
-        pop = jax.vmap(lambda k: paper_ga.initial_population(k, s.population, N_GENES, init_range))(keys[:, 0])
+        if s.init_from:
+            pop = jnp.asarray(self._source_population)
+        else:
+            pop = jax.vmap(lambda k: paper_ga.initial_population(k, s.population, N_GENES, init_range))(keys[:, 0])
         fitness = self._evaluate(pop, jnp.int32(0))
         if self.population_based:
             states = jax.vmap(self.es.init, in_axes=(0, 0, 0, None))(keys[:, 1], pop, -fitness, self.es_params)
@@ -246,14 +256,13 @@ class Evolution:
         """Every run's RunResult of one genome per evolutionary run (genomes (R, D)) in the
         environments that generation `generation` (1-based, as EvolutionState.generation)
         was evaluated in: shape (R, E) per field. fitness.swarm_fitness over E of
-        final_correct_fraction (late_correct_fraction for the "late" variants) is the
-        fitness F that genome got in that generation."""
+        late_correct_fraction (the windowed fraction of the setup's variant; the final one
+        without a window) is the fitness F that genome got in that generation."""
         from cdmjax.swarm.simulator import simulate
 
         settings, keys = jax.vmap(self._environments, in_axes=(0, None))(self.run_keys, jnp.int32(generation - 1))
         r, e = keys.shape[:2]
         per = e // len(self.task.levels)
-        late = VARIANTS[self.task.aggregate][0] == "late"
         parts = []
         for i, (_, duration) in enumerate(self.task.levels):  # each difficulty with its own length
             part = jax.tree_util.tree_map(lambda x: x[:, i * per:(i + 1) * per], (settings, keys))
@@ -261,7 +270,7 @@ class Evolution:
             mp = jnp.repeat(jnp.asarray(genomes, jnp.float32), per, axis=0)
             res = simulate(mechanisms.get(self.setup.network), flat[0], flat[1], self.config, self.params, duration,
                            mech_params=mp, execution=self.execution,
-                           late_window=self.task.late_window if late else 0.0)
+                           late_window=window(self.task, duration))
             parts.append(jax.tree_util.tree_map(lambda x: np.asarray(x).reshape((r, per) + x.shape[1:]), res))
         return parts[0] if len(parts) == 1 else jax.tree_util.tree_map(lambda *x: np.concatenate(x, axis=1), *parts)
 
@@ -278,6 +287,28 @@ class Evolution:
             i = int(np.argmax(fit[r]))
             out.append(dict(run=r, fitness=float(fit[r, i]), generation=int(state.generation), genome=pop[r, i]))
         return out
+
+
+def source_population(setup: EvolutionSetup) -> np.ndarray:
+    """The last population (R, G, D) of the evolution checkpoint `setup.init_from`;
+    ValueError if it is missing or was not run with this setup's runs, population and
+    strategy."""
+    path = Path(setup.init_from)
+    if not path.exists():
+        raise FileNotFoundError(f"init_from: no checkpoint at {path}")
+    try:
+        with np.load(path) as z:
+            saved = saved_setup(json.loads(str(z["setup"])))
+    except Exception as e:
+        raise ValueError(f"init_from: {path} is not a readable evolution checkpoint ({type(e).__name__})") from None
+    for name in ("runs", "population", "strategy"):
+        if saved[name] != getattr(setup, name):
+            raise ValueError(f"init_from: {path} was run with {name} {saved[name]!r}, this setup has "
+                             f"{getattr(setup, name)!r}")
+    known = {f.name for f in dataclasses.fields(EvolutionSetup)}
+    source = Evolution(EvolutionSetup(**{k: v for k, v in saved.items() if k in known}))
+    state, _ = load_checkpoint(path, source)
+    return np.asarray(state.population, np.float32)
 
 
 def save_checkpoint(path, state: EvolutionState, setup: EvolutionSetup, log_rows: list[dict]) -> None:

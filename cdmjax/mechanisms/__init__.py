@@ -7,7 +7,7 @@ for ONE robot; the simulator vmaps it over robots and settings. Add a rule with
 
 from __future__ import annotations
 
-from cdmjax.mechanisms.network import N_GENES, ann, ann_half_empty
+from cdmjax.mechanisms.network import N_GENES, ann, ann_half_empty, ann_table, decision_table
 from cdmjax.mechanisms.base import DecisionInputs, Mechanism, MechanismFn, make_inputs, pick
 from cdmjax.mechanisms.hand_coded import direct_comparison, hc1, hc2, hc3, hc3_multi, majority_rule, voter_model
 
@@ -49,8 +49,11 @@ register(Mechanism("hc3_multi", hc3_multi, absorbing=True))  # the same: w is 0 
 register(Mechanism("dc", direct_comparison, absorbing=True, modulated=False, uses_quality=True))
 register(Mechanism("ann", ann, absorbing=False))
 register(Mechanism("ann_half_empty", ann_half_empty, absorbing=False))
+# the ANN as its decision table, built from the genome once per run (not bit-identical
+# to "ann" where an output lies within float32 rounding of 0.5; see network.ann_table)
+register(Mechanism("ann_table", ann_table, absorbing=False, prepare=decision_table))
 
 __all__ = [
     "DecisionInputs", "Mechanism", "MechanismFn", "make_inputs", "pick", "register", "get", "names",
-    "voter_model", "majority_rule", "hc1", "hc2", "hc3", "hc3_multi", "direct_comparison", "ann", "ann_half_empty", "N_GENES",
+    "voter_model", "majority_rule", "hc1", "hc2", "hc3", "hc3_multi", "direct_comparison", "ann", "ann_half_empty", "ann_table", "decision_table", "N_GENES",
 ]

@@ -63,6 +63,9 @@ class Mechanism:
         uses_quality: the mechanism reads `quality` (the qualities its queue's senders
             sent); only then does the kernel carry qualities in the messages (a rule
             that reads it without this flag sees zeros). `own_quality` is always there.
+        prepare: None, or `prepare(params, queue_max) -> params'`: what `fn` receives
+            instead of one run's params, computed once per run before its first step
+            (a network's decision table, say); `Mechanism.prepared` applies it.
     """
 
     name: str
@@ -70,9 +73,20 @@ class Mechanism:
     absorbing: bool = False
     modulated: bool = True
     uses_quality: bool = False
+    prepare: Callable[[Any, int], Any] | None = None
 
     def __call__(self, key, inputs, params=None):
+        """`fn` on one robot's inputs; `params` as `fn` takes them (`prepared`)."""
         return self.fn(key, inputs, params)
+
+    def prepared(self, params, queue_max: int, batched: bool = True):
+        """`params` as `fn` takes them: `prepare` of each run's (leading batch axis unless
+        not `batched`); unchanged without a `prepare`."""
+        if self.prepare is None or params is None:
+            return params
+        if not batched:
+            return self.prepare(params, queue_max)
+        return jax.vmap(lambda p: self.prepare(p, queue_max))(params)
 
 
 def pick(values: jnp.ndarray, idx) -> jnp.ndarray:

@@ -150,7 +150,8 @@ def step(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: Me
 
     `t` is the 0-based step index; the step's random numbers are hashed from the run's
     key and `t` (cdmjax/swarm/rng.py). `setting` has the state's layout (pattern
-    (G, G, *batch)); `mech_params` has a leading batch axis. Returns the new state
+    (G, G, *batch)); `mech_params` has a leading batch axis and is what the mechanism's
+    `fn` takes (`Mechanism.prepared` of the runs' params). Returns the new state
     (and, when `with_inputs`, the (decided, inputs) of this step).
     """
     n = config.n_robots
@@ -383,6 +384,7 @@ def start(keys, settings, config, params, run_params=None):
 
 
 def _advance(mechanism, config, params, settings, mech_params, with_inputs=False):
+    mech_params = mechanism.prepared(mech_params, config.queue_size)  # once per run, not per step
     return lambda state, t: step(state, t, settings, mech_params, mechanism, config, params, with_inputs)
 
 
