@@ -219,7 +219,8 @@ def test_hc3_multi_is_hc2_but_for_a_three_to_one_queue_that_g_and_o_contradict()
 
 
 def test_the_decision_table_lists_every_input_and_equals_the_network_on_each():
-    from cdmjax.mechanisms.network import ann_table, decision_table, table_index, table_inputs
+    from cdmjax.mechanisms.network import decision_table
+    from cdmjax.mechanisms.table import lookup as ann_table, table_index, table_inputs
     rows, inputs = batch_inputs()
     x = table_inputs(4)
     assert x.size.shape == (60,)

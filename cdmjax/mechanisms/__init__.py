@@ -7,7 +7,8 @@ for ONE robot; the simulator vmaps it over robots and settings. Add a rule with
 
 from __future__ import annotations
 
-from cdmjax.mechanisms.network import N_GENES, ann, ann_half_empty, ann_table, decision_table
+from cdmjax.mechanisms.network import N_GENES, ann, ann_half_empty, decision_table
+from cdmjax.mechanisms.table import lookup as table_lookup
 from cdmjax.mechanisms.base import DecisionInputs, Mechanism, MechanismFn, make_inputs, pick
 from cdmjax.mechanisms.hand_coded import direct_comparison, hc1, hc2, hc3, hc3_multi, majority_rule, voter_model
 
@@ -50,10 +51,12 @@ register(Mechanism("dc", direct_comparison, absorbing=True, modulated=False, use
 register(Mechanism("ann", ann, absorbing=False))
 register(Mechanism("ann_half_empty", ann_half_empty, absorbing=False))
 # the ANN as its decision table, built from the genome once per run (not bit-identical
-# to "ann" where an output lies within float32 rounding of 0.5; see network.ann_table)
-register(Mechanism("ann_table", ann_table, absorbing=False, prepare=decision_table))
+# to "ann" where an output lies within float32 rounding of 0.5; network.decision_table)
+register(Mechanism("ann_table", table_lookup, absorbing=False, prepare=decision_table))
+# any deterministic rule as its packed decision table (params; table.rule_table)
+register(Mechanism("table", table_lookup, absorbing=False))
 
 __all__ = [
     "DecisionInputs", "Mechanism", "MechanismFn", "make_inputs", "pick", "register", "get", "names",
-    "voter_model", "majority_rule", "hc1", "hc2", "hc3", "hc3_multi", "direct_comparison", "ann", "ann_half_empty", "ann_table", "decision_table", "N_GENES",
+    "voter_model", "majority_rule", "hc1", "hc2", "hc3", "hc3_multi", "direct_comparison", "ann", "ann_half_empty", "decision_table", "table_lookup", "N_GENES",
 ]

@@ -9,7 +9,8 @@ import jax
 import jax.numpy as jnp
 from jax.flatten_util import ravel_pytree
 
-from cdmjax.mechanisms.base import DecisionInputs, make_inputs, pick
+from cdmjax.mechanisms.base import DecisionInputs
+from cdmjax.mechanisms.table import pack, table_inputs
 
 N_INPUTS, N_HIDDEN = 4, 3
 
@@ -69,40 +70,14 @@ def ann_half_empty(key: jax.Array, x: DecisionInputs, genome: jnp.ndarray) -> jn
     return ann(key, x.replace(w=jnp.where(x.size > 0, x.w, 0.5).astype(x.w.dtype)), genome)
 
 
-def table_inputs(queue_max: int) -> DecisionInputs:
-    """Every decision input a queue of `queue_max` can give, in `table_index` order:
-    |Q| = 0..queue_max, then its White count 0..|Q|, then g, then o (60 for the paper's
-    4), built by make_inputs as the kernel builds them."""
-    rows = [(size, white, g, o) for size in range(queue_max + 1) for white in range(size + 1)
-            for g in (0, 1) for o in (0, 1)]
-    queue = [[1] * white + [0] * (queue_max - white) for size, white, _, _ in rows]
-    size, _, g, o = (list(c) for c in zip(*rows))
-    return make_inputs(jnp.array(queue), jnp.array(size), jnp.array(g), jnp.array(o), queue_max)
-
-
-def table_index(size, white, g, o):
-    """Position of the input (|Q|, White count, g, o) in `table_inputs`' order."""
-    return (size * (size + 1) // 2 + white) * 4 + 2 * g + o
-
-
 def decision_table(genome: jnp.ndarray, queue_max: int) -> jnp.ndarray:
-    """The ANN's decision (output >= 0.5) on every input of `table_inputs`, one bit per
-    input, packed into uint32 words (2 for the paper's 60 inputs)."""
-    bits = (network_output(genome, table_inputs(queue_max).features()) >= 0.5).astype(jnp.uint32)
-    bits = jnp.pad(bits, (0, -bits.shape[0] % 32)).reshape(-1, 32)
-    return jnp.sum(bits << jnp.arange(32, dtype=jnp.uint32), axis=1, dtype=jnp.uint32)
+    """The ANN's decision (output >= 0.5) on every input of `table_inputs`, packed as
+    `table.pack` does: what the mechanism "ann_table" (`table.lookup` of it) decides by.
 
+    Not bit-identical to the "ann" mechanism by construction: the network evaluated on
+    the table's 60 inputs and the network evaluated robot by robot inside the kernel
+    may round a dot product differently (XLA's order of the sums depends on the batch
+    around it), which would flip the decision where the output lies within float32
+    rounding of 0.5 (no such case found: tests/test_mechanisms.py, README)."""
+    return pack(network_output(genome, table_inputs(queue_max).features()) >= 0.5)
 
-def ann_table(key: jax.Array, x: DecisionInputs, table: jnp.ndarray) -> jnp.ndarray:
-    """The ANN as a lookup of its decision table (`decision_table`, computed once per run
-    from the genome): the ANN's decision on every input, at the cost of a hand-coded rule.
-
-    Not bit-identical to `ann`: the network evaluated on the table's 60 inputs and the
-    network evaluated robot by robot inside the kernel may round a dot product
-    differently (XLA's order of the sums depends on the batch around it), which flips the
-    decision where the output lies within float32 rounding of 0.5.
-    """
-    white = jnp.round(x.w * x.size).astype(jnp.int32)
-    idx = table_index(x.size, white, x.g.astype(jnp.int32), x.o.astype(jnp.int32))
-    word = pick(table, idx >> 5)
-    return ((word >> (idx & 31).astype(jnp.uint32)) & 1).astype(jnp.int32)

@@ -1,0 +1,91 @@
+"""Decision tables: a deterministic rule as its decision on every valid input.
+
+A robot's decision input is (|Q|, White count, g, o): with the paper's |Q|max = 4 there
+are 60 of them, so every deterministic rule of the model is a 60-bit table. `lookup`
+decides by such a table (the mechanism "table", its params the packed table; "ann_table"
+builds it from a genome); `rule_table` gives any rule's table, `flip_pair` changes one
+decision and its colour mirror, so a search over rules needs no new code.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from cdmjax.mechanisms.base import DecisionInputs, make_inputs, pick
+
+
+def input_rows(queue_max: int) -> list[tuple[int, int, int, int]]:
+    """Every valid input (|Q|, White count, g, o), in table order."""
+    return [(size, white, g, o) for size in range(queue_max + 1) for white in range(size + 1)
+            for g in (0, 1) for o in (0, 1)]
+
+
+def table_inputs(queue_max: int) -> DecisionInputs:
+    """The DecisionInputs of every `input_rows` entry (60 for |Q|max = 4), built by
+    make_inputs as the kernel builds them (the queue's White entries first)."""
+    rows = input_rows(queue_max)
+    queue = [[1] * white + [0] * (queue_max - white) for _, white, _, _ in rows]
+    size, _, g, o = (list(c) for c in zip(*rows))
+    return make_inputs(jnp.array(queue), jnp.array(size), jnp.array(g), jnp.array(o), queue_max)
+
+
+def table_index(size, white, g, o):
+    """Position of the input (|Q|, White count, g, o) in `input_rows`' order."""
+    return (size * (size + 1) // 2 + white) * 4 + 2 * g + o
+
+
+def pack(decisions) -> jnp.ndarray:
+    """(entries,) bool/0-1 decisions (1 White) -> uint32 words, entry e at bit e % 32 of
+    word e // 32 (2 words for 60 entries)."""
+    bits = jnp.asarray(decisions).astype(jnp.uint32)
+    bits = jnp.pad(bits, (0, -bits.shape[0] % 32)).reshape(-1, 32)
+    return jnp.sum(bits << jnp.arange(32, dtype=jnp.uint32), axis=1, dtype=jnp.uint32)
+
+
+def unpack(table, entries: int) -> np.ndarray:
+    """The inverse of `pack`: (entries,) int32 decisions."""
+    words = np.asarray(table, np.uint32)
+    return np.array([(int(words[e // 32]) >> (e % 32)) & 1 for e in range(entries)], np.int32)
+
+
+def lookup(key: jax.Array, x: DecisionInputs, table: jnp.ndarray) -> jnp.ndarray:
+    """The decision a packed table (`pack`) holds for the robot's input."""
+    white = jnp.round(x.w * x.size).astype(jnp.int32)
+    idx = table_index(x.size, white, x.g.astype(jnp.int32), x.o.astype(jnp.int32))
+    word = pick(table, idx >> 5)
+    return ((word >> (idx & 31).astype(jnp.uint32)) & 1).astype(jnp.int32)
+
+
+def rule_table(mechanism, queue_max: int, params=None) -> jnp.ndarray:
+    """The packed table of a deterministic registered mechanism (its decision on every
+    input; one that draws, VM or DC, has none: the table would hold one draw)."""
+    x = table_inputs(queue_max)
+    keys = jax.random.split(jax.random.PRNGKey(0), x.size.shape[0])
+    return pack(jax.vmap(mechanism.fn, in_axes=(0, 0, None))(keys, x, params))
+
+
+def mirror(row: tuple[int, int, int, int]) -> tuple[int, int, int, int]:
+    """The input with both colours swapped: (|Q|, |Q| - White, 1 - g, 1 - o)."""
+    size, white, g, o = row
+    return size, size - white, 1 - g, 1 - o
+
+
+def symmetric_pairs(queue_max: int) -> list[tuple[int, int]]:
+    """The (entry, its mirror's entry) pairs, each once (30 for |Q|max = 4)."""
+    rows = input_rows(queue_max)
+    out = []
+    for i, row in enumerate(rows):
+        j = rows.index(mirror(row))
+        if i < j:
+            out.append((i, j))
+    return out
+
+
+def flip_pair(table, pair: tuple[int, int], queue_max: int) -> jnp.ndarray:
+    """The table with the decisions of an input and of its mirror both inverted (a
+    colour-symmetric rule stays colour-symmetric)."""
+    bits = unpack(table, len(input_rows(queue_max)))
+    bits[list(pair)] ^= 1
+    return pack(bits)

@@ -1,0 +1,71 @@
+"""Decision tables: any deterministic rule as its decisions on the 60 valid inputs."""
+
+import jax
+import numpy as np
+import pytest
+
+from cdmjax import mechanisms
+from cdmjax.config import get_preset
+from cdmjax.mechanisms import table
+from cdmjax.swarm import arena
+from cdmjax.swarm.simulator import simulate
+
+
+def every_queue():
+    """DecisionInputs of all 124 queue contents (every opinion sequence of 0-4 entries) x g x o."""
+    import itertools
+    import jax.numpy as jnp
+    rows = [(list(ops) + [0] * (4 - size), size, g, o) for size in range(5)
+            for ops in itertools.product([0, 1], repeat=size) for g in (0, 1) for o in (0, 1)]
+    return mechanisms.make_inputs(*(jnp.array([r[i] for r in rows]) for i in range(4)), 4)
+
+
+@pytest.mark.parametrize("name", ["mr", "hc1", "hc2", "hc3", "hc3_multi"])
+def test_a_rules_table_decides_like_the_rule_on_every_queue(name):
+    inputs = every_queue()  # not only the 60 table rows: every order of the entries too
+    t = table.rule_table(mechanisms.get(name), 4)
+    looked_up = np.asarray(jax.vmap(lambda x: table.lookup(None, x, t))(inputs))
+    direct = np.asarray(jax.vmap(lambda x: mechanisms.get(name).fn(None, x, None))(inputs))
+    np.testing.assert_array_equal(looked_up, direct)
+
+
+def test_pack_unpack_and_the_mirror_pairs():
+    bits = np.random.default_rng(0).integers(0, 2, 60)
+    np.testing.assert_array_equal(table.unpack(table.pack(bits), 60), bits)
+    pairs = table.symmetric_pairs(4)
+    rows = table.input_rows(4)
+    assert len(pairs) == 30 and len({i for p in pairs for i in p}) == 60
+    assert all(rows[j] == table.mirror(rows[i]) for i, j in pairs)
+    # HC2 and HC3 (multi) differ on exactly one such pair: a 3-to-1 queue that g and o contradict
+    hc2, multi = (table.unpack(table.rule_table(mechanisms.get(n), 4), 60) for n in ("hc2", "hc3_multi"))
+    diff = [rows[i] for i in np.flatnonzero(hc2 != multi)]
+    assert sorted(diff) == [(4, 1, 1, 1), (4, 3, 0, 0)]
+    pair = next(p for p in pairs if rows[p[0]] in diff)
+    flipped = table.flip_pair(table.rule_table(mechanisms.get("hc2"), 4), pair, 4)
+    np.testing.assert_array_equal(table.unpack(flipped, 60), multi)
+
+
+def test_the_table_mechanism_runs_like_the_rule_in_the_kernel():
+    p = get_preset("paper")
+    settings = arena.make_settings(jax.random.PRNGKey(1), 16, 0.67, p.config, p.params)
+    keys = jax.random.split(jax.random.PRNGKey(2), 16)
+    t = np.broadcast_to(np.asarray(table.rule_table(mechanisms.get("hc2"), 4)), (16, 2))
+    a = simulate(mechanisms.get("hc2"), settings, keys, p.config, p.params, 80.0)
+    b = simulate(mechanisms.get("table"), settings, keys, p.config, p.params, 80.0, mech_params=t)
+    for f in ("consensus_time", "correct_time", "final_correct_fraction"):
+        np.testing.assert_array_equal(np.asarray(getattr(a, f)), np.asarray(getattr(b, f)))
+
+
+def test_the_neighbourhood_search_end_to_end(tmp_path):
+    from cdmjax import io
+    from experiments import table_search
+    out = tmp_path / "n"
+    assert table_search.main(["--settings", "4", "--difficulties", "0.82", "--duration", "60", "--out", str(out)]) == 0
+    rows = io.read_csv(out / "variants.csv")
+    assert len(rows) == 31 * 2
+    base = [r for r in rows if r["variant"] == "hc2"]
+    assert all(float(r["dE"]) == 0.0 for r in base)
+    assert "hc2's one-flip neighbourhood" in (out / "neighbourhood.md").read_text()
+    assert (out / "fig_neighbourhood.png").stat().st_size > 0
+    assert table_search.main(["--base", "vm", "--out", str(tmp_path / "x")]) == 2
+    assert table_search.main(["--difficulties", "1.5", "--out", str(tmp_path / "y")]) == 2
