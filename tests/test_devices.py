@@ -100,3 +100,14 @@ def test_gpu_check_refuses_a_reference_of_another_model(tmp_path, monkeypatch, c
     monkeypatch.setattr(gpu_check, "REFERENCE", ref)
     assert gpu_check.main([]) == 2
     assert "another model" in capsys.readouterr().err
+
+
+def test_split_devices_wait_for_each_other_at_collectives():
+    # XLA's CPU runtime aborts a process whose devices arrive at a collective more than
+    # 40 s apart by default; the split host raises that, and JAX starts with the flags
+    code = ("from cdmjax.swarm.devices import use_host_cores; use_host_cores(2); import os, jax; "
+            "print(len(jax.devices())); print(os.environ['XLA_FLAGS'])")
+    env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "CDMJAX_HOST_DEVICES")}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stdout
+    n, flags = out.strip().splitlines()
+    assert n == "2" and "--xla_cpu_collective_call_terminate_timeout_seconds=86400" in flags

@@ -29,18 +29,37 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 BATCH = "batch"
 _FLAG = "--xla_force_host_platform_device_count"
+# How long a device waits for the others at a collective before XLA's CPU runtime aborts
+# the process (default 40 s; a warning with every thread's stack after 20 s). The devices'
+# shares of one early-stopped call end when their own runs have their metrics, which can
+# be minutes apart for a large batch on a busy machine: a table search of 9 300 runs
+# aborted so. A day, so that only a true hang ends a run; the gloo transport's own
+# timeout (multi-process runs) likewise.
+COLLECTIVE_TIMEOUT_S = 86400
+_WAIT_FLAGS = {"--xla_cpu_collective_call_terminate_timeout_seconds": COLLECTIVE_TIMEOUT_S,
+               "--xla_cpu_collective_call_warn_stuck_timeout_seconds": COLLECTIVE_TIMEOUT_S,
+               "--xla_cpu_collective_timeout_seconds": COLLECTIVE_TIMEOUT_S}
+
+
+def _patient_collectives() -> None:
+    """Add the _WAIT_FLAGS to XLA_FLAGS (those not set there already)."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    extra = [f"{k}={v}" for k, v in _WAIT_FLAGS.items() if k not in flags]
+    os.environ["XLA_FLAGS"] = " ".join([flags, *extra]).strip()
 
 
 def use_host_cores(n: int | None = None) -> None:
     """Split the CPU into `n` XLA devices (default: one per core) if JAX has not started yet.
 
     Only affects the CPU backend and only before its first use; an explicit flag in
-    XLA_FLAGS is respected. Set CDMJAX_HOST_DEVICES=1 to keep a single CPU device.
+    XLA_FLAGS is respected. Set CDMJAX_HOST_DEVICES=1 to keep a single CPU device. Also
+    lets the devices wait for each other at a collective for COLLECTIVE_TIMEOUT_S.
     """
     n = int(os.environ.get("CDMJAX_HOST_DEVICES", n or os.cpu_count() or 1))
     flags = os.environ.get("XLA_FLAGS", "")
     if _FLAG not in flags and n > 1:
         os.environ["XLA_FLAGS"] = f"{flags} {_FLAG}={n}".strip()
+    _patient_collectives()
 
 
 DISTRIBUTED_ENV = ("CDMJAX_COORDINATOR", "CDMJAX_NUM_PROCESSES", "CDMJAX_PROCESS_ID")
@@ -68,6 +87,7 @@ def init_distributed_from_env() -> bool:
         raise ValueError(f"CDMJAX_COORDINATOR must be host:port of process 0, got {env['CDMJAX_COORDINATOR']!r}")
     # one CPU device per process: drop a host split inherited through XLA_FLAGS
     os.environ["XLA_FLAGS"] = " ".join(f for f in os.environ.get("XLA_FLAGS", "").split() if not f.startswith(_FLAG))
+    _patient_collectives()
     jax.config.update("jax_cpu_collectives_implementation", "gloo")
     jax.distributed.initialize(env["CDMJAX_COORDINATOR"], num_processes=n, process_id=pid)
     return True
