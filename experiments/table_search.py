@@ -8,7 +8,8 @@ count, g, o) (cdmjax/mechanisms/table.py). Flipping one decision and its colour 
 gives 30 neighbours; each runs as the mechanism "table" on the benchmark's settings and
 run keys of every cell (--difficulties x both colours; all variants of a cell in one
 batch), so that its difference to the base rule is paired. Writes variants.csv (one row
-per variant and cell: E_N, T_N, their differences to the base rule's), neighbourhood.md
+per variant and cell: E_N, T_N, their differences to the base rule's, the exact McNemar
+p of the paired exits and the Wilcoxon p of the paired consensus times), neighbourhood.md
 (per variant: the worst accuracy difference over the cells, the largest T_N ratio, the
 largest colour bias, and whether it meets issue 14's target against the base rule: E_N
 within 1 point or more, T_N at most 10 % above, colour bias at most 3 points in every
@@ -32,7 +33,7 @@ from cdmjax import io, mechanisms
 from cdmjax.benchmark import DOMINANTS, PAPER_DIFFICULTIES, Protocol, cell_settings
 from cdmjax.config import validate_difficulty
 from cdmjax.mechanisms import table
-from cdmjax.metrics import summarize
+from cdmjax.metrics import mcnemar_exact, summarize, wilcoxon_paired
 from cdmjax.swarm.simulator import simulate
 
 # issue 14's target, against the base rule
@@ -46,15 +47,42 @@ def describe(row, base_decision: int) -> str:
             f"{colour(base_decision)}->{colour(1 - base_decision)} (and mirror)")
 
 
-def variants(base: str, queue_max: int):
-    """(name, packed table) of the base rule and each of its one-pair flips."""
+def variants(base: str, queue_max: int, flips=None, combined: bool = False):
+    """(name, packed table) of the base rule and each of its one-pair flips (only those
+    of the inputs `flips`, (|Q|, White, g, o) rows, when given; with `combined` also one
+    rule with all of them flipped)."""
     t0 = table.rule_table(mechanisms.get(base), queue_max)
     bits = table.unpack(t0, len(table.input_rows(queue_max)))
     rows = table.input_rows(queue_max)
+    pairs = table.symmetric_pairs(queue_max)
+    if flips is not None:
+        chosen = []
+        for row in flips:
+            if tuple(row) not in rows:
+                raise ValueError(f"--flips: {row} is not a valid input (|Q|, White count <= |Q|, g, o) "
+                                 f"of a queue of {queue_max}")
+            chosen.append(next(p for p in pairs if rows[p[0]] == tuple(row) or rows[p[1]] == tuple(row)))
+        pairs = list(dict.fromkeys(chosen))
     out = [(base, t0)]
-    for i, j in table.symmetric_pairs(queue_max):
+    for i, j in pairs:
         out.append((describe(rows[i], int(bits[i])), table.flip_pair(t0, (i, j), queue_max)))
+    if combined and len(pairs) > 1:
+        t = t0
+        for pair in pairs:
+            t = table.flip_pair(t, pair, queue_max)
+        out.append((" + ".join(f"Q={rows[i][0]} ({rows[i][1]} W), g={'WB'[1 - rows[i][2]]}, o={'WB'[1 - rows[i][3]]}"
+                               for i, _ in pairs) + " (all flipped)", t))
     return out
+
+
+def parse_flips(text: str):
+    """'4,1,1,1;2,0,1,1' -> [(4, 1, 1, 1), (2, 0, 1, 1)] (None for '')."""
+    if not text.strip():
+        return None
+    try:
+        return [tuple(int(v) for v in part.split(",")) for part in text.split(";") if part.strip()]
+    except ValueError:
+        raise ValueError(f"--flips takes inputs 'Q,white,g,o' separated by ';', got {text!r}") from None
 
 
 def run(tables, protocol: Protocol, rho: float, dominant: str) -> list[dict]:
@@ -66,7 +94,13 @@ def run(tables, protocol: Protocol, rho: float, dominant: str) -> list[dict]:
     res = simulate(mechanisms.get("table"), jax.tree_util.tree_map(tile, settings), tile(keys), protocol.config,
                    protocol.params, protocol.duration, mech_params=params, early_stop=True)
     t, e = np.asarray(res.consensus_time).reshape(k, n), np.asarray(res.exit).reshape(k, n)
-    return [summarize(t[i], e[i]) for i in range(k)]
+    out = []
+    for i in range(k):  # paired with the base rule (table 0) on the same settings and keys
+        s = summarize(t[i], e[i])
+        s["p_exit"] = mcnemar_exact(e[i], e[0])[1]
+        s["p_time"] = wilcoxon_paired(t[i], t[0])[1]
+        out.append(s)
+    return out
 
 
 def main(argv=None) -> int:
@@ -78,6 +112,12 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=400.0)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--preset", default="paper")
+    ap.add_argument("--flips", default="", help="only the flips of these inputs, 'Q,white,g,o;...' (each with "
+                    "its mirror; default: all 30)")
+    ap.add_argument("--combined", action="store_true", help="with --flips: also the rule with all of them flipped")
+    ap.add_argument("--dominants", default="White,Black",
+                    help="colours of the cells (default both; a colour-symmetric rule's Black cell mirrors "
+                         "its White one run for run)")
     ap.add_argument("--out", required=True)
     args = ap.parse_args(argv)
     try:
@@ -86,69 +126,81 @@ def main(argv=None) -> int:
             raise ValueError(f"--base {base.name}: a deterministic rule without parameters is needed")
         rhos = [validate_difficulty(float(x)) for x in args.difficulties.split(",") if x.strip()]
         protocol = Protocol(settings=args.settings, duration=args.duration, seed=args.seed, preset=args.preset)
+        flips = parse_flips(args.flips)
+        dominants = [d.strip() for d in args.dominants.split(",") if d.strip()]
+        if not dominants or set(dominants) - set(DOMINANTS):
+            raise ValueError(f"--dominants: one or both of {', '.join(DOMINANTS)}, got {args.dominants!r}")
+        named = variants(base.name, protocol.config.queue_size, flips, args.combined)
         out = Path(args.out)
         io.check_out_folder(out)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    named = variants(base.name, protocol.config.queue_size)
     names, tables = [n for n, _ in named], [t for _, t in named]
     rows, t_start = [], time.time()
     for rho in rhos:
-        for dom in DOMINANTS:
+        for dom in dominants:
             t0 = time.time()
             stats = run(tables, protocol, rho, dom)
             b = stats[0]
             for name, s in zip(names, stats):
                 rows.append(dict(variant=name, rho=rho, dominant=dom, E_N=s["exit_probability"],
                                  T_N=s["mean_consensus_time"], dE=s["exit_probability"] - b["exit_probability"],
-                                 T_ratio=s["mean_consensus_time"] / b["mean_consensus_time"]))
+                                 T_ratio=s["mean_consensus_time"] / b["mean_consensus_time"],
+                                 p_exit=s["p_exit"], p_time=s["p_time"]))
             print(f"rho* {rho:g} {dom}: {len(tables)} rules x {args.settings} settings in {time.time() - t0:.0f} s",
                   file=sys.stderr, flush=True)
     io.atomic_write_csv(out / "variants.csv", rows, fieldnames=list(rows[0]))
-    lines = neighbourhood_markdown(rows, names, rhos, base.name, protocol, time.time() - t_start)
+    lines = neighbourhood_markdown(rows, names, rhos, dominants, base.name, protocol, time.time() - t_start)
     io.atomic_write_text(out / "neighbourhood.md", "\n".join(lines) + "\n")
-    figure(rows, names, rhos, out / "fig_neighbourhood")
+    figure(rows, names, rhos, dominants, out / "fig_neighbourhood")
     print("\n".join(lines))
     return 0
 
 
-def neighbourhood_markdown(rows, names, rhos, base, protocol, wall) -> list[str]:
+def neighbourhood_markdown(rows, names, rhos, dominants, base, protocol, wall) -> list[str]:
     by = {(r["variant"], r["rho"], r["dominant"]): r for r in rows}
     lines = [f"# {base}'s one-flip neighbourhood", "",
              f"{len(names) - 1} colour-symmetric rules that differ from {base} on one input and its mirror, "
              f"{protocol.settings} settings per cell on {base}'s own settings and run keys (paired), "
-             f"{protocol.duration:g} s, rho* {', '.join(f'{r:g}' for r in rhos)} x both colours; {wall:.0f} s.", "",
+             f"{protocol.duration:g} s, rho* {', '.join(f'{r:g}' for r in rhos)} x {' and '.join(dominants)}; "
+             f"{wall:.0f} s.", "",
              f"worst dE: the lowest E_N difference to {base} over the cells (points); max T ratio: the "
-             f"largest T_N / {base}'s T_N; bias: the largest |E_N White - E_N Black|; target: dE >= -1 pt, "
+             f"largest T_N / {base}'s T_N; bias: the largest |E_N White - E_N Black| (0 when one colour ran: "
+             f"every variant is colour-symmetric and the Black cells mirror the White ones); target: dE >= -1 pt, "
              f"T ratio <= {T_RATIO:g} and bias <= 3 pt in every cell. Per difficulty: dE (pt) / T ratio, "
-             "means of the two colours.", "",
-             "| variant | worst dE | max T ratio | bias | target | "
+             "means of the two colours. Best gain: the cell of the largest E_N gain, with the exact McNemar "
+             f"p of the paired exits against {base}'s.", "",
+             "| variant | worst dE | max T ratio | bias | target | best gain (McNemar p) | "
              + " | ".join(f"rho* {r:g}" for r in rhos) + " |",
-             "|---|---|---|---|---|" + "---|" * len(rhos)]
-    order = sorted(names[1:], key=lambda n: -np.mean([by[n, r, d]["dE"] for r in rhos for d in DOMINANTS]))
+             "|---|---|---|---|---|---|" + "---|" * len(rhos)]
+    order = sorted(names[1:], key=lambda n: -np.mean([by[n, r, d]["dE"] for r in rhos for d in dominants]))
     for n in [names[0]] + order:
-        cells = [by[n, r, d] for r in rhos for d in DOMINANTS]
+        cells = [by[n, r, d] for r in rhos for d in dominants]
         worst = min(c["dE"] for c in cells)
         tmax = float(np.nanmax([c["T_ratio"] for c in cells]))  # NaN: a cell without any consensus
-        bias = max(abs(by[n, r, "White"]["E_N"] - by[n, r, "Black"]["E_N"]) for r in rhos)
+        bias = max(abs(by[n, r, "White"]["E_N"] - by[n, r, "Black"]["E_N"]) for r in rhos) \
+            if len(dominants) == 2 else 0.0
         ok = worst >= -E_TOLERANCE and tmax <= T_RATIO and bias <= BIAS
-        per = [f"{100 * np.mean([by[n, r, d]['dE'] for d in DOMINANTS]):+.1f} / "
-               f"{np.mean([by[n, r, d]['T_ratio'] for d in DOMINANTS]):.2f}" for r in rhos]
+        per = [f"{100 * np.mean([by[n, r, d]['dE'] for d in dominants]):+.1f} / "
+               f"{np.mean([by[n, r, d]['T_ratio'] for d in dominants]):.2f}" for r in rhos]
+        top = max(cells, key=lambda c: c["dE"])
+        gain = f"{100 * top['dE']:+.1f} at {top['rho']:g} {top['dominant']} (p {top['p_exit']:.2g})" \
+            if top["dE"] > 0 else "-"
         lines.append(f"| {n} | {100 * worst:+.1f} | {tmax:.2f} | {100 * bias:.1f} | {'yes' if ok else 'no'} | "
-                     + " | ".join(per) + " |")
+                     f"{gain} | " + " | ".join(per) + " |")
     return lines
 
 
-def figure(rows, names, rhos, out_base) -> None:
+def figure(rows, names, rhos, dominants, out_base) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     by = {(r["variant"], r["rho"], r["dominant"]): r for r in rows}
     fig, axes = plt.subplots(1, len(rhos), figsize=(3.2 * len(rhos), 3.2), squeeze=False)
     for ax, rho in zip(axes[0], rhos):
-        x = [np.mean([by[n, rho, d]["T_ratio"] for d in DOMINANTS]) for n in names[1:]]
-        y = [100 * np.mean([by[n, rho, d]["dE"] for d in DOMINANTS]) for n in names[1:]]
+        x = [np.mean([by[n, rho, d]["T_ratio"] for d in dominants]) for n in names[1:]]
+        y = [100 * np.mean([by[n, rho, d]["dE"] for d in dominants]) for n in names[1:]]
         ax.scatter(x, y, s=12, color="tab:blue")
         ax.scatter([1.0], [0.0], s=30, color="black", marker="x", label=names[0])
         ax.axvline(T_RATIO, color="grey", lw=0.8, ls="--")

@@ -172,9 +172,9 @@ def test_majority_rule_ties_go_to_a_given_colour():
     assert int(mr(key, clear, jnp.int32(1))) == 0
 
 
-def test_hc3_every_input_and_its_colour_symmetry():
+def test_hc3_evo2_every_input_and_its_colour_symmetry():
     rows, x = batch_inputs()
-    out = apply("hc3", x)
+    out = apply("hc3_evo2", x)
     by_input = {}
     for (ops, size, g, o), d in zip(rows, out):
         white = sum(ops[:size])
@@ -203,9 +203,9 @@ def test_pick_is_indexing_clamped_to_the_queue():
         assert int(pick(values, jnp.int32(i))) == int(values[min(max(i, 0), 3)])
 
 
-def test_hc3_multi_is_hc2_but_for_a_three_to_one_queue_that_g_and_o_contradict():
+def test_hc3_is_hc2_but_for_a_three_to_one_queue_that_g_and_o_contradict():
     rows, x = batch_inputs()
-    out, hc2 = apply("hc3_multi", x), apply("hc2", x)
+    out, hc2 = apply("hc3", x), apply("hc2", x)
     by_input = {}
     for (ops, size, g, o), d, d2 in zip(rows, out, hc2):
         white = sum(ops[:size])

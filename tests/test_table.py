@@ -20,7 +20,7 @@ def every_queue():
     return mechanisms.make_inputs(*(jnp.array([r[i] for r in rows]) for i in range(4)), 4)
 
 
-@pytest.mark.parametrize("name", ["mr", "hc1", "hc2", "hc3", "hc3_multi"])
+@pytest.mark.parametrize("name", ["mr", "hc1", "hc2", "hc3", "hc3_evo2"])
 def test_a_rules_table_decides_like_the_rule_on_every_queue(name):
     inputs = every_queue()  # not only the 60 table rows: every order of the entries too
     t = table.rule_table(mechanisms.get(name), 4)
@@ -36,8 +36,8 @@ def test_pack_unpack_and_the_mirror_pairs():
     rows = table.input_rows(4)
     assert len(pairs) == 30 and len({i for p in pairs for i in p}) == 60
     assert all(rows[j] == table.mirror(rows[i]) for i, j in pairs)
-    # HC2 and HC3 (multi) differ on exactly one such pair: a 3-to-1 queue that g and o contradict
-    hc2, multi = (table.unpack(table.rule_table(mechanisms.get(n), 4), 60) for n in ("hc2", "hc3_multi"))
+    # HC2 and HC3 differ on exactly one such pair: a 3-to-1 queue that g and o contradict
+    hc2, multi = (table.unpack(table.rule_table(mechanisms.get(n), 4), 60) for n in ("hc2", "hc3"))
     diff = [rows[i] for i in np.flatnonzero(hc2 != multi)]
     assert sorted(diff) == [(4, 1, 1, 1), (4, 3, 0, 0)]
     pair = next(p for p in pairs if rows[p[0]] in diff)
@@ -65,7 +65,13 @@ def test_the_neighbourhood_search_end_to_end(tmp_path):
     assert len(rows) == 31 * 2
     base = [r for r in rows if r["variant"] == "hc2"]
     assert all(float(r["dE"]) == 0.0 for r in base)
+    assert {"p_exit", "p_time"} <= set(rows[0])  # paired tests against the base rule
     assert "hc2's one-flip neighbourhood" in (out / "neighbourhood.md").read_text()
     assert (out / "fig_neighbourhood.png").stat().st_size > 0
     assert table_search.main(["--base", "vm", "--out", str(tmp_path / "x")]) == 2
     assert table_search.main(["--difficulties", "1.5", "--out", str(tmp_path / "y")]) == 2
+    assert table_search.main(["--flips", "2,3,1,1", "--out", str(tmp_path / "z")]) == 2  # 3 White of 2
+    one = tmp_path / "one"
+    assert table_search.main(["--flips", "4,1,1,1", "--dominants", "White", "--settings", "4", "--difficulties",
+                              "0.82", "--duration", "60", "--out", str(one)]) == 0
+    assert [r["variant"] for r in io.read_csv(one / "variants.csv")][1].startswith("Q=4 (")

@@ -10,8 +10,9 @@ from cdmjax import metrics
 from cdmjax.evolution.individuals import EVO, is_network
 from cdmjax.swarm.arena import COLOURS
 
-ORDER = ["vm", "mr", EVO, "hc1", "hc2", "hc3", "dc"]
-LABEL = {"vm": "VM", "mr": "MR", "hc1": "HC1", "hc2": "HC2", "hc3": "HC3", EVO: "EVO", "dc": "DC"}
+ORDER = ["vm", "mr", EVO, "hc1", "hc2", "hc3", "hc3_evo2", "dc"]
+LABEL = {"vm": "VM", "mr": "MR", "hc1": "HC1", "hc2": "HC2", "hc3": "HC3", "hc3_evo2": "HC3 (evo2)", EVO: "EVO",
+         "dc": "DC"}
 
 
 def _mech_order(mechs):

@@ -39,22 +39,8 @@ def hc2(key: jax.Array, x: DecisionInputs, params=None) -> jnp.ndarray:
 
 
 def hc3(key: jax.Array, x: DecisionInputs, params=None) -> jnp.ndarray:
-    """HC3 (preliminary; distilled from CMA_ES's evo2 of the strategy comparison and made
-    colour-symmetric): follow the queue's majority colour unless the robot's own opinion
-    and its ground sensor both say the other colour and the queue is not unanimous with
-    3 or more entries; a tied queue goes to g; keep o if Q is empty."""
-    n_white = jnp.round(x.w * x.size)
-    n_black = x.size - n_white
-    majority = (n_white > n_black).astype(jnp.int32)
-    o, g = x.o.astype(jnp.int32), x.g.astype(jnp.int32)
-    overruled = (g == o) & (g != majority) & ~((jnp.minimum(n_white, n_black) == 0) & (x.size >= 3))
-    decided = jnp.where(n_white == n_black, g, jnp.where(overruled, g, majority))
-    return jnp.where(x.size == 0, o, decided)
-
-
-def hc3_multi(key: jax.Array, x: DecisionInputs, params=None) -> jnp.ndarray:
-    """HC3 as distilled from the multi-difficulty networks (their best, evo0, is this rule
-    on 57 of the 60 valid inputs): HC2, except that a 3-to-1 queue (w = 0.75 or 0.25) is
+    """HC3, distilled from the multi-difficulty networks (their best, evo0, is this rule on
+    57 of the 60 valid inputs): HC2, except that a 3-to-1 queue (w = 0.75 or 0.25) is
     overruled when the robot's own opinion and its ground sensor both say the minority
     colour (then g); keep o if Q is empty."""
     g, o = x.g.astype(jnp.int32), x.o.astype(jnp.int32)
@@ -62,6 +48,20 @@ def hc3_multi(key: jax.Array, x: DecisionInputs, params=None) -> jnp.ndarray:
     black = (x.w < 0.25) | ((x.w <= 0.25) & ~((g == 1) & (o == 1)))
     by_w = jnp.where(white, 1, jnp.where(black, 0, g))
     return jnp.where(x.size == 0, o, by_w)
+
+
+def hc3_evo2(key: jax.Array, x: DecisionInputs, params=None) -> jnp.ndarray:
+    """HC3's precursor, distilled from CMA_ES's evo2 of the strategy comparison (evolved at
+    rho* = 0.25 only) and made colour-symmetric: follow the queue's majority colour unless
+    the robot's own opinion and its ground sensor both say the other colour and the queue
+    is not unanimous with 3 or more entries; a tied queue goes to g; keep o if Q is empty."""
+    n_white = jnp.round(x.w * x.size)
+    n_black = x.size - n_white
+    majority = (n_white > n_black).astype(jnp.int32)
+    o, g = x.o.astype(jnp.int32), x.g.astype(jnp.int32)
+    overruled = (g == o) & (g != majority) & ~((jnp.minimum(n_white, n_black) == 0) & (x.size >= 3))
+    decided = jnp.where(n_white == n_black, g, jnp.where(overruled, g, majority))
+    return jnp.where(x.size == 0, o, decided)
 
 
 def direct_comparison(key: jax.Array, x: DecisionInputs, params=None) -> jnp.ndarray:
