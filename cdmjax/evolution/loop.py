@@ -53,7 +53,8 @@ class EvolutionSetup:
             the final fraction correct (the paper's), "mean", "late" / "late-mean"
             (the fraction correct averaged over the last `late_window` seconds) or
             "area" / "area-mean" (averaged over the whole evaluation).
-        network: the network mechanism evolved ("ann", the paper's, or "ann_half_empty").
+        network: the network mechanism evolved ("ann", the paper's, "ann_half_empty" or
+            "ann_table", the ANN looked up in its decision table).
         difficulties: evaluate at these rho* (P patterns and inverses each) instead of
             `rho` alone; () is the paper's single difficulty.
         durations: seconds per evaluation at each of `difficulties` (() for
@@ -63,6 +64,7 @@ class EvolutionSetup:
             evolution with the same runs, population and strategy, whose last population
             (run by run) is this one's first generation, evaluated under this setup's
             task: a second stage (e.g. another fitness) that starts where the first ended.
+            The file is read whenever the setup is loaded, a resume included.
     """
 
     runs: int = 10
