@@ -379,3 +379,16 @@ def test_evolving_the_table_network_gives_the_anns_log(tmp_path):
     assert evolve.main(TINY_ARGS + ["--generations", "3", "--network", "ann_table", "--out", str(b)]) == 0
     key = lambda r: (r["run"], r["generation"], r["best_fitness"], r["mean_fitness"], r["min_fitness"])
     assert [key(r) for r in io.read_csv(a / "log.csv")] == [key(r) for r in io.read_csv(b / "log.csv")]
+
+
+def test_compare_logs_finds_the_first_differing_generation(tmp_path):
+    from experiments import compare_logs
+    a, b = tmp_path / "a", tmp_path / "b"
+    rows = [dict(run=r, generation=g, best_fitness=0.5, mean_fitness=0.25, min_fitness=0.0, wall_s=1.0)
+            for g in (1, 2, 3) for r in (0, 1)]
+    io.atomic_write_csv(a / "log.csv", rows)
+    io.atomic_write_csv(b / "log.csv", rows[:4] + [dict(rows[4], mean_fitness=0.3), rows[5]])
+    assert compare_logs.compare(a, a) == dict(common=3, identical=3, first_difference=None, last_common=3)
+    assert compare_logs.compare(a, b)["first_difference"] == 3
+    assert compare_logs.main([str(a), str(b)]) == 1 and compare_logs.main([str(a), str(a)]) == 0
+    assert compare_logs.main([str(a), str(tmp_path / "none")]) == 2
