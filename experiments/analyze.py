@@ -52,7 +52,7 @@ def evaluation_rows(path) -> list[dict]:
     evaluations"), re-simulated from the evolution setup stored with the individuals;
     [] when the file has no setup. ValueError if a re-simulated fitness differs."""
     from cdmjax.evolution.individuals import FILENAME
-    from cdmjax.evolution.fitness import VARIANTS, swarm_fitness
+    from cdmjax.evolution.fitness import swarm_fitness
     from cdmjax.evolution.loop import Evolution, EvolutionSetup, saved_setup
 
     path = Path(path)

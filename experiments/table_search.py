@@ -32,6 +32,7 @@ import numpy as np
 from cdmjax import io, mechanisms
 from cdmjax.benchmark import DOMINANTS, PAPER_DIFFICULTIES, Protocol, cell_settings
 from cdmjax.config import validate_difficulty
+from cdmjax.evolution.loop import NETWORKS
 from cdmjax.mechanisms import table
 from cdmjax.metrics import mcnemar_exact, summarize, wilcoxon_paired
 from cdmjax.swarm.simulator import simulate
@@ -40,11 +41,18 @@ from cdmjax.swarm.simulator import simulate
 E_TOLERANCE, T_RATIO, BIAS = 0.01, 1.10, 0.03
 
 
-def describe(row, base_decision: int) -> str:
+def _colour(c) -> str:
+    return "W" if c else "B"
+
+
+def input_label(row) -> str:
+    """'Q=2 (0 W), g=W, o=B' for the input (|Q|, White count, g, o)."""
     size, white, g, o = row
-    colour = lambda c: "W" if c else "B"
-    return (f"Q={size} ({white} W), g={colour(g)}, o={colour(o)}: "
-            f"{colour(base_decision)}->{colour(1 - base_decision)} (and mirror)")
+    return f"Q={size} ({white} W), g={_colour(g)}, o={_colour(o)}"
+
+
+def describe(row, base_decision: int) -> str:
+    return f"{input_label(row)}: {_colour(base_decision)}->{_colour(1 - base_decision)} (and mirror)"
 
 
 def variants(base: str, queue_max: int, flips=None, combined: bool = False):
@@ -70,8 +78,7 @@ def variants(base: str, queue_max: int, flips=None, combined: bool = False):
         t = t0
         for pair in pairs:
             t = table.flip_pair(t, pair, queue_max)
-        out.append((" + ".join(f"Q={rows[i][0]} ({rows[i][1]} W), g={'WB'[1 - rows[i][2]]}, o={'WB'[1 - rows[i][3]]}"
-                               for i, _ in pairs) + " (all flipped)", t))
+        out.append((" + ".join(input_label(rows[i]) for i, _ in pairs) + " (all flipped)", t))
     return out
 
 
@@ -122,8 +129,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     try:
         base = mechanisms.get(args.base)
-        if base.name in ("vm", "dc") or base.name in ("ann", "ann_half_empty", "ann_table", "table"):
-            raise ValueError(f"--base {base.name}: a deterministic rule without parameters is needed")
+        if base.name in (*NETWORKS, "table"):
+            raise ValueError(f"--base {base.name}: a rule without parameters is needed")
         rhos = [validate_difficulty(float(x)) for x in args.difficulties.split(",") if x.strip()]
         protocol = Protocol(settings=args.settings, duration=args.duration, seed=args.seed, preset=args.preset)
         flips = parse_flips(args.flips)

@@ -1,3 +1,4 @@
+import itertools
 import os
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
@@ -32,3 +33,24 @@ def _fresh_jax_caches():
     import jax
 
     jax.clear_caches()
+
+
+# every decision input of a queue of q, for the rules' tests (test_mechanisms, test_table)
+def all_inputs(q=4):
+    """Every queue content (size 0..q, every opinion sequence), ground and own opinion."""
+    for size in range(q + 1):
+        for ops in itertools.product([0, 1], repeat=size):
+            for g in (0, 1):
+                for o in (0, 1):
+                    yield list(ops) + [0] * (q - size), size, g, o
+
+
+def batch_inputs(q=4):
+    import jax.numpy as jnp  # here, not at import: conftest loads before any test picks its devices
+    from cdmjax.mechanisms import make_inputs
+    rows = list(all_inputs(q))
+    queue = jnp.array([r[0] for r in rows])
+    size = jnp.array([r[1] for r in rows])
+    g = jnp.array([r[2] for r in rows])
+    o = jnp.array([r[3] for r in rows])
+    return rows, make_inputs(queue, size, g, o, q)

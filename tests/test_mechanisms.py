@@ -1,5 +1,3 @@
-import itertools
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -7,24 +5,7 @@ import pytest
 
 from cdmjax import mechanisms
 from cdmjax.mechanisms import make_inputs
-
-
-def all_inputs(q=4):
-    """Every queue content (size 0..q, every opinion sequence), ground and own opinion."""
-    for size in range(q + 1):
-        for ops in itertools.product([0, 1], repeat=size):
-            for g in (0, 1):
-                for o in (0, 1):
-                    yield list(ops) + [0] * (q - size), size, g, o
-
-
-def batch_inputs(q=4):
-    rows = list(all_inputs(q))
-    queue = jnp.array([r[0] for r in rows])
-    size = jnp.array([r[1] for r in rows])
-    g = jnp.array([r[2] for r in rows])
-    o = jnp.array([r[3] for r in rows])
-    return rows, make_inputs(queue, size, g, o, q)
+from conftest import batch_inputs
 
 
 def apply(name, inputs, key=jax.random.PRNGKey(0)):
@@ -220,7 +201,7 @@ def test_hc3_is_hc2_but_for_a_three_to_one_queue_that_g_and_o_contradict():
 
 def test_the_decision_table_lists_every_input_and_equals_the_network_on_each():
     from cdmjax.mechanisms.network import decision_table
-    from cdmjax.mechanisms.table import lookup as ann_table, table_index, table_inputs
+    from cdmjax.mechanisms.table import lookup, table_index, table_inputs
     rows, inputs = batch_inputs()
     x = table_inputs(4)
     assert x.size.shape == (60,)
@@ -233,7 +214,7 @@ def test_the_decision_table_lists_every_input_and_equals_the_network_on_each():
     tables = jax.vmap(lambda g: decision_table(g, 4))(genomes)
     assert tables.shape == (300, 2) and tables.dtype == jnp.uint32
     direct = jax.vmap(lambda g: jax.vmap(lambda xi: mechanisms.ann(None, xi, g))(inputs))(genomes)
-    looked_up = jax.vmap(lambda t: jax.vmap(lambda xi: ann_table(None, xi, t))(inputs))(tables)
+    looked_up = jax.vmap(lambda t: jax.vmap(lambda xi: lookup(None, xi, t))(inputs))(tables)
     np.testing.assert_array_equal(np.asarray(looked_up), np.asarray(direct))
     assert 0.2 < float(np.mean(np.asarray(direct))) < 0.8  # both decisions occur
 

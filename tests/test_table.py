@@ -9,20 +9,12 @@ from cdmjax.config import get_preset
 from cdmjax.mechanisms import table
 from cdmjax.swarm import arena
 from cdmjax.swarm.simulator import simulate
-
-
-def every_queue():
-    """DecisionInputs of all 124 queue contents (every opinion sequence of 0-4 entries) x g x o."""
-    import itertools
-    import jax.numpy as jnp
-    rows = [(list(ops) + [0] * (4 - size), size, g, o) for size in range(5)
-            for ops in itertools.product([0, 1], repeat=size) for g in (0, 1) for o in (0, 1)]
-    return mechanisms.make_inputs(*(jnp.array([r[i] for r in rows]) for i in range(4)), 4)
+from conftest import batch_inputs
 
 
 @pytest.mark.parametrize("name", ["mr", "hc1", "hc2", "hc3", "hc3_evo2"])
 def test_a_rules_table_decides_like_the_rule_on_every_queue(name):
-    inputs = every_queue()  # not only the 60 table rows: every order of the entries too
+    _, inputs = batch_inputs()  # not only the 60 table rows: every order of the entries too
     t = table.rule_table(mechanisms.get(name), 4)
     looked_up = np.asarray(jax.vmap(lambda x: table.lookup(None, x, t))(inputs))
     direct = np.asarray(jax.vmap(lambda x: mechanisms.get(name).fn(None, x, None))(inputs))

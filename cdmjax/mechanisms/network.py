@@ -80,4 +80,3 @@ def decision_table(genome: jnp.ndarray, queue_max: int) -> jnp.ndarray:
     around it), which would flip the decision where the output lies within float32
     rounding of 0.5 (no such case found: tests/test_mechanisms.py, README)."""
     return pack(network_output(genome, table_inputs(queue_max).features()) >= 0.5)
-

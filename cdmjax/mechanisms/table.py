@@ -60,10 +60,14 @@ def lookup(key: jax.Array, x: DecisionInputs, table: jnp.ndarray) -> jnp.ndarray
 
 def rule_table(mechanism, queue_max: int, params=None) -> jnp.ndarray:
     """The packed table of a deterministic registered mechanism (its decision on every
-    input; one that draws, VM or DC, has none: the table would hold one draw)."""
+    input); ValueError for one that draws (VM, DC: its decisions differ between keys)."""
     x = table_inputs(queue_max)
-    keys = jax.random.split(jax.random.PRNGKey(0), x.size.shape[0])
-    return pack(jax.vmap(mechanism.fn, in_axes=(0, 0, None))(keys, x, params))
+    decide = jax.vmap(mechanism.fn, in_axes=(0, 0, None))
+    tables = [pack(decide(jax.random.split(jax.random.PRNGKey(seed), x.size.shape[0]), x, params))
+              for seed in (0, 1)]
+    if not np.array_equal(np.asarray(tables[0]), np.asarray(tables[1])):
+        raise ValueError(f"{mechanism.name}: its decisions depend on its random key, so it has no decision table")
+    return tables[0]
 
 
 def mirror(row: tuple[int, int, int, int]) -> tuple[int, int, int, int]:
