@@ -92,19 +92,21 @@ def max_overlap(state: simulator.SwarmState, params: ModelParams) -> jnp.ndarray
 def _soak(mechanism, config, n_steps, settings, keys, mech_params, params):
     states, _, settings = simulator.start(keys, settings, config, params)
     first = {k: jnp.full(keys.shape[:1], -1, jnp.int32) for k in INVARIANTS}
-    mech_params = mechanism.prepared(mech_params, config.queue_size)
 
-    def body(carry, t):
-        state, first, deepest = carry
-        state = simulator.step(state, t, settings, mech_params, mechanism, config, params)
-        bad = violations(state, config, params)
-        first = {k: jnp.where((first[k] < 0) & bad[k], t, first[k]) for k in INVARIANTS}
-        if config.body_model == "contact":  # overlapping bodies are the model otherwise
-            deepest = jnp.maximum(deepest, max_overlap(state, params))
-        return (state, first, deepest), None
+    def run(mechanism, mech_params):
+        def body(carry, t):
+            state, first, deepest = carry
+            state = simulator.step(state, t, settings, mech_params, mechanism, config, params)
+            bad = violations(state, config, params)
+            first = {k: jnp.where((first[k] < 0) & bad[k], t, first[k]) for k in INVARIANTS}
+            if config.body_model == "contact":  # overlapping bodies are the model otherwise
+                deepest = jnp.maximum(deepest, max_overlap(state, params))
+            return (state, first, deepest), None
 
-    (_, first, deepest), _ = jax.lax.scan(body, (states, first, jnp.float32(0.0)), jnp.arange(n_steps))
-    return first, deepest
+        (_, found, deepest), _ = jax.lax.scan(body, (states, first, jnp.float32(0.0)), jnp.arange(n_steps))
+        return found, deepest
+
+    return simulator.with_form(mechanism, mech_params, config.queue_size, run)
 
 
 def soak(mechanism, settings, keys, config: SimConfig, params: ModelParams, n_steps: int, mech_params=None) -> dict:

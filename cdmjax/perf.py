@@ -55,7 +55,16 @@ def measure_benchmark(mechanism: str, batch: int, duration: float, preset: str, 
     steps = batch * p.config.n_steps(duration) * p.config.n_robots
     return dict(kernel="benchmark", mechanism=mechanism, batch=batch, robots=p.config.n_robots,
                 arena_m=float(p.params.arena_size), neighbour_slots=neighbour_slots, wall_s=wall, compile_s=comp,
-                robot_steps=steps, robot_steps_per_s=steps / wall)
+                robot_steps=steps, robot_steps_per_s=steps / wall, unsure_runs=unsure_runs(mech, mp, p.config))
+
+
+def unsure_runs(mech, mech_params, config) -> int | None:
+    """How many runs' params the mechanism's prepared form is unsure of (their blocks run
+    its fallback, `Mechanism.unsure`); None for a mechanism without a fallback."""
+    if mech.fallback is None or mech_params is None:
+        return None
+    flat = jax.tree_util.tree_map(lambda x: x.reshape((-1,) + x.shape[-1:]), mech_params)
+    return int(np.sum(np.asarray(jax.vmap(mech.unsure)(mech.prepared(flat, config.queue_size)))))
 
 
 def measure_evolution(population: int, runs: int, duration: float, preset: str, repeats: int = REPEATS,
@@ -72,7 +81,8 @@ def measure_evolution(population: int, runs: int, duration: float, preset: str, 
     steps = runs * population * task.environments * p.config.n_steps(duration) * p.config.n_robots
     return dict(kernel="evolution", mechanism=network, batch=runs * population * task.environments,
                 population=population, runs=runs, wall_s=wall, compile_s=comp, robot_steps=steps,
-                robot_steps_per_s=steps / wall)
+                robot_steps_per_s=steps / wall,
+                unsure_genomes=unsure_runs(mechanisms.get(network), genomes, p.config))
 
 
 def measure_numpy(duration: float, preset: str) -> dict:

@@ -6,7 +6,9 @@
 
 Writes into --out: setup.json, log.csv (run, generation, best_fitness, mean_fitness,
 min_fitness, wall_s: the generation's wall time in seconds, the same for every run of
-a generation; the first generation's includes compilation), checkpoint.npz (the whole
+a generation; the first generation's includes compilation; unsure_genomes: how many of
+the run's genomes the network's decision table was unsure of, so that their blocks of
+runs ran the direct network, empty for a network without that fallback), checkpoint.npz (the whole
 state, every --checkpoint-every generations), snapshots/best_gen{G:04d}.json (each run's
 best genome every --snapshot-every generations) and, at the end, best_individuals.json (the best genome of each run's last generation;
 format in cdmjax/evolution/individuals.py), which `python -m experiments.benchmark
@@ -32,7 +34,7 @@ from cdmjax.evolution.fitness import VARIANTS
 from cdmjax.evolution.loop import (NETWORKS, Evolution, EvolutionSetup, load_checkpoint, save_checkpoint,
                                    strategy_names)
 
-LOG_FIELDS = ["run", "generation", "best_fitness", "mean_fitness", "min_fitness", "wall_s"]
+LOG_FIELDS = ["run", "generation", "best_fitness", "mean_fitness", "min_fitness", "wall_s", "unsure_genomes"]
 
 
 def parse_args(argv=None):
@@ -155,16 +157,17 @@ def main(argv=None) -> int:
     def log(state, dt):
         fit = np.asarray(state.fitness)
         g = int(state.generation)
+        unsure = evo.unsure_genomes(state.population)
         for r in range(fit.shape[0]):
             log_rows.append(dict(run=r, generation=g, best_fitness=float(fit[r].max()),
                                  mean_fitness=float(fit[r].mean()), min_fitness=float(fit[r].min()),
-                                 wall_s=round(dt, 3)))
+                                 wall_s=round(dt, 3), unsure_genomes="" if unsure is None else int(unsure[r])))
         if g % args.snapshot_every == 0:
             save_individuals(out / "snapshots" / f"best_gen{g:04d}.json", evo.best_individuals(state),
                              extra={"setup": dataclasses.asdict(setup)})
 
     def write_log():
-        # rows resumed from a checkpoint older than the wall_s column have it empty
+        # rows resumed from a checkpoint older than the wall_s or unsure_genomes column have it empty
         io.atomic_write_csv(out / "log.csv", log_rows, fieldnames=LOG_FIELDS)
 
     if not args.resume:

@@ -30,6 +30,12 @@ import jax
 from cdmjax.perf import REPEATS, measure_benchmark, measure_evolution, measure_numpy, projection
 
 
+def _unsure(row) -> str:
+    """', k unsure' for a mechanism with a fallback (its blocks holding them ran it)."""
+    k = row.get("unsure_runs", row.get("unsure_genomes"))
+    return "" if k is None else f", {k} unsure {'runs' if 'unsure_runs' in row else 'genomes'}"
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m experiments.throughput", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -59,7 +65,7 @@ def main(argv=None) -> int:
     rows = []
     say = (lambda r: None) if args.json else (lambda r: print(
         f"{r['kernel']:>9} {r['mechanism']:>4} batch {r['batch']:>6}: {r['robot_steps_per_s'] / 1e6:8.3f} M robot-steps/s "
-        f"(compile {r['compile_s']:.1f} s)", flush=True))
+        f"(compile {r['compile_s']:.1f} s)" + _unsure(r), flush=True))
     for b in [int(x) for x in args.batches.split(",") if x]:
         rows.append(measure_benchmark(args.mechanism, b, args.duration, args.preset, repeats=args.repeats))
         say(rows[-1])

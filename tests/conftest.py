@@ -54,3 +54,23 @@ def batch_inputs(q=4):
     g = jnp.array([r[2] for r in rows])
     o = jnp.array([r[3] for r in rows])
     return rows, make_inputs(queue, size, g, o, q)
+
+
+def crafted_near_ties(genomes, entries):
+    """Copies of `genomes` (G, N_GENES) whose output bias puts the network's output
+    pre-activation z (in float64) at 0 on the given table entries: near ties that float32
+    evaluations may decide either way."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+    from cdmjax.mechanisms.network import unravel, ravel
+    from cdmjax.mechanisms.table import table_inputs
+    x = np.asarray(table_inputs(4).features(), np.float64)
+    out = []
+    for g, e in zip(genomes, entries):
+        p = unravel(jnp.asarray(g))
+        q = jax.tree_util.tree_map(lambda v: np.asarray(v, np.float64), p)["params"]
+        h = 1 / (1 + np.exp(-(x[e] @ q["hidden"]["kernel"] + q["hidden"]["bias"])))
+        p["params"]["output"]["bias"] = jnp.asarray([-(h @ q["output"]["kernel"][:, 0])], jnp.float32)
+        out.append(np.asarray(ravel(p)))
+    return np.stack(out)

@@ -14,6 +14,7 @@ from cdmjax.evolution.fitness import FitnessTask, environments, evaluate, swarm_
 from cdmjax.evolution.loop import Evolution, EvolutionSetup, load_checkpoint, make_strategy, saved_setup
 from cdmjax.mechanisms.network import N_GENES
 from experiments import evolve
+from conftest import crafted_near_ties
 
 
 def test_roulette_frequencies_are_proportional_to_fitness():
@@ -373,12 +374,23 @@ def test_multi_difficulty_late_evolution_end_to_end_resumes_and_re_simulates(tmp
 
 
 def test_evolving_the_table_network_gives_the_anns_log(tmp_path):
-    # ann_table: the ANN looked up in its decision table, the same fitness here
-    a, b = tmp_path / "ann", tmp_path / "table"
-    assert evolve.main(TINY_ARGS + ["--generations", "3", "--out", str(a)]) == 0
-    assert evolve.main(TINY_ARGS + ["--generations", "3", "--network", "ann_table", "--out", str(b)]) == 0
+    # ann (the table where sure), ann_direct (the network robot by robot) and ann_table
+    # (the table alone): the same fitness here; the log counts the unsure genomes
+    logs = {}
+    for net in ("ann", "ann_direct", "ann_table"):
+        assert evolve.main(TINY_ARGS + ["--generations", "3", "--network", net, "--out", str(tmp_path / net)]) == 0
+        logs[net] = io.read_csv(tmp_path / net / "log.csv")
     key = lambda r: (r["run"], r["generation"], r["best_fitness"], r["mean_fitness"], r["min_fitness"])
-    assert [key(r) for r in io.read_csv(a / "log.csv")] == [key(r) for r in io.read_csv(b / "log.csv")]
+    assert [key(r) for r in logs["ann"]] == [key(r) for r in logs["ann_direct"]] == [key(r) for r in logs["ann_table"]]
+    assert {r["unsure_genomes"] for r in logs["ann"]} == {"0"} and {r["unsure_genomes"] for r in logs["ann_table"]} == {""}
+
+
+def test_the_evolution_counts_the_genomes_its_table_is_unsure_of():
+    evo = Evolution(EvolutionSetup(runs=2, population=3, patterns=1, duration=8.0))
+    pop = np.array(jax.random.uniform(jax.random.PRNGKey(0), (2, 3, N_GENES), minval=-0.5, maxval=0.5))
+    pop[1, 2] = crafted_near_ties(pop[1, 2:], [21])[0]
+    assert evo.unsure_genomes(pop).tolist() == [0, 1]
+    assert Evolution(EvolutionSetup(runs=2, population=3, network="ann_table")).unsure_genomes(pop) is None
 
 
 def test_compare_logs_finds_the_first_differing_generation(tmp_path):

@@ -44,5 +44,7 @@ def test_benchmark_summary_is_bit_identical(tmp_path):
 
 def test_evolution_log_is_bit_identical(tmp_path):
     assert evolve.main(make_golden.EVOLVE_ARGS + ["--out", str(tmp_path / "e")]) == 0
-    rows = [{k: v for k, v in r.items() if k != "wall_s"} for r in io.read_csv(tmp_path / "e" / "log.csv")]
+    # wall_s and unsure_genomes say how a generation was computed, not what it gave
+    rows = [{k: v for k, v in r.items() if k not in ("wall_s", "unsure_genomes")}
+            for r in io.read_csv(tmp_path / "e" / "log.csv")]
     assert rows == io.read_csv(GOLDEN / "evolution_log.csv")

@@ -5,7 +5,7 @@ import pytest
 
 from cdmjax import mechanisms
 from cdmjax.mechanisms import make_inputs
-from conftest import batch_inputs
+from conftest import batch_inputs, crafted_near_ties
 
 
 def apply(name, inputs, key=jax.random.PRNGKey(0)):
@@ -219,21 +219,104 @@ def test_the_decision_table_lists_every_input_and_equals_the_network_on_each():
     assert 0.2 < float(np.mean(np.asarray(direct))) < 0.8  # both decisions occur
 
 
-def test_ann_table_runs_like_the_ann_in_the_kernel():
-    # the same outcomes on fixed runs (the network of the table and the one evaluated
-    # robot by robot could round a dot product differently only within float32 of 0.5)
+def _float32_decisions(genome, x):
+    """(4, entries) decisions of the network on features x (entries, 4), evaluated four
+    float32 ways: flax, and numpy with the hidden and output sums left to right, right to
+    left and in pairs."""
+    from cdmjax.mechanisms.network import network_output, unravel
+    p = jax.tree_util.tree_map(np.asarray, unravel(jnp.asarray(genome)))["params"]
+    w1, b1, w2, b2 = p["hidden"]["kernel"], p["hidden"]["bias"], p["output"]["kernel"][:, 0], p["output"]["bias"][0]
+    f32 = np.float32
+    sig = lambda a: f32(1) / (f32(1) + np.exp(-a, dtype=f32))  # noqa: E731
+
+    def layer(terms, bias, order):  # terms (entries, n) products, float32
+        cols = [terms[:, i] for i in range(terms.shape[1])] + [np.broadcast_to(bias, terms.shape[:1])]
+        if order == "reverse":
+            cols = cols[::-1]
+        if order == "pairs":
+            while len(cols) > 1:
+                cols = [cols[i] + cols[i + 1] if i + 1 < len(cols) else cols[i] for i in range(0, len(cols), 2)]
+            return cols[0]
+        total = cols[0]
+        for c in cols[1:]:
+            total = (total + c).astype(f32)
+        return total
+
+    out = [np.asarray(network_output(jnp.asarray(genome), jnp.asarray(x))) >= 0.5]
+    for order in ("forward", "reverse", "pairs"):
+        h = np.stack([sig(layer(x * w1[:, k], b1[k], order)) for k in range(w1.shape[1])], axis=1)
+        out.append(sig(layer(h * w2, b2, order)) >= 0.5)
+    return np.stack(out)
+
+
+def test_unsure_inputs_hold_every_float32_disagreement_of_the_network():
+    from cdmjax.mechanisms.network import unsure_inputs
+    from cdmjax.mechanisms.table import table_inputs
+    x = np.asarray(table_inputs(4).features(), np.float32)
+    rng = np.random.default_rng(0)
+    genomes = rng.normal(0, 1.5, (400, mechanisms.N_GENES)).astype(np.float32)
+    crafted = crafted_near_ties(genomes[:200], rng.integers(0, 60, 200))
+    disagreements = 0
+    for g in np.concatenate([genomes, crafted]):
+        d = _float32_decisions(g, x)
+        differ = np.any(d != d[0], axis=0)
+        unsure = np.asarray(unsure_inputs(jnp.asarray(g), jnp.asarray(x)))
+        assert not np.any(differ & ~unsure), np.nonzero(differ & ~unsure)
+        disagreements += int(differ.sum())
+    assert disagreements > 0  # the near ties do split the four evaluations
+    flags = jax.vmap(lambda g: jnp.any(unsure_inputs(g, jnp.asarray(x))))(jnp.asarray(crafted))
+    assert bool(jnp.all(flags))  # every crafted near tie is unsure
+    assert float(jnp.mean(jax.vmap(lambda g: jnp.any(unsure_inputs(g, jnp.asarray(x))))(jnp.asarray(genomes)))) < 0.02
+
+
+def test_ann_decides_as_the_direct_network_in_the_kernel():
+    # "ann" decides by its table where the table is sure, and runs the direct network
+    # for a batch holding an unsure genome: the outcomes of either batch equal
+    # "ann_direct"'s (and, on the sure batch, the plain table's)
     from cdmjax.config import get_preset
+    from cdmjax.mechanisms.network import sure_table
     from cdmjax.swarm import arena
     from cdmjax.swarm.simulator import simulate
     p = get_preset("paper")
     settings = arena.make_settings(jax.random.PRNGKey(1), 32, 0.52, p.config, p.params)
     keys = jax.random.split(jax.random.PRNGKey(2), 32)
-    genomes = jax.random.uniform(jax.random.PRNGKey(3), (32, mechanisms.N_GENES), minval=-2, maxval=2)
-    a, b = (simulate(mechanisms.get(m), settings, keys, p.config, p.params, 60.0, mech_params=genomes)
-            for m in ("ann", "ann_table"))
-    for f in ("consensus_time", "correct_time", "final_correct_fraction"):
-        np.testing.assert_array_equal(np.asarray(getattr(a, f)), np.asarray(getattr(b, f)))
-    assert len(set(np.asarray(a.final_correct_fraction).round(3))) > 3  # the genomes behave differently
+    genomes = np.array(jax.random.uniform(jax.random.PRNGKey(3), (32, mechanisms.N_GENES), minval=-2, maxval=2))
+    with_tie = genomes.copy()
+    with_tie[5] = crafted_near_ties(genomes[5:6], [37])[0]
+    unsure = lambda g: np.asarray(jax.vmap(lambda x: sure_table(x, 4).unsure)(jnp.asarray(g)))  # noqa: E731
+    assert not unsure(genomes).any() and unsure(with_tie).sum() == 1
+    for batch, names in ((genomes, ("ann", "ann_direct", "ann_table")), (with_tie, ("ann", "ann_direct"))):
+        results = [simulate(mechanisms.get(m), settings, keys, p.config, p.params, 60.0, mech_params=jnp.asarray(batch))
+                   for m in names]
+        for r in results[1:]:
+            for f in ("consensus_time", "correct_time", "final_correct_fraction"):
+                np.testing.assert_array_equal(np.asarray(getattr(r, f)), np.asarray(getattr(results[0], f)))
+        assert len(set(np.asarray(results[0].final_correct_fraction).round(3))) > 3  # the genomes behave differently
+
+
+def test_a_batch_with_an_unsure_run_runs_the_fallback():
+    from cdmjax.mechanisms import Mechanism
+    from cdmjax.config import get_preset
+    from cdmjax.swarm import arena
+    from cdmjax.swarm.simulator import simulate
+    # params c in {0, 1, 2}: the prepared form adopts c % 2 and is unsure for c = 2; the
+    # fallback adopts the opposite, 1 - c % 2, for every run of the batch
+    fallback = Mechanism("test_fallback", lambda key, x, c: 1 - c % 2)
+    m = Mechanism("test_sure", lambda key, x, p: p[0], prepare=lambda c, q: (c % 2, c == 2), fallback=fallback,
+                  unsure=lambda p: p[1])
+    p = get_preset("paper")
+    settings = arena.make_settings(jax.random.PRNGKey(1), 4, 0.52, p.config, p.params)
+    keys = jax.random.split(jax.random.PRNGKey(2), 4)
+    run = lambda c: np.asarray(simulate(m, settings, keys, p.config, p.params, 120.0,  # noqa: E731
+                                        mech_params=jnp.array(c, jnp.int32)).consensus_opinion)
+    np.testing.assert_array_equal(run([0, 1, 0, 1]), [0, 1, 0, 1])
+    np.testing.assert_array_equal(run([0, 1, 2, 1]), [1, 0, 1, 0])
+    x = make_inputs(jnp.zeros(4, jnp.int32), jnp.int32(0), 1.0, 1.0)  # called on one robot: per params
+    assert [int(m(None, x, jnp.int32(c))) for c in (0, 1, 2)] == [0, 1, 1]
+    with pytest.raises(ValueError, match="together"):
+        Mechanism("bad", lambda key, x, p: p, fallback=fallback)
+    with pytest.raises(ValueError, match="other flags"):
+        Mechanism("bad", lambda key, x, p: p, absorbing=True, fallback=fallback, unsure=lambda p: p)
 
 
 def test_a_mechanism_may_prepare_its_params_once_per_run():

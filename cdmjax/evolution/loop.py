@@ -27,7 +27,8 @@ from cdmjax.mechanisms.network import N_GENES
 from cdmjax.swarm import devices
 from cdmjax.swarm.devices import Execution
 
-NETWORKS = ("ann", "ann_half_empty", "ann_table")  # mechanisms driven by a genome of N_GENES
+# mechanisms driven by a genome of N_GENES
+NETWORKS = ("ann", "ann_half_empty", "ann_table", "ann_direct", "ann_half_empty_direct")
 _FIXED_ENV = 1 << 30  # fold-in tag of the environments used when they are not redrawn
 
 
@@ -53,8 +54,10 @@ class EvolutionSetup:
             the final fraction correct (the paper's), "mean", "late" / "late-mean"
             (the fraction correct averaged over the last `late_window` seconds) or
             "area" / "area-mean" (averaged over the whole evaluation).
-        network: the network mechanism evolved ("ann", the paper's, "ann_half_empty" or
-            "ann_table", the ANN looked up in its decision table).
+        network: the network mechanism evolved: "ann", the paper's (by its decision
+            table, the direct network where the table is unsure; the same decisions as
+            "ann_direct", the network evaluated robot by robot), "ann_half_empty" (and
+            its "ann_half_empty_direct"), or "ann_table", the table alone.
         difficulties: evaluate at these rho* (P patterns and inverses each) instead of
             `rho` alone; () is the paper's single difficulty.
         durations: seconds per evaluation at each of `difficulties` (() for
@@ -253,6 +256,18 @@ class Evolution:
     def step(self, state: EvolutionState) -> EvolutionState:
         """One more generation of every run."""
         return self._step(state)
+
+    def unsure_genomes(self, population: jnp.ndarray) -> np.ndarray | None:
+        """(R,) how many genomes of each run's population (R, G, D) the network's prepared
+        form is unsure of (a block of runs holding one ran the direct network instead:
+        `Mechanism.fallback`); None for a network without a fallback."""
+        mech = mechanisms.get(self.setup.network)
+        if mech.fallback is None:
+            return None
+        if not hasattr(self, "_unsure"):
+            flat = lambda pop: jax.vmap(mech.unsure)(mech.prepared(pop, self.config.queue_size))  # noqa: E731
+            self._unsure = jax.jit(lambda pop: jnp.sum(jax.vmap(flat)(pop), axis=1))
+        return np.asarray(self._unsure(jnp.asarray(population)))
 
     def evaluation_runs(self, genomes: jnp.ndarray, generation: int):
         """Every run's RunResult of one genome per evolutionary run (genomes (R, D)) in the

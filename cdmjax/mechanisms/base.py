@@ -66,6 +66,11 @@ class Mechanism:
         prepare: None, or `prepare(params, queue_max) -> params'`: what `fn` receives
             instead of one run's params, computed once per run before its first step
             (a network's decision table, say); `Mechanism.prepared` applies it.
+        fallback: None, or the same rule computed the direct way, for the runs whose
+            prepared form cannot be trusted to decide as it does: a batch (in the
+            kernel, a block of runs) in which `unsure(prepared params)` holds for some
+            run runs `fallback` instead, on the unprepared params (`simulator.with_form`).
+        unsure: with `fallback`, `unsure(one run's prepared params) -> bool`.
     """
 
     name: str
@@ -74,10 +79,27 @@ class Mechanism:
     modulated: bool = True
     uses_quality: bool = False
     prepare: Callable[[Any, int], Any] | None = None
+    fallback: "Mechanism | None" = None
+    unsure: Callable[[Any], Any] | None = None
+
+    def __post_init__(self):
+        if (self.fallback is None) != (self.unsure is None):
+            raise ValueError(f"mechanism {self.name!r}: fallback and unsure go together")
+        if self.fallback is not None and (self.fallback.absorbing, self.fallback.modulated, self.fallback.uses_quality) != (
+                self.absorbing, self.modulated, self.uses_quality):
+            raise ValueError(f"mechanism {self.name!r}: its fallback {self.fallback.name!r} has other flags")
 
     def __call__(self, key, inputs, params=None):
-        """`fn` on one robot's inputs; `params` as `fn` takes them (`prepared`)."""
-        return self.fn(key, inputs, params)
+        """One robot's decision on its inputs, `params` as a run holds them (a genome,
+        say): prepared here for a mechanism with a `prepare` (the kernel prepares once
+        per run and calls `fn`), and decided by the fallback where that is unsure."""
+        if self.prepare is None or params is None:
+            return self.fn(key, inputs, params)
+        prepared = self.prepare(params, inputs.queue.shape[-1])
+        out = self.fn(key, inputs, prepared)
+        if self.fallback is not None:
+            out = jnp.where(self.unsure(prepared), self.fallback(key, inputs, params), out)
+        return out
 
     def prepared(self, params, queue_max: int, batched: bool = True):
         """`params` as `fn` takes them: `prepare` of each run's (leading batch axis unless

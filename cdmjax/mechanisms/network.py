@@ -7,10 +7,11 @@ import functools
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
+from flax import struct
 from jax.flatten_util import ravel_pytree
 
 from cdmjax.mechanisms.base import DecisionInputs
-from cdmjax.mechanisms.table import pack, table_inputs
+from cdmjax.mechanisms.table import lookup, pack, table_inputs
 
 N_INPUTS, N_HIDDEN = 4, 3
 
@@ -70,7 +71,16 @@ def ann_half_empty(key: jax.Array, x: DecisionInputs, genome: jnp.ndarray) -> jn
     return ann(key, x.replace(w=jnp.where(x.size > 0, x.w, 0.5).astype(x.w.dtype)), genome)
 
 
-def decision_table(genome: jnp.ndarray, queue_max: int) -> jnp.ndarray:
+def _table_features(queue_max: int, half_empty: bool = False) -> jnp.ndarray:
+    """(entries, 4) features of every `table_inputs` entry, as `ann` (or, with
+    `half_empty`, `ann_half_empty`) feeds them to the network."""
+    x = table_inputs(queue_max)
+    if half_empty:
+        x = x.replace(w=jnp.where(x.size > 0, x.w, 0.5).astype(x.w.dtype))
+    return x.features()
+
+
+def decision_table(genome: jnp.ndarray, queue_max: int, half_empty: bool = False) -> jnp.ndarray:
     """The ANN's decision (output >= 0.5) on every input of `table_inputs`, packed as
     `table.pack` does: what the mechanism "ann_table" (`table.lookup` of it) decides by.
 
@@ -78,5 +88,62 @@ def decision_table(genome: jnp.ndarray, queue_max: int) -> jnp.ndarray:
     the table's 60 inputs and the network evaluated robot by robot inside the kernel
     may round a dot product differently (XLA's order of the sums depends on the batch
     around it), which would flip the decision where the output lies within float32
-    rounding of 0.5 (no such case found: tests/test_mechanisms.py, README)."""
-    return pack(network_output(genome, table_inputs(queue_max).features()) >= 0.5)
+    rounding of 0.5. `unsure_inputs` says where; "ann" builds this table and falls
+    back to the robot-by-robot network for a batch where some run's table is unsure."""
+    return pack(network_output(genome, _table_features(queue_max, half_empty)) >= 0.5)
+
+
+# What any float32 evaluation of the network may differ by (Higham, Accuracy and
+# Stability of Numerical Algorithms, Sec. 3.1: a sum of n products in any order, with or
+# without fused multiply-adds, is within gamma_n of the sum of their absolute values).
+_U = 2.0**-24  # float32 unit roundoff
+
+
+def _gamma(n: int) -> float:
+    return n * _U / (1 - n * _U)
+
+
+SIGMOID_ERROR = 4e-7  # allowed absolute error of a float32 sigmoid (XLA CPU's: at most 8.8e-8, measured)
+# |z| beyond which a sigmoid that accurate is >= 0.5 iff z > 0: sigmoid(z) - 0.5 ~ z / 4
+# = 2 SIGMOID_ERROR there.
+THRESHOLD_MARGIN = 8 * SIGMOID_ERROR
+
+
+def unsure_inputs(genome: jnp.ndarray, features: jnp.ndarray) -> jnp.ndarray:
+    """(...,) bool: the inputs (features (..., 4)) on which two float32 evaluations of
+    the network, with their sums in any order, might not both give output >= 0.5 or
+    both below it. Elsewhere every evaluation decides alike, the kernel's robot by
+    robot and the decision table's.
+
+    A hidden pre-activation is a sum of 5 products (4 inputs and the bias), the output
+    z of 4, each within gamma_n of its absolute sum; the hidden sigmoid (slope <= 1/4)
+    passes on its input's error plus SIGMOID_ERROR; two evaluations of z then differ by
+    at most twice the bound, and the decision is the same when |z| exceeds that (times
+    2, for the bound's own rounding) plus THRESHOLD_MARGIN."""
+    p = unravel(genome)["params"]
+    w1, b1 = p["hidden"]["kernel"], p["hidden"]["bias"]  # (4, 3), (3,)
+    w2, b2 = p["output"]["kernel"][:, 0], p["output"]["bias"][0]  # (3,), ()
+    h = nn.sigmoid(features @ w1 + b1)
+    err_h = 0.25 * _gamma(5) * (jnp.abs(features) @ jnp.abs(w1) + jnp.abs(b1)) + SIGMOID_ERROR
+    z = h @ w2 + b2
+    err_z = err_h @ jnp.abs(w2) + _gamma(4) * ((jnp.abs(h) + err_h) @ jnp.abs(w2) + jnp.abs(b2))
+    return jnp.abs(z) <= 2 * (2 * err_z) + THRESHOLD_MARGIN
+
+
+@struct.dataclass
+class SureTable:
+    """A network's packed decision table and whether any entry of it is unsure."""
+
+    table: jnp.ndarray  # (2,) uint32, table.pack's words
+    unsure: jnp.ndarray  # () bool
+
+
+def sure_table(genome: jnp.ndarray, queue_max: int, half_empty: bool = False) -> SureTable:
+    """`decision_table` and whether `unsure_inputs` holds on any of its entries."""
+    features = _table_features(queue_max, half_empty)
+    return SureTable(decision_table(genome, queue_max, half_empty), jnp.any(unsure_inputs(genome, features)))
+
+
+def lookup_sure(key: jax.Array, x: DecisionInputs, prepared: SureTable) -> jnp.ndarray:
+    """`table.lookup` of a SureTable's table."""
+    return lookup(key, x, prepared.table)

@@ -383,8 +383,22 @@ def start(keys, settings, config, params, run_params=None):
     return states, init_tracker(keys.shape[:1]), batch_last(settings)
 
 
+def with_form(mechanism: Mechanism, mech_params, queue_max: int, run):
+    """`run(mechanism', params')` for a batch of runs: the mechanism on its prepared
+    params (`Mechanism.prepared`, once per run, not per step), or, where it has a
+    fallback and some run of the batch is unsure (`Mechanism.unsure`), the fallback on
+    the unprepared params, chosen for the whole batch by one `lax.cond`."""
+    prepared = mechanism.prepared(mech_params, queue_max)
+    if mechanism.fallback is None or mech_params is None:
+        return run(mechanism, prepared)
+    fallback = mechanism.fallback
+    return jax.lax.cond(jnp.any(jax.vmap(mechanism.unsure)(prepared)),
+                        lambda: run(fallback, fallback.prepared(mech_params, queue_max)),
+                        lambda: run(mechanism, prepared))
+
+
 def _advance(mechanism, config, params, settings, mech_params, with_inputs=False):
-    mech_params = mechanism.prepared(mech_params, config.queue_size)  # once per run, not per step
+    """step of a batch with its mechanism's params as `fn` takes them (`with_form`)."""
     return lambda state, t: step(state, t, settings, mech_params, mechanism, config, params, with_inputs)
 
 
@@ -436,37 +450,41 @@ def _rollout(mechanism, config, n_steps, early_stop, chunk_steps, settings, keys
     states, trackers, settings = start(keys, settings, config, params, run_params)
     if run_params:  # (B,) values broadcast against the batch-last axis of every step array
         params = params.replace(**run_params)
-    advance = _advance(mechanism, config, params, settings, mech_params)
-
     late_after = n_steps - late_steps if late_steps else None
+    init = (states, trackers)
 
-    def body(carry, t):
-        states, trackers = carry
-        states = advance(states, t)
-        return (states, track(trackers, states.opinion, settings.dominant, t + 1, late_after)), None
+    def run(mechanism, mech_params):
+        advance = _advance(mechanism, config, params, settings, mech_params)
 
-    if not early_stop:
-        (states, trackers), _ = jax.lax.scan(body, (states, trackers), jnp.arange(n_steps))
-        steps = jnp.full(keys.shape[:1], n_steps, jnp.int32)
-    else:
-        chunk = min(chunk_steps, n_steps)
+        def body(carry, t):
+            states, trackers = carry
+            states = advance(states, t)
+            return (states, track(trackers, states.opinion, settings.dominant, t + 1, late_after)), None
 
-        def guarded(carry, t):
-            return jax.lax.cond(t < n_steps, lambda c: body(c, t)[0], lambda c: c, carry), None
+        if not early_stop:
+            (states, trackers), _ = jax.lax.scan(body, init, jnp.arange(n_steps))
+            steps = jnp.full(keys.shape[:1], n_steps, jnp.int32)
+        else:
+            chunk = min(chunk_steps, n_steps)
 
-        def cond(c):
-            t0, states, trackers = c
-            return (t0 < n_steps) & ~jnp.all(_finished(trackers, states, mechanism.absorbing))
+            def guarded(carry, t):
+                return jax.lax.cond(t < n_steps, lambda c: body(c, t)[0], lambda c: c, carry), None
 
-        def chunk_body(c):
-            t0, states, trackers = c
-            (states, trackers), _ = jax.lax.scan(guarded, (states, trackers), t0 + jnp.arange(chunk))
-            return t0 + chunk, states, trackers
+            def cond(c):
+                t0, states, trackers = c
+                return (t0 < n_steps) & ~jnp.all(_finished(trackers, states, mechanism.absorbing))
 
-        t_end, states, trackers = jax.lax.while_loop(cond, chunk_body, (jnp.int32(0), states, trackers))
-        steps = jnp.full(keys.shape[:1], jnp.minimum(t_end, n_steps), jnp.int32)
+            def chunk_body(c):
+                t0, states, trackers = c
+                (states, trackers), _ = jax.lax.scan(guarded, (states, trackers), t0 + jnp.arange(chunk))
+                return t0 + chunk, states, trackers
 
-    return _results(trackers, states.opinion, settings.dominant, steps, config.dt, late_steps)
+            t_end, states, trackers = jax.lax.while_loop(cond, chunk_body, (jnp.int32(0), *init))
+            steps = jnp.full(keys.shape[:1], jnp.minimum(t_end, n_steps), jnp.int32)
+
+        return _results(trackers, states.opinion, settings.dominant, steps, config.dt, late_steps)
+
+    return with_form(mechanism, mech_params, config.queue_size, run)
 
 
 def _results(trackers: Tracker, opinion, dominant, steps, dt, late_steps: int = 0) -> RunResult:
@@ -507,16 +525,21 @@ def trajectory(
 @partial(jax.jit, static_argnums=(0, 1, 2))
 def _trajectory(mechanism, config, n_steps, settings, keys, mech_params, params):
     states, trackers, settings = start(keys, settings, config, params)
-    advance = _advance(mechanism, config, params, settings, mech_params, with_inputs=True)
 
-    def body(carry, t):
-        states, trackers = carry
-        states, (decided, inputs) = advance(states, t)
-        trackers = track(trackers, states.opinion, settings.dominant, t + 1)
-        # inputs (N, B, 4) -> (N, 4, B), like the other per-robot fields
-        trace = Trace(states.body.position, states.body.heading, states.opinion, decided, jnp.moveaxis(inputs, 1, -1))
-        return (states, trackers), trace
+    def run(mechanism, mech_params):
+        advance = _advance(mechanism, config, params, settings, mech_params, with_inputs=True)
 
-    (states, trackers), trace = jax.lax.scan(body, (states, trackers), jnp.arange(n_steps))
-    steps = jnp.full(keys.shape[:1], n_steps, jnp.int32)
-    return trace, _results(trackers, states.opinion, settings.dominant, steps, config.dt)
+        def body(carry, t):
+            states, trackers = carry
+            states, (decided, inputs) = advance(states, t)
+            trackers = track(trackers, states.opinion, settings.dominant, t + 1)
+            # inputs (N, B, 4) -> (N, 4, B), like the other per-robot fields
+            trace = Trace(states.body.position, states.body.heading, states.opinion, decided,
+                          jnp.moveaxis(inputs, 1, -1))
+            return (states, trackers), trace
+
+        (end, trackers_end), trace = jax.lax.scan(body, (states, trackers), jnp.arange(n_steps))
+        steps = jnp.full(keys.shape[:1], n_steps, jnp.int32)
+        return trace, _results(trackers_end, end.opinion, settings.dominant, steps, config.dt)
+
+    return with_form(mechanism, mech_params, config.queue_size, run)
