@@ -64,7 +64,7 @@ def unsure_runs(mech, mech_params, config) -> int | None:
     if mech.fallback is None or mech_params is None:
         return None
     flat = jax.tree_util.tree_map(lambda x: x.reshape((-1,) + x.shape[-1:]), mech_params)
-    return int(np.sum(np.asarray(jax.vmap(mech.unsure)(mech.prepared(flat, config.queue_size)))))
+    return int(np.sum(np.asarray(mech.unsure_runs(mech.prepared(flat, config.queue_size)))))
 
 
 def measure_evolution(population: int, runs: int, duration: float, preset: str, repeats: int = REPEATS,

@@ -197,6 +197,9 @@ class Evolution:
         # across processes (jax.distributed) every process holds the whole state
         self._init = jax.jit(lambda: devices.gather_results(self._init_impl()))
         self._step = jax.jit(lambda state: devices.gather_results(self._step_impl(state)))
+        mech, q = mechanisms.get(setup.network), self.config.queue_size
+        self._unsure = None if mech.fallback is None else jax.jit(
+            lambda pop: jnp.sum(jax.vmap(lambda p: mech.unsure_runs(mech.prepared(p, q)))(pop), axis=1))
 
     @property
     def robot_steps_per_generation(self) -> int:
@@ -261,12 +264,8 @@ class Evolution:
         """(R,) how many genomes of each run's population (R, G, D) the network's prepared
         form is unsure of (a block of runs holding one ran the direct network instead:
         `Mechanism.fallback`); None for a network without a fallback."""
-        mech = mechanisms.get(self.setup.network)
-        if mech.fallback is None:
+        if self._unsure is None:
             return None
-        if not hasattr(self, "_unsure"):
-            flat = lambda pop: jax.vmap(mech.unsure)(mech.prepared(pop, self.config.queue_size))  # noqa: E731
-            self._unsure = jax.jit(lambda pop: jnp.sum(jax.vmap(flat)(pop), axis=1))
         return np.asarray(self._unsure(jnp.asarray(population)))
 
     def evaluation_runs(self, genomes: jnp.ndarray, generation: int):

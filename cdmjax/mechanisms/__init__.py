@@ -7,7 +7,7 @@ for ONE robot; the simulator vmaps it over robots and settings. Add a rule with
 
 from __future__ import annotations
 
-from cdmjax.mechanisms.network import N_GENES, ann, ann_half_empty, decision_table, lookup_sure, sure_table
+from cdmjax.mechanisms.network import N_GENES, ann, ann_half_empty, decision_table, lookup_sure, sure_table, table_unsure
 from cdmjax.mechanisms.table import lookup as table_lookup
 from cdmjax.mechanisms.base import DecisionInputs, Mechanism, MechanismFn, make_inputs, pick
 from cdmjax.mechanisms.hand_coded import direct_comparison, hc1, hc2, hc3, hc3_evo2, majority_rule, voter_model
@@ -50,16 +50,16 @@ register(Mechanism("hc3_evo2", hc3_evo2, absorbing=True))  # o = c and a queue a
 register(Mechanism("dc", direct_comparison, absorbing=True, modulated=False, uses_quality=True))
 # The ANN decides by its decision table, built from the genome once per run (HC2's
 # speed); a batch holding a genome on whose table two float32 evaluations of the network
-# might disagree (network.unsure_inputs; about 6e-4 of random genomes) runs the network
+# might disagree (network.unsure_inputs; about 4e-4 of random genomes) runs the network
 # robot by robot instead ("ann_direct", the paper simulator's way), so every decision is
 # the one the direct network makes.
 register(Mechanism("ann_direct", ann, absorbing=False))
 register(Mechanism("ann", lookup_sure, absorbing=False, prepare=sure_table, fallback=get("ann_direct"),
-                   unsure=lambda p: p.unsure))
+                   unsure=table_unsure))
 register(Mechanism("ann_half_empty_direct", ann_half_empty, absorbing=False))
 register(Mechanism("ann_half_empty", lookup_sure, absorbing=False,
                    prepare=lambda g, q: sure_table(g, q, half_empty=True), fallback=get("ann_half_empty_direct"),
-                   unsure=lambda p: p.unsure))
+                   unsure=table_unsure))
 # the ANN as its decision table, built from the genome once per run (not bit-identical
 # to "ann" where an output lies within float32 rounding of 0.5; network.decision_table)
 register(Mechanism("ann_table", table_lookup, absorbing=False, prepare=decision_table))

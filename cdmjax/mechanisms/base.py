@@ -101,6 +101,11 @@ class Mechanism:
             out = jnp.where(self.unsure(prepared), self.fallback(key, inputs, params), out)
         return out
 
+    def unsure_runs(self, prepared) -> jnp.ndarray:
+        """(B,) bool: the runs of a batch of prepared params (leading axis B) whose
+        prepared form is unsure (`unsure` of each); a mechanism with a fallback only."""
+        return jax.vmap(self.unsure)(prepared)
+
     def prepared(self, params, queue_max: int, batched: bool = True):
         """`params` as `fn` takes them: `prepare` of each run's (leading batch axis unless
         not `batched`); unchanged without a `prepare`."""

@@ -68,16 +68,19 @@ def ann_half_empty(key: jax.Array, x: DecisionInputs, genome: jnp.ndarray) -> jn
     is not mirrored when both colours are swapped (w -> 1 - w, g -> 1 - g, o -> 1 - o);
     0.5 makes the encoding colour-symmetric (an evolution variant, not the paper's).
     """
-    return ann(key, x.replace(w=jnp.where(x.size > 0, x.w, 0.5).astype(x.w.dtype)), genome)
+    return ann(key, _half_empty(x), genome)
+
+
+def _half_empty(x: DecisionInputs) -> DecisionInputs:
+    """`x` with w = 0.5 where the queue is empty (what `ann_half_empty` feeds)."""
+    return x.replace(w=jnp.where(x.size > 0, x.w, 0.5).astype(x.w.dtype))
 
 
 def _table_features(queue_max: int, half_empty: bool = False) -> jnp.ndarray:
     """(entries, 4) features of every `table_inputs` entry, as `ann` (or, with
     `half_empty`, `ann_half_empty`) feeds them to the network."""
     x = table_inputs(queue_max)
-    if half_empty:
-        x = x.replace(w=jnp.where(x.size > 0, x.w, 0.5).astype(x.w.dtype))
-    return x.features()
+    return (_half_empty(x) if half_empty else x).features()
 
 
 def decision_table(genome: jnp.ndarray, queue_max: int, half_empty: bool = False) -> jnp.ndarray:
@@ -90,7 +93,11 @@ def decision_table(genome: jnp.ndarray, queue_max: int, half_empty: bool = False
     around it), which would flip the decision where the output lies within float32
     rounding of 0.5. `unsure_inputs` says where; "ann" builds this table and falls
     back to the robot-by-robot network for a batch where some run's table is unsure."""
-    return pack(network_output(genome, _table_features(queue_max, half_empty)) >= 0.5)
+    return _packed_decisions(genome, _table_features(queue_max, half_empty))
+
+
+def _packed_decisions(genome: jnp.ndarray, features: jnp.ndarray) -> jnp.ndarray:
+    return pack(network_output(genome, features) >= 0.5)
 
 
 # What any float32 evaluation of the network may differ by (Higham, Accuracy and
@@ -141,9 +148,14 @@ class SureTable:
 def sure_table(genome: jnp.ndarray, queue_max: int, half_empty: bool = False) -> SureTable:
     """`decision_table` and whether `unsure_inputs` holds on any of its entries."""
     features = _table_features(queue_max, half_empty)
-    return SureTable(decision_table(genome, queue_max, half_empty), jnp.any(unsure_inputs(genome, features)))
+    return SureTable(_packed_decisions(genome, features), jnp.any(unsure_inputs(genome, features)))
 
 
 def lookup_sure(key: jax.Array, x: DecisionInputs, prepared: SureTable) -> jnp.ndarray:
     """`table.lookup` of a SureTable's table."""
     return lookup(key, x, prepared.table)
+
+
+def table_unsure(prepared: SureTable) -> jnp.ndarray:
+    """Whether a SureTable is unsure (the `Mechanism.unsure` of the table networks)."""
+    return prepared.unsure

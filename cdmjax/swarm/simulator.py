@@ -392,7 +392,7 @@ def with_form(mechanism: Mechanism, mech_params, queue_max: int, run):
     if mechanism.fallback is None or mech_params is None:
         return run(mechanism, prepared)
     fallback = mechanism.fallback
-    return jax.lax.cond(jnp.any(jax.vmap(mechanism.unsure)(prepared)),
+    return jax.lax.cond(jnp.any(mechanism.unsure_runs(prepared)),
                         lambda: run(fallback, fallback.prepared(mech_params, queue_max)),
                         lambda: run(mechanism, prepared))
 
