@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from cdmjax import mechanisms
-from cdmjax.swarm import arena, devices, messaging, simulator
+from cdmjax.swarm import arena, devices, layout, messaging, rng, simulator
 from cdmjax.config import ModelParams, SimConfig, get_preset
 from cdmjax.swarm.simulator import Tracker, init_tracker, track
 from conftest import flat_state
@@ -320,3 +320,32 @@ def test_per_run_model_parameters_equal_separate_calls(preset):
         simulator.simulate(mech, s, keys, c, prm, 10.0, run_params=dict(ray_angles=comm))
     with pytest.raises(ValueError, match=r"shape \(6,\)"):
         simulator.simulate(mech, s, keys, c, prm, 10.0, run_params=dict(comm_range=comm[:3]))
+
+
+def test_once_is_its_function_where_live():
+    """layout.once: the function's values (a pytree) where live, zeros of its shapes where not."""
+    f = lambda x, y: (x * 2.0 + y, (x > y).astype(jnp.int32))
+    x, y = jnp.arange(6.0).reshape(2, 3), jnp.full((2, 3), 2.5)
+    run = jax.jit(lambda live, x, y: layout.once(live, f, x, y))
+    for got, want in zip(run(True, x, y), f(x, y)):
+        np.testing.assert_array_equal(got, want)
+        assert got.dtype == want.dtype
+    for got in run(False, x, y):
+        np.testing.assert_array_equal(got, np.zeros((2, 3)))
+
+
+@pytest.mark.parametrize("rule", ["vm", "hc2"])
+def test_step_draws_the_hashed_uniforms_and_keys(preset, rule):
+    """`step` (its uniforms and ground reading computed once, layout.once) is
+    `step_with_noise` given the step's hashed uniforms and keys, bit for bit."""
+    s, keys = settings_and_keys(preset, 3)
+    c, prm, mech, n = preset.config, preset.params, mechanisms.get(rule), preset.config.n_robots
+    states, _, st = simulator.start(keys, s, c, prm)
+    step = jax.jit(lambda state, t: simulator.step(state, t, st, None, mech, c, prm))
+    noisy = jax.jit(lambda state, t: simulator.step_with_noise(
+        state, t, st, None, mech, c, prm, *rng.step_uniforms(state.key, t, n), rng.step_mechanism_keys(state.key, t, n)))
+    a = b = states
+    for t in range(25):  # includes polls, ground samples and a broadcast round
+        a, b = step(a, t), noisy(b, t)
+    for f, v in flat_state(a).items():
+        np.testing.assert_array_equal(np.asarray(v), np.asarray(flat_state(b)[f]), err_msg=f)

@@ -22,7 +22,7 @@ import jax.numpy as jnp
 from flax import struct
 from jax.sharding import PartitionSpec
 
-from cdmjax.swarm import devices, messaging, motion, neighbours, phases, rng, sensors, trig
+from cdmjax.swarm import devices, layout, messaging, motion, neighbours, phases, rng, sensors, trig
 from cdmjax.swarm.arena import Setting
 from cdmjax.config import ModelParams, SimConfig, validate_duration
 from cdmjax.mechanisms import Mechanism, make_inputs
@@ -155,7 +155,9 @@ def step(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: Me
     (and, when `with_inputs`, the (decided, inputs) of this step).
     """
     n = config.n_robots
-    u_motion, u_decision = rng.step_uniforms(state.key, t, n)
+    # once: the hash (130 integer operations an element) was computed again in each of its
+    # eight consumers (+25 % for the step, bit for bit)
+    u_motion, u_decision = layout.once(jnp.asarray(t) >= 0, lambda k: rng.step_uniforms(k, t, n), state.key)
     return _step(state, t, setting, mech_params, mechanism, config, params, u_motion, u_decision,
                  rng.step_mechanism_words(state.key, t, n), with_inputs)
 
@@ -215,7 +217,8 @@ def _step(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: M
     walk = motion.transition(walk, u_motion, state.body.heading, params, config)
     walk, body = motion.act(walk, state.body, params, config, near)
 
-    g = sensors.ground(body.position, setting.pattern, params)
+    # once: XLA copied the tile lookup (a select per row) into each of its three consumers
+    g = layout.once(jnp.asarray(t) >= 0, lambda p, m: sensors.ground(p, m, params), body.position, setting.pattern)
     phase, roles = phases.advance(state.phase, state.opinion, g, t % every(config.ground_period) == 0,
                                   params, config)
 
