@@ -18,6 +18,21 @@ from cdmjax.swarm import arena, simulator
 REPEATS = 3
 
 
+def cpu_model() -> str:
+    """This machine's CPU as /proc/cpuinfo names it, with its widest vector extension
+    (the kernels' rates differ by tens of per cent between the CPUs this project has
+    been measured on); `platform.processor()` where there is no /proc/cpuinfo."""
+    try:
+        text = open("/proc/cpuinfo").read()
+    except OSError:
+        import platform
+        return platform.processor() or platform.machine()
+    name = next((line.split(":", 1)[1].strip() for line in text.splitlines() if line.startswith("model name")), "?")
+    flags = next((line.split(":", 1)[1].split() for line in text.splitlines() if line.startswith("flags")), [])
+    vector = next((v for v in ("avx512f", "avx2", "avx", "sse4_2") if v in flags), "none")
+    return f"{name} ({vector})"
+
+
 def time_best(fn, repeats: int = REPEATS):
     """(best wall time of `repeats` calls after the first, compile time): the best call is
     the one least disturbed by anything else running on the machine."""

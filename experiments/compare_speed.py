@@ -50,10 +50,12 @@ def main(argv=None) -> int:
         return 2
     extra = [a for a in args.throughput_args if a != "--"]
     best: dict[str, dict[str, float]] = {"baseline": {}, "new": {}}
+    cpu = None
     for r in range(args.rounds):
         order = [("baseline", base), ("new", HERE)] if r % 2 == 0 else [("new", HERE), ("baseline", base)]
         for name, tree in order:
             out = run_throughput(tree, extra)
+            cpu = cpu or out.get("cpu")
             for row in out["rows"]:
                 k = row_key(row)
                 best[name][k] = max(best[name].get(k, 0.0), row["robot_steps_per_s"])
@@ -61,8 +63,9 @@ def main(argv=None) -> int:
     keys = [k for k in best["new"] if k in best["baseline"]]
     ratios = {k: best["new"][k] / best["baseline"][k] for k in keys}
     if args.json:
-        print(json.dumps(dict(baseline=str(base), rounds=args.rounds, args=extra, best=best, ratio=ratios)))
+        print(json.dumps(dict(baseline=str(base), rounds=args.rounds, args=extra, cpu=cpu, best=best, ratio=ratios)))
     else:
+        print(f"CPU: {cpu}")
         print(f"{'measurement':<34} {'baseline':>10} {'new':>10} {'ratio':>7}   (M robot-steps/s, best of {args.rounds})")
         for k in keys:
             print(f"{k:<34} {best['baseline'][k] / 1e6:10.2f} {best['new'][k] / 1e6:10.2f} {ratios[k]:7.3f}")

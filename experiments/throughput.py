@@ -27,7 +27,7 @@ import sys
 
 import jax
 
-from cdmjax.perf import REPEATS, measure_benchmark, measure_evolution, measure_numpy, projection
+from cdmjax.perf import REPEATS, cpu_model, measure_benchmark, measure_evolution, measure_numpy, projection
 
 
 def _unsure(row) -> str:
@@ -105,7 +105,7 @@ def main(argv=None) -> int:
         numpy_robot_steps_per_s=best["numpy"]["robot_steps_per_s"] if best["numpy"] else None,
         peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
         devices=[str(d) for d in jax.devices()], backend=jax.default_backend(), jax=jax.__version__,
-        machine=platform.processor() or platform.machine(),
+        machine=platform.processor() or platform.machine(), cpu=cpu_model(),
         projection=projection(bench_rate, evo_rate, args.preset), rows=rows)
     if args.json:
         print(json.dumps(summary))
