@@ -2,7 +2,8 @@
 
 Keeping the batch axis minor lets XLA vectorise every elementwise op over swarms,
 and reductions over robots or rays run over major axes; a single swarm simply has no
-batch axes. These helpers build the broadcastable constants such code needs.
+batch axes. These helpers build the broadcastable constants such code needs, and
+`once` keeps XLA from copying a large elementwise result into each of its users.
 """
 
 from __future__ import annotations
