@@ -27,10 +27,13 @@ def cpu_model() -> str:
     except OSError:
         import platform
         return platform.processor() or platform.machine()
-    name = next((line.split(":", 1)[1].strip() for line in text.splitlines() if line.startswith("model name")), "?")
-    flags = next((line.split(":", 1)[1].split() for line in text.splitlines() if line.startswith("flags")), [])
+    fields = {}
+    for line in text.splitlines():  # the first processor's fields
+        key, _, value = line.partition(":")
+        fields.setdefault(key.strip(), value.strip())
+    flags = fields.get("flags", "").split()
     vector = next((v for v in ("avx512f", "avx2", "avx", "sse4_2") if v in flags), "none")
-    return f"{name} ({vector})"
+    return f"{fields.get('model name', '?')} ({vector})"
 
 
 def time_best(fn, repeats: int = REPEATS):
@@ -79,7 +82,7 @@ def unsure_runs(mech, mech_params, config) -> int | None:
     if mech.fallback is None or mech_params is None:
         return None
     flat = jax.tree_util.tree_map(lambda x: x.reshape((-1,) + x.shape[-1:]), mech_params)
-    return int(np.sum(np.asarray(mech.unsure_runs(mech.prepared(flat, config.queue_size)))))
+    return int(np.sum(np.asarray(mech.unsure_params(flat, config.queue_size))))
 
 
 def measure_evolution(population: int, runs: int, duration: float, preset: str, repeats: int = REPEATS,

@@ -199,7 +199,7 @@ class Evolution:
         self._step = jax.jit(lambda state: devices.gather_results(self._step_impl(state)))
         mech, q = mechanisms.get(setup.network), self.config.queue_size
         self._unsure = None if mech.fallback is None else jax.jit(
-            lambda pop: jnp.sum(jax.vmap(lambda p: mech.unsure_runs(mech.prepared(p, q)))(pop), axis=1))
+            lambda pop: jnp.sum(jax.vmap(lambda p: mech.unsure_params(p, q))(pop), axis=1))
 
     @property
     def robot_steps_per_generation(self) -> int:

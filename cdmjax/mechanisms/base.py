@@ -106,6 +106,10 @@ class Mechanism:
         prepared form is unsure (`unsure` of each); a mechanism with a fallback only."""
         return jax.vmap(self.unsure)(prepared)
 
+    def unsure_params(self, params, queue_max: int) -> jnp.ndarray:
+        """(B,) bool: `unsure_runs` of a batch of params as runs hold them (leading axis B)."""
+        return self.unsure_runs(self.prepared(params, queue_max))
+
     def prepared(self, params, queue_max: int, batched: bool = True):
         """`params` as `fn` takes them: `prepare` of each run's (leading batch axis unless
         not `batched`); unchanged without a `prepare`."""

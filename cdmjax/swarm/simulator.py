@@ -155,11 +155,16 @@ def step(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: Me
     (and, when `with_inputs`, the (decided, inputs) of this step).
     """
     n = config.n_robots
-    # once: the hash (130 integer operations an element) was computed again in each of its
+    # once: XLA computed the hash (130 integer operations an element) again in each of its
     # eight consumers (+25 % for the step, bit for bit)
-    u_motion, u_decision = layout.once(jnp.asarray(t) >= 0, lambda k: rng.step_uniforms(k, t, n), state.key)
+    u_motion, u_decision = layout.once(_live(t), lambda k: rng.step_uniforms(k, t, n), state.key)
     return _step(state, t, setting, mech_params, mechanism, config, params, u_motion, u_decision,
                  rng.step_mechanism_words(state.key, t, n), with_inputs)
+
+
+def _live(t):
+    """`layout.once`'s predicate in a step: true for every step index t >= 0."""
+    return jnp.asarray(t) >= 0
 
 
 def _decide(mechanism: Mechanism, keys, queue_view, g, o, own_quality, mech_params, queue_max: int, batch_ndim: int):
@@ -218,7 +223,7 @@ def _step(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: M
     walk, body = motion.act(walk, state.body, params, config, near)
 
     # once: XLA copied the tile lookup (a select per row) into each of its three consumers
-    g = layout.once(jnp.asarray(t) >= 0, lambda p, m: sensors.ground(p, m, params), body.position, setting.pattern)
+    g = layout.once(_live(t), lambda p, m: sensors.ground(p, m, params), body.position, setting.pattern)
     phase, roles = phases.advance(state.phase, state.opinion, g, t % every(config.ground_period) == 0,
                                   params, config)
 
