@@ -59,3 +59,10 @@ def test_exponential_uses_log1p_exactly_and_keeps_its_nans():
     want = np.asarray(jax.jit(lambda u: -10.0 * jnp.log1p(-u))(jnp.asarray(u, jnp.float32)))
     np.testing.assert_array_equal(got.view(np.uint32), want.view(np.uint32))
     assert np.isnan(np.asarray(rng.exponential(jnp.asarray([2.0, 0.5], jnp.float32), 1.0))[0])
+
+
+def test_mechanism_words_at_some_robots_are_those_of_every_robot():
+    keys = jax.random.split(jax.random.PRNGKey(4), 6)
+    every = np.asarray(rng.step_mechanism_words(keys, 9, 20))  # (2, 20, 6)
+    robot, swarm = jnp.asarray([0, 19, 7, 7]), jnp.asarray([5, 0, 2, 3])
+    np.testing.assert_array_equal(np.asarray(rng.mechanism_words_at(keys, 9, robot, swarm)), every[:, robot, swarm])

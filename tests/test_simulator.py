@@ -334,6 +334,27 @@ def test_once_is_its_function_where_live():
         np.testing.assert_array_equal(got, np.zeros((2, 3)))
 
 
+def test_few_finds_every_true_entry_or_says_it_cannot():
+    r = np.random.default_rng(3)
+    find = jax.jit(layout.few, static_argnums=1)
+    for shape, capacity, p in [((20, 64), 52, 0.01), ((3, 5), 6, 0.3), ((7, 40), 40, 0.1), ((20, 256), 112, 0.003),
+                               ((4, 33), 200, 0.9)]:
+        for _ in range(20):
+            mask = r.random(shape) < p
+            index, fits = find(jnp.asarray(mask), capacity)
+            index, n = np.asarray(index), mask.sum()
+            per_word = max(np.pad(row, (0, -shape[1] % 32)).reshape(-1, 32).sum(1).max() for row in mask)
+            assert bool(fits) == (n <= capacity and per_word <= 4)
+            if fits:
+                assert sorted(index[:n]) == np.flatnonzero(mask).tolist() and np.all(index[n:] == mask.size)
+    crowded = np.zeros((2, 64), bool)
+    crowded[1, 32:37] = True  # five entries in one word of 32 columns
+    assert not bool(find(jnp.asarray(crowded), 52)[1])
+    crowded[1, 36] = False
+    index, fits = find(jnp.asarray(crowded), 52)
+    assert bool(fits) and sorted(np.asarray(index)[:4]) == [96, 97, 98, 99]
+
+
 @pytest.mark.parametrize("rule", ["vm", "hc2"])
 def test_step_draws_the_hashed_uniforms_and_keys(preset, rule):
     """`step` (its uniforms and ground reading computed once, layout.once) is
@@ -349,3 +370,49 @@ def test_step_draws_the_hashed_uniforms_and_keys(preset, rule):
         a, b = step(a, t), noisy(b, t)
     for f, v in flat_state(a).items():
         np.testing.assert_array_equal(np.asarray(v), np.asarray(flat_state(b)[f]), err_msg=f)
+
+
+def _decision_case(name, n=20, b=64, deciders=30, q=4, seed=0):
+    """Random queues, sensors and keys of b swarms, `deciders` of their robots deciding,
+    and params for mechanism `name` (random genomes, or HC2's table)."""
+    from cdmjax.mechanisms.network import N_GENES
+    from cdmjax.mechanisms.table import rule_table
+    r = np.random.default_rng(seed)
+    count = r.integers(0, 7, (n, b)).astype(np.int32)
+    ids = np.where(np.arange(q)[None, :, None] < np.minimum(count, q)[:, None], r.integers(0, n, (n, q, b)), -1)
+    queue = messaging.Queue(jnp.asarray(ids, jnp.int32), jnp.asarray(r.integers(0, 2, (n, q, b)), jnp.int32),
+                            jnp.asarray(r.random((n, q, b)), jnp.float32), jnp.asarray(count))
+    g, o = (jnp.asarray(r.integers(0, 2, (n, b)), jnp.int32) for _ in range(2))
+    own = jnp.asarray(r.random((n, b)), jnp.float32)
+    deciding = np.zeros(n * b, bool)
+    deciding[r.choice(n * b, deciders, replace=False)] = True
+    mech = mechanisms.get(name)
+    if name.startswith("ann"):
+        params = mech.prepared(jnp.asarray(r.normal(size=(b, N_GENES)), jnp.float32), q)
+    elif name == "table":
+        params = jnp.tile(rule_table(mechanisms.get("hc2"), q)[None], (b, 1))
+    else:
+        params = None
+    keys = jax.random.split(jax.random.PRNGKey(seed), b)
+    return mech, jnp.asarray(deciding.reshape(n, b)), keys, queue, g, o, own, params
+
+
+def test_decisions_of_the_deciding_robots_alone_are_the_dense_decisions():
+    """The step runs the mechanism only on its deciding robots (30 fit the 52 slots of
+    1280 robots; with 200, every robot decides densely): each of them decides as when
+    the mechanism runs on every robot, for every registered mechanism."""
+    n, b, t = 20, 64, 17
+    assert simulator.decision_capacity(n * b) == 52
+    for name in mechanisms.names():
+        mech, few, keys, queue, g, o, own, params = _decision_case(name, n, b, 30)
+        many = _decision_case(name, n, b, 200, seed=1)[1]
+        words = simulator._Words(lambda: rng.step_mechanism_words(keys, t, n),
+                                 lambda robot, swarm: rng.mechanism_words_at(keys, t, robot, swarm))
+        decide = jax.jit(lambda d: simulator._decisions(mech, d, words, queue, g, o, own, params, 4))
+        dense, _ = jax.jit(lambda: simulator._decide(mech, words.every(), messaging.view(queue), g, o, own, params,
+                                                     4, 1))()
+        for deciding in (few, many):
+            d = np.asarray(deciding)
+            got = decide(deciding)
+            np.testing.assert_array_equal(np.asarray(got)[d], np.asarray(dense)[d], err_msg=name)
+            assert got.dtype == jnp.int32

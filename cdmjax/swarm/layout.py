@@ -39,3 +39,36 @@ def once(live, fn, *args):
         return jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
 
     return jax.lax.cond(live, fn, never, *args)
+
+
+def few(mask: jnp.ndarray, capacity: int, per_word: int = 4):
+    """The flat indices of the few True entries of a bool mask (N, B), in `capacity` slots.
+
+    Returns (index, fits): `index` (capacity,) int32, every True entry's flat index
+    (row * B + column) once, in some order, then mask.size in the unused slots; `fits`,
+    a traced bool, says the entries fitted: at most `capacity` of them, and at most
+    `per_word` in each run of 32 columns of a row. Where `fits` is false, `index` is
+    incomplete and the caller takes another path.
+
+    Written out because `jnp.nonzero(size=...)` scatters every entry of the mask, one at a
+    time on XLA's CPU backend (13 % of a simulation step at N x B = 5120); this packs
+    the mask into 32-bit words and finds each slot's word by comparing the words'
+    running counts, elementwise.
+    """
+    n, b = mask.shape
+    pad = -b % 32
+    wide = jnp.pad(mask, ((0, 0), (0, pad))) if pad else mask
+    row_words = (b + pad) // 32
+    bits = jnp.arange(32, dtype=jnp.uint32)
+    words = jnp.sum(wide.reshape(n, row_words, 32).astype(jnp.uint32) << bits, axis=-1, dtype=jnp.uint32).reshape(-1)
+    count = jax.lax.population_count(words).astype(jnp.int32)
+    through = jnp.cumsum(count)  # entries in words 0..w
+    slot = jnp.arange(capacity, dtype=jnp.int32)
+    w = jnp.minimum(jnp.sum(through[None, :] <= slot[:, None], axis=1), words.shape[0] - 1)  # the slot's word
+    rank = slot - (through[w] - count[w])  # the slot's entry is its word's rank-th set bit
+    x = words[w]
+    for r in range(per_word - 1):
+        x = jnp.where(rank > r, x & (x - jnp.uint32(1)), x)  # clear the lowest set bit
+    column = 31 - jax.lax.clz(x & (~x + jnp.uint32(1))).astype(jnp.int32)  # that of the lowest set bit
+    index = jnp.where(slot < through[-1], (w // row_words) * b + (w % row_words) * 32 + column, mask.size)
+    return index.astype(jnp.int32), (through[-1] <= capacity) & (jnp.max(count) <= per_word)

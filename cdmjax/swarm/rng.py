@@ -79,6 +79,15 @@ def step_mechanism_words(key: jax.Array, t, n: int) -> jnp.ndarray:
     return jnp.stack(_hash(key, t, _MECH_STREAM, n), axis=0)
 
 
+def mechanism_words_at(key: jax.Array, t, robot: jnp.ndarray, swarm: jnp.ndarray) -> jnp.ndarray:
+    """`step_mechanism_words(key, t, n)[:, robot, swarm]` for runs with `key` (B,) and
+    index arrays `robot`, `swarm` of one shape S: (2, *S), only those robots hashed."""
+    k1, k2 = _key_words(key)
+    robot = jnp.asarray(robot).astype(jnp.uint32) | jnp.uint32(_MECH_STREAM)
+    step = jnp.broadcast_to(jnp.asarray(t).astype(jnp.uint32), robot.shape)
+    return jnp.stack(threefry2x32(k1[swarm], k2[swarm], step, robot), axis=0)
+
+
 def uniform(key: jax.Array) -> jnp.ndarray:
     """`jax.random.uniform(key)` (one float32 in [0, 1), the default threefry generator)
     of a raw (2,) uint32 key, bit for bit (tested), through the unrolled hash: what the

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from functools import partial
-from typing import Any
+from typing import Any, Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -158,13 +158,62 @@ def step(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: Me
     # once: XLA computed the hash (130 integer operations an element) again in each of its
     # eight consumers (+25 % for the step, bit for bit)
     u_motion, u_decision = layout.once(_live(t), lambda k: rng.step_uniforms(k, t, n), state.key)
-    return _step(state, t, setting, mech_params, mechanism, config, params, u_motion, u_decision,
-                 rng.step_mechanism_words(state.key, t, n), with_inputs)
+    words = _Words(lambda: rng.step_mechanism_words(state.key, t, n),
+                   lambda robot, swarm: rng.mechanism_words_at(state.key, t, robot, swarm))
+    return _step(state, t, setting, mech_params, mechanism, config, params, u_motion, u_decision, words,
+                 with_inputs)
 
 
 def _live(t):
     """`layout.once`'s predicate in a step: true for every step index t >= 0."""
     return jnp.asarray(t) >= 0
+
+
+def decision_capacity(robots: int) -> int:
+    """How many decisions a step of `robots` robots (all swarms of a block together)
+    computes one by one; a step with more deciding robots decides all of them densely.
+    Robots decide about once in 400 steps in the paper's model (13 of a block of 5120
+    per step on average, at most 40 by a Poisson tail of 1e-9)."""
+    return min(robots, 32 + robots // 64)
+
+
+def _decisions(mechanism: Mechanism, deciding, words: _Words, queue: messaging.Queue, g, o, own_quality,
+               mech_params, queue_max: int):
+    """(N, *batch) int32 holding every deciding robot's new opinion (the other robots'
+    entries are not decisions: the caller keeps their opinions).
+
+    Robots decide rarely, so with one batch axis the mechanism runs only on the
+    deciding robots, gathered into `decision_capacity` slots (their keys hashed, their
+    inputs built there); a step with more of them, or a batch of another rank, runs it
+    on every robot (`_decide`), as does one where they do not fit `layout.few`'s slots.
+    Each decision is the same either way: the mechanism is a function of one robot's
+    key, inputs and params.
+    """
+    def dense():
+        decided, _ = _decide(mechanism, words.every(), messaging.view(queue), g, o, own_quality, mech_params,
+                             queue_max, o.ndim - 1)
+        return decided.astype(jnp.int32)
+
+    capacity = decision_capacity(o.size)
+    if o.ndim != 2 or capacity >= o.size:
+        return dense()
+    n, b = o.shape
+
+    def sparse():
+        at = jnp.minimum(flat, o.size - 1)  # unused slots read the last robot; their results are dropped
+        robot, swarm = at // b, at % b
+        picked = messaging.Queue(queue.ids[robot, :, swarm], queue.ops[robot, :, swarm],
+                                 queue.quals[robot, :, swarm], queue.count[robot, swarm])
+        ops, quals, size = messaging.view(picked)
+        inputs = make_inputs(ops, size, g[robot, swarm], o[robot, swarm], queue_max, quality=quals,
+                             own_quality=own_quality[robot, swarm])
+        mp = None if mech_params is None else jax.tree_util.tree_map(lambda x: x[swarm], mech_params)
+        decided = jax.vmap(mechanism.fn, in_axes=(1, 0, None if mp is None else 0))(
+            words.at(robot, swarm), inputs, mp)
+        return o.reshape(-1).at[flat].set(decided.astype(jnp.int32), mode="drop").reshape(o.shape)
+
+    flat, fits = layout.few(deciding, capacity)
+    return jax.lax.cond(fits, sparse, dense)
 
 
 def _decide(mechanism: Mechanism, keys, queue_view, g, o, own_quality, mech_params, queue_max: int, batch_ndim: int):
@@ -191,13 +240,23 @@ def step_with_noise(state: SwarmState, t, setting: Setting, mech_params: Any, me
                     with_inputs: bool = False):
     """`step` with its random numbers given: (N, *batch) uniforms for motion and decision
     events, and (N, *batch, 2) raw PRNG keys of the robots' decisions."""
-    return _step(state, t, setting, mech_params, mechanism, config, params, u_motion, u_decision,
-                 jnp.moveaxis(mech_keys, -1, 0), with_inputs)
+    words = _Words(lambda: jnp.moveaxis(mech_keys, -1, 0), lambda robot, swarm: jnp.moveaxis(mech_keys[robot, swarm], -1, 0))
+    return _step(state, t, setting, mech_params, mechanism, config, params, u_motion, u_decision, words,
+                 with_inputs)
+
+
+class _Words(NamedTuple):
+    """The robots' decision keys of a step as uint32 words: `every()` (2, N, *batch), or
+    `at(robot, swarm)` (2, K) for index arrays (K,) of a single batch axis; the kernel
+    hashes only what it asks for."""
+
+    every: Callable[[], jnp.ndarray]
+    at: Callable[[jnp.ndarray, jnp.ndarray], jnp.ndarray]
 
 
 def _step(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: Mechanism, config: SimConfig,
-          params: ModelParams, u_motion, u_decision, key_words, with_inputs: bool = False):
-    """`step_with_noise` with the decisions' keys as (2, N, *batch) words."""
+          params: ModelParams, u_motion, u_decision, words: _Words, with_inputs: bool = False):
+    """`step_with_noise` with the decisions' keys as `_Words`."""
     nb = state.opinion.ndim - 1
     every = config.every
 
@@ -236,13 +295,15 @@ def _step(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: M
     queue = jax.lax.cond(t % every(config.broadcast_period) == 0, broadcast, lambda q: q, state.queue)
 
     # Decisions at the end of dissemination, then a new phase where one ended.
-    decided, inputs = _decide(mechanism, key_words, messaging.view(queue), g, state.opinion, state.phase.quality,
-                                mech_params, config.queue_size, nb)
-    opinion = jnp.where(roles.deciding, decided.astype(jnp.int32), state.opinion)
+    decided = _decisions(mechanism, roles.deciding, words, queue, g, state.opinion, state.phase.quality,
+                         mech_params, config.queue_size)
+    opinion = jnp.where(roles.deciding, decided, state.opinion)
     new_state = state.replace(body=body, walk=walk, opinion=opinion, near=near,
                               phase=phases.restart(phase, roles, u_decision, params, mechanism.modulated),
                               queue=messaging.clear(queue, roles.deciding))
     if with_inputs:
+        ops, quals, size = messaging.view(queue)
+        inputs = make_inputs(jnp.moveaxis(ops, 1, -1), size, g, state.opinion, config.queue_size)
         return new_state, (roles.deciding, inputs.features())
     return new_state
 
