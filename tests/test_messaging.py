@@ -97,3 +97,28 @@ def test_qualities_travel_with_the_opinions():
     assert float(kept.quals[0, 0]) == float(quality[ids[0]]) and float(fresh.quals[0, 0]) == np.float32(0.95)
     cleared = messaging.clear(fresh, jnp.ones(n, bool))
     assert float(jnp.abs(cleared.quals).sum()) == 0.0
+
+
+def test_a_round_computed_through_once_is_the_inline_round():
+    """deliver(live=...) stores the new senders' target slots once (layout.once), as the
+    simulator calls it: the same queues as inline, batched, with refreshes and qualities."""
+    import jax
+
+    r = np.random.default_rng(5)
+    n, q, b = 12, 4, 16
+    queue = messaging.empty(n, q)
+    queue = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x[..., None], x.shape + (b,)), queue)
+    for refresh in (False, True):
+        inline = jax.jit(lambda *x: messaging.deliver(*x[:5], refresh=refresh, quality=x[5]))
+        once = jax.jit(lambda *x: messaging.deliver(*x[:5], refresh=refresh, quality=x[5], live=x[6] >= 0))
+        a = c = queue
+        for _ in range(6):
+            op = jnp.asarray(r.integers(0, 2, (n, b)), jnp.int32)
+            snd, lis = (jnp.asarray(r.random((n, b)) < 0.5) for _ in range(2))
+            in_range = jnp.asarray(r.random((n, n, b)) < 0.6)
+            qual = jnp.asarray(r.random((n, b)), jnp.float32)
+            a = inline(a, op, snd, lis, in_range, qual)
+            c = once(c, op, snd, lis, in_range, qual, jnp.int32(3))
+        for f in ("ids", "ops", "quals", "count"):
+            np.testing.assert_array_equal(np.asarray(getattr(c, f)), np.asarray(getattr(a, f)), err_msg=f)
+        assert int(np.asarray(a.count).sum()) > 0

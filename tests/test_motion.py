@@ -200,3 +200,17 @@ def test_wrap_angle_is_the_float_remainder_bit_for_bit():
 def test_ray_angle_picks_the_ray():
     rays = jnp.arange(5, dtype=jnp.int32).reshape(5, 1)
     np.testing.assert_array_equal(np.asarray(motion.ray_angle(P, rays)), np.asarray(P.ray_angles[rays]))
+
+
+def test_rays_computed_through_once_are_the_inline_rays():
+    """proximity(live=...) stores the rays' directions and the pair offsets once
+    (layout.once), as the simulator calls it: the same readings as inline, bit for bit."""
+    r = np.random.default_rng(4)
+    n, b = 20, 8
+    pos = jnp.asarray(r.uniform(0.05, P.arena_size - 0.05, (n, 2, b)), jnp.float32)
+    head = jnp.asarray(r.uniform(-np.pi, np.pi, (n, b)), jnp.float32)
+    inline = jax.jit(lambda p, h: sensors.proximity(p, h, P))(pos, head)
+    once = jax.jit(lambda p, h, t: sensors.proximity(p, h, P, live=t >= 0))(pos, head, jnp.int32(5))
+    for a, c in zip(inline, once):
+        np.testing.assert_array_equal(np.asarray(c), np.asarray(a))
+    assert np.asarray(inline[1]).any()

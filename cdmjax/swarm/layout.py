@@ -51,7 +51,7 @@ def few(mask: jnp.ndarray, capacity: int, per_word: int = 4):
     incomplete and the caller takes another path.
 
     Written out because `jnp.nonzero(size=...)` scatters every entry of the mask, one at a
-    time on XLA's CPU backend (13 % of a simulation step at N x B = 5120); this packs
+    time on XLA's CPU backend (13-15 % of a simulation step at N x B = 5120); this packs
     the mask into 32-bit words and finds each slot's word by comparing the words'
     running counts, elementwise.
     """

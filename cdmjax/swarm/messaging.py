@@ -7,7 +7,7 @@ import functools
 import jax.numpy as jnp
 from flax import struct
 
-from cdmjax.swarm.layout import off_diagonal, trailing
+from cdmjax.swarm.layout import off_diagonal, once, trailing
 
 
 @struct.dataclass
@@ -41,7 +41,8 @@ def filled(queue: Queue) -> jnp.ndarray:
     return slots[None] < jnp.minimum(queue.count, q)[:, None]
 
 
-def deliver(queue: Queue, opinion, sender, listener, in_range, refresh: bool = False, quality=None) -> Queue:
+def deliver(queue: Queue, opinion, sender, listener, in_range, refresh: bool = False, quality=None,
+            live=None) -> Queue:
     """Deliver one broadcast round of a swarm into every listener's queue.
 
     `queue.count` counts insertions since the last clear, and a new sender beyond Q
@@ -59,6 +60,10 @@ def deliver(queue: Queue, opinion, sender, listener, in_range, refresh: bool = F
             first-heard entry.
         quality: (N, *batch) float32 quality estimates sent with the opinions; None sends
             none (the queues' qualities stay as they are, and no work is spent on them).
+        live: `layout.once`'s predicate (a traced true; the simulator passes its `t >= 0`):
+            the new senders' target slots are then computed once and stored, where XLA
+            recomputed them, and the prefix sum behind them, in each slot's consumers;
+            None computes them inline. Same queues either way.
     Returns:
         the queues after the round.
     """
@@ -77,28 +82,36 @@ def deliver(queue: Queue, opinion, sender, listener, in_range, refresh: bool = F
         # opinion columns as per-slot lists for the inserts below measured 13 % slower per step)
         for s in range(q):
             upd = heard & holds[s]  # (N, N, *b): the heard sender j sits in slot s
-            any_upd = jnp.any(upd, axis=1)
-            queue_ops = queue_ops.at[:, s].set(jnp.where(any_upd, _pick(upd, opinion), queue_ops[:, s]))
+            sent = _pick(upd, opinion + 1)  # its opinion + 1, 0 where none: one reduction, not two
+            any_upd = sent > 0
+            queue_ops = queue_ops.at[:, s].set(jnp.where(any_upd, sent - 1, queue_ops[:, s]))
             if quality is not None:
                 queue_quals = queue_quals.at[:, s].set(
                     jnp.where(any_upd, _pick(upd, quality), queue_quals[:, s]).astype(queue_quals.dtype))
     new = heard & ~known
     # Order of insertion among this round's new senders: a prefix sum over senders,
     # unrolled (N is static) so that it stays elementwise over the batch axis.
-    counts, running = [], jnp.zeros(new.shape[:1] + new.shape[2:], jnp.int32)
-    for j in range(n):
-        running = running + new[:, j]
-        counts.append(running)
-    rank = jnp.stack(counts, axis=1) - 1
-    n_new = running
-    keep = new & (rank >= (n_new - q)[:, None])  # only the last Q new ones survive
-    slot = (queue_count[:, None] + rank) % q
+    def order(new):
+        counts, running = [], jnp.zeros(new.shape[:1] + new.shape[2:], jnp.int32)
+        for j in range(n):
+            running = running + new[:, j]
+            counts.append(running)
+        return jnp.stack(counts, axis=1) - 1, running
+
+    def targets(new):  # (N, N, *b): the slot of i's queue that new sender j goes to (q: none), and n_new
+        rank, n_new = order(new)
+        keep = new & (rank >= (n_new - q)[:, None])  # only the last Q new ones survive
+        return jnp.where(keep, (queue_count[:, None] + rank) % q, q), n_new
+
+    target, n_new = targets(new) if live is None else once(live, targets, new)
+    entry = ids * 2 + opinion + 1  # a new sender's id and opinion in one int (> 0): one reduction per slot
     new_ids, ops, quals = [], [], []
     for s in range(q):
-        hit = keep & (slot == s)  # (N, N, *b): new sender j goes to slot s of i (at most one j)
-        any_hit = jnp.any(hit, axis=1)
-        new_ids.append(jnp.where(any_hit, _pick(hit, ids), queue_ids[:, s]))
-        ops.append(jnp.where(any_hit, _pick(hit, opinion), queue_ops[:, s]))
+        hit = target == s  # (N, N, *b): new sender j goes to slot s of i (at most one j)
+        got = _pick(hit, entry)
+        any_hit = got > 0
+        new_ids.append(jnp.where(any_hit, (got - 1) >> 1, queue_ids[:, s]))
+        ops.append(jnp.where(any_hit, (got - 1) & 1, queue_ops[:, s]))
         if quality is not None:
             quals.append(jnp.where(any_hit, _pick(hit, quality), queue_quals[:, s]).astype(queue_quals.dtype))
     queue_quals = jnp.stack(quals, axis=1) if quality is not None else queue_quals

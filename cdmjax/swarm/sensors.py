@@ -10,12 +10,13 @@ import jax.numpy as jnp
 
 from cdmjax.swarm import neighbours, trig
 from cdmjax.config import ModelParams
-from cdmjax.swarm.layout import off_diagonal, trailing
+from cdmjax.swarm.layout import off_diagonal, once, trailing
 
 _FAR = 1e6
 
 
-def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams, heading_sincos=None, near=None):
+def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams, heading_sincos=None, near=None,
+              live=None):
     """Nearest hit along each proximity ray of every robot of a swarm.
 
     Args:
@@ -28,6 +29,10 @@ def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams, 
             ray_range, `detected`, and `nearest` where detected are the same; a
             distance beyond ray_range may be larger (a far robot not listed), so
             `nearest` of a robot that detects nothing may differ (it is not used then).
+        live: `layout.once`'s predicate (a traced true; the simulator passes its `t >= 0`):
+            the rays' directions and the pair offsets are then computed once and stored.
+            XLA otherwise recomputed them inside the (R, N, N, *batch) intersection, for
+            every pair and every ray; None computes them inline. Same values either way.
     Returns:
         distance: (N, R, *batch) distance from the robot centre to the nearest wall or
             other robot body along each ray (a large number when nothing is in range).
@@ -38,8 +43,12 @@ def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams, 
     sin_h, cos_h = trig.sincos(heading) if heading_sincos is None else heading_sincos
     # Ray directions (R, N, *batch): heading rotated by each ray angle.
     sin_a, cos_a = (trailing(f(params.ray_angles), 1 + nb) for f in (jnp.sin, jnp.cos))
-    dx = cos_h[None] * cos_a - sin_h[None] * sin_a
-    dy = sin_h[None] * cos_a + cos_h[None] * sin_a
+
+    def directions(sin_h, cos_h, sin_a, cos_a):
+        return cos_h[None] * cos_a - sin_h[None] * sin_a, sin_h[None] * cos_a + cos_h[None] * sin_a
+
+    dx, dy = (directions(sin_h, cos_h, sin_a, cos_a) if live is None
+              else once(live, directions, sin_h, cos_h, sin_a, cos_a))
     px, py = position[:, 0], position[:, 1]  # (N, *batch)
     size = params.arena_size
 
@@ -52,12 +61,16 @@ def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams, 
 
     # Other robots: |p + s d - c| = r  ->  s = b - sqrt(b^2 - c2), b = d.(c - p); j runs
     # over all robots, or over the listed neighbours.
+    def pairs(rx, ry, radius):
+        return rx, ry, (rx * rx + ry * ry - radius**2)[None]  # (1, i, j, *batch)
+
     if near is None:
-        rx, ry = pair_offsets(position)
         others = off_diagonal(n, nb)
+        rx, ry, c2 = (pairs(*pair_offsets(position), params.robot_radius) if live is None
+                      else once(live, lambda p, r: pairs(*pair_offsets(p), r), position, params.robot_radius))
     else:
         (rx, ry), others = neighbours.offsets(position, near), near.valid
-    c2 = (rx * rx + ry * ry - params.robot_radius**2)[None]  # (1, i, j, *batch)
+        rx, ry, c2 = pairs(rx, ry, params.robot_radius)
     b = dx[:, :, None] * rx[None] + dy[:, :, None] * ry[None]  # (R, i, j, *batch)
     disc = b * b - c2
     s = jnp.where(c2 < 0, 0.0, b - jnp.sqrt(jnp.maximum(disc, 0.0)))

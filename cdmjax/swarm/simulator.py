@@ -156,8 +156,10 @@ def step(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: Me
     """
     n = config.n_robots
     # once: XLA computed the hash (130 integer operations an element) again in each of its
-    # eight consumers (+25 % for the step, bit for bit)
-    u_motion, u_decision = layout.once(_live(t), lambda k: rng.step_uniforms(k, t, n), state.key)
+    # eight consumers (+25 % for the step, bit for bit). The two uniforms leave it as one
+    # complex64 array: as two arrays, each word's fusion computed the whole hash.
+    both = layout.once(_live(t), lambda k: jax.lax.complex(*rng.step_uniforms(k, t, n)), state.key)
+    u_motion, u_decision = jnp.real(both), jnp.imag(both)
     words = _Words(lambda: rng.step_mechanism_words(state.key, t, n),
                    lambda robot, swarm: rng.mechanism_words_at(state.key, t, robot, swarm))
     return _step(state, t, setting, mech_params, mechanism, config, params, u_motion, u_decision, words,
@@ -265,7 +267,8 @@ def _step(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: M
         body = state.body
         sincos = (body.sin_heading, body.cos_heading)
         if near is None:
-            distance, detected, nearest = sensors.proximity(body.position, body.heading, params, sincos)
+            distance, detected, nearest = sensors.proximity(body.position, body.heading, params, sincos,
+                                                            live=_live(t))
         else:  # lists rebuilt once a robot moved too far; all pairs while one overflows
             near = jax.lax.cond(neighbours.fresh(near, body.position, 0.5 * config.neighbour_skin), lambda: near,
                                 lambda: _build_near(body.position, config, params))
@@ -287,10 +290,12 @@ def _step(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: M
                                   params, config)
 
     def broadcast(queue):  # every broadcast_period, to every listener in range
-        in_range = sensors.pairwise_sq_distance(body.position) <= params.comm_range**2  # after this step's move
+        # after this step's move; once: XLA computed the distances again in each of the round's consumers
+        in_range = layout.once(_live(t), lambda p, r: sensors.pairwise_sq_distance(p) <= r**2, body.position,
+                               params.comm_range)
         return messaging.deliver(queue, state.opinion, roles.sender, roles.listener, in_range,
                                  refresh=config.refresh_known_sender,
-                                 quality=state.phase.quality if mechanism.uses_quality else None)
+                                 quality=state.phase.quality if mechanism.uses_quality else None, live=_live(t))
 
     queue = jax.lax.cond(t % every(config.broadcast_period) == 0, broadcast, lambda q: q, state.queue)
 
