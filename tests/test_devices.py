@@ -1,5 +1,6 @@
 """Sharding the batch over 1, 2 or 8 (simulated) devices gives identical results."""
 
+import functools
 import json
 import os
 import subprocess
@@ -18,12 +19,13 @@ ex = Execution.from_env()
 r = benchmark.run_cell(mechanisms.get("hc1"), 0.52, "White", benchmark.Protocol(settings=11, duration=80.0),
                        batch_size=6, execution=ex)
 evo = Evolution(EvolutionSetup(runs=1, population=4, generations=2, patterns=1, duration=10.0), execution=ex)
-s = evo.step(evo.init())
+s = evo.init()  # the first generation's fitness: the evaluation is what is spread over devices
 print(json.dumps(dict(devices=jax.device_count(), block=ex.resolved().block_size, t=np.nan_to_num(r["consensus_time"], nan=-1).tolist(),
                       f=r["final_correct_fraction"].tolist(), fit=np.asarray(s.fitness).tolist())))
 """
 
 
+@functools.lru_cache(maxsize=None)
 def run_with(n, block=None):
     env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={n}", JAX_PLATFORMS="cpu",
                PYTHONPATH=str(Path(__file__).parent.parent) + os.pathsep + os.environ.get("PYTHONPATH", ""))
@@ -41,8 +43,8 @@ def test_results_do_not_depend_on_the_device_count():
 
 
 def test_blocked_rollouts_on_several_devices_give_the_same_results():
-    whole, blocked = run_with(2, block=0), run_with(2, block=1)  # blocks of 1 run per device
-    assert (whole["block"], blocked["block"]) == (None, 1)
+    whole, blocked = run_with(2), run_with(2, block=1)  # the 11 runs in one block per device, or 1 run a block
+    assert (whole["block"], blocked["block"]) == (256, 1)
     assert blocked["t"] == whole["t"] and blocked["f"] == whole["f"] and blocked["fit"] == whole["fit"]
 
 

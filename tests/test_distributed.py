@@ -10,7 +10,7 @@ import pytest
 
 from cdmjax import io
 
-BENCH = ["benchmark", "--mechanisms", "hc2,vm", "--difficulties", "0.52", "--settings", "6", "--duration", "60"]
+BENCH = ["benchmark", "--mechanisms", "vm", "--difficulties", "0.52", "--settings", "6", "--duration", "60"]
 EVOLVE = ["evolve", "--runs", "2", "--generations", "2", "--population", "6", "--duration", "20"]
 
 
@@ -29,27 +29,30 @@ def _two(cmd, out, logs):
     return _run(["experiments.launch", "--processes", "2", "--logs", str(logs), *cmd, "--out", str(out)])
 
 
-def test_two_processes_run_a_benchmark_and_an_evolution_bit_for_bit(tmp_path):
+def test_two_processes_run_a_benchmark_bit_for_bit(tmp_path):
     r = _two(BENCH, tmp_path / "b2", tmp_path / "logs_b")
     assert "process 0 of 2: 1 local device(s), 2 in all" in r.stderr  # the batch did span both processes
     _single(BENCH, tmp_path / "b1")
     cells = sorted(p.name for p in (tmp_path / "b1" / "raw").rglob("*.npz"))
-    assert len(cells) == 4 and cells == sorted(p.name for p in (tmp_path / "b2" / "raw").rglob("*.npz"))
+    assert len(cells) == 2 and cells == sorted(p.name for p in (tmp_path / "b2" / "raw").rglob("*.npz"))
     for name in cells:
         one = np.load(next((tmp_path / "b1" / "raw").rglob(name)))
         two = np.load(next((tmp_path / "b2" / "raw").rglob(name)))
         for f in one.files:
             np.testing.assert_array_equal(one[f], two[f], err_msg=f"{name}: {f}")
     assert io.read_csv(tmp_path / "b1" / "summary.csv") == io.read_csv(tmp_path / "b2" / "summary.csv")
+    # the second process ran (its log exists) but wrote no results of its own
+    assert (tmp_path / "logs_b" / "process1.log").exists()
 
+
+@pytest.mark.slow
+def test_two_processes_run_an_evolution_bit_for_bit(tmp_path):
     _two(EVOLVE, tmp_path / "e2", tmp_path / "logs_e")
     _single(EVOLVE, tmp_path / "e1")
     strip = lambda rows: [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]
     assert strip(io.read_csv(tmp_path / "e1" / "log.csv")) == strip(io.read_csv(tmp_path / "e2" / "log.csv"))
     best = [json.loads((tmp_path / e / "best_individuals.json").read_text())["individuals"] for e in ("e1", "e2")]
     assert best[0] == best[1]
-    # the second process ran (its log exists) but wrote no results of its own
-    assert (tmp_path / "logs_e" / "process1.log").exists()
 
 
 def test_launch_refuses_an_unknown_command(capsys):

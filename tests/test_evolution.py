@@ -189,14 +189,17 @@ def test_checkpoint_older_than_a_setup_field_resumes_under_its_default(tmp_path)
     assert evolve.main(TINY_ARGS + ["--generations", "6", "--out", str(b), "--resume"]) == 2
 
 
-def test_evosax_strategy_runs_end_to_end(tmp_path):
-    for strat in ("CMA_ES", "SimpleGA", "Open_ES_Adam"):
-        out = tmp_path / strat
-        assert evolve.main(TINY_ARGS + ["--generations", "3", "--strategy", strat, "--out", str(out)]) == 0
-        doc = json.loads((out / "best_individuals.json").read_text())
-        assert len(doc["individuals"]) == 2 and len(doc["individuals"][0]["genome"]) == N_GENES
-        log = (out / "log.csv").read_text().splitlines()
-        assert log[0].startswith("run,generation,best_fitness,mean_fitness") and len(log) == 1 + 2 * 3
+@pytest.mark.parametrize("strat", ["CMA_ES", pytest.param("SimpleGA", marks=pytest.mark.slow),
+                                   pytest.param("Open_ES_Adam", marks=pytest.mark.slow)])
+def test_evosax_strategy_runs_end_to_end(tmp_path, strat):
+    """A distribution-based strategy in the default run (the paper's GA, population-based,
+    runs in most tests here); evosax's SimpleGA and the optax-driven Open_ES with -m slow."""
+    out = tmp_path / strat
+    assert evolve.main(TINY_ARGS + ["--generations", "3", "--strategy", strat, "--out", str(out)]) == 0
+    doc = json.loads((out / "best_individuals.json").read_text())
+    assert len(doc["individuals"]) == 2 and len(doc["individuals"][0]["genome"]) == N_GENES
+    log = (out / "log.csv").read_text().splitlines()
+    assert log[0].startswith("run,generation,best_fitness,mean_fitness") and len(log) == 1 + 2 * 3
 
 
 def test_mean_fitness_and_the_half_empty_network():

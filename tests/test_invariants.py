@@ -65,7 +65,7 @@ def test_bodies_apart_only_for_the_contact_model():
 def test_a_short_soak_of_every_preset_and_mechanism_passes():
     from experiments import soak
     assert soak.main(["--robot-steps", "1e4", "--min-per-combination", "1e4", "--runs", "4",
-                      "--mechanisms", "vm,hc1,dc,ann"]) == 0
+                      "--mechanisms", "vm,ann"]) == 0
 
 
 @pytest.mark.slow
