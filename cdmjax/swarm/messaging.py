@@ -91,15 +91,12 @@ def deliver(queue: Queue, opinion, sender, listener, in_range, refresh: bool = F
     new = heard & ~known
     # Order of insertion among this round's new senders: a prefix sum over senders,
     # unrolled (N is static) so that it stays elementwise over the batch axis.
-    def order(new):
-        counts, running = [], jnp.zeros(new.shape[:1] + new.shape[2:], jnp.int32)
-        for j in range(n):
-            running = running + new[:, j]
-            counts.append(running)
-        return jnp.stack(counts, axis=1) - 1, running
-
     def targets(new):  # (N, N, *b): the slot of i's queue that new sender j goes to (q: none), and n_new
-        rank, n_new = order(new)
+        counts, n_new = [], jnp.zeros(new.shape[:1] + new.shape[2:], jnp.int32)
+        for j in range(n):
+            n_new = n_new + new[:, j]
+            counts.append(n_new)
+        rank = jnp.stack(counts, axis=1) - 1
         keep = new & (rank >= (n_new - q)[:, None])  # only the last Q new ones survive
         return jnp.where(keep, (queue_count[:, None] + rank) % q, q), n_new
 

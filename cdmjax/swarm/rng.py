@@ -49,11 +49,15 @@ def threefry2x32(k1, k2, x1, x2):
 
 def _hash(key: jax.Array, t, stream: int, n: int):
     k1, k2 = _key_words(key)
-    robot = jnp.arange(n, dtype=jnp.uint32) | jnp.uint32(stream)
-    robot = robot.reshape((n,) + (1,) * k1.ndim)
-    step = jnp.broadcast_to(jnp.asarray(t).astype(jnp.uint32), robot.shape)
-    shape = (n,) + k1.shape
-    return threefry2x32(*(jnp.broadcast_to(x, shape) for x in (k1[None], k2[None], step, robot)))
+    return _hash_robots(k1[None], k2[None], t, jnp.arange(n).reshape((n,) + (1,) * k1.ndim), stream)
+
+
+def _hash_robots(k1, k2, t, robot, stream: int):
+    """The hash of the counters (t, robot | stream) under the key words (k1, k2), broadcast together."""
+    robot = jnp.asarray(robot).astype(jnp.uint32) | jnp.uint32(stream)
+    shape = jnp.broadcast_shapes(k1.shape, robot.shape)
+    step = jnp.asarray(t).astype(jnp.uint32)
+    return threefry2x32(*(jnp.broadcast_to(x, shape) for x in (k1, k2, step, robot)))
 
 
 def to_uniform(bits: jnp.ndarray) -> jnp.ndarray:
@@ -83,9 +87,7 @@ def mechanism_words_at(key: jax.Array, t, robot: jnp.ndarray, swarm: jnp.ndarray
     """`step_mechanism_words(key, t, n)[:, robot, swarm]` for runs with `key` (B,) and
     index arrays `robot`, `swarm` of one shape S: (2, *S), only those robots hashed."""
     k1, k2 = _key_words(key)
-    robot = jnp.asarray(robot).astype(jnp.uint32) | jnp.uint32(_MECH_STREAM)
-    step = jnp.broadcast_to(jnp.asarray(t).astype(jnp.uint32), robot.shape)
-    return jnp.stack(threefry2x32(k1[swarm], k2[swarm], step, robot), axis=0)
+    return jnp.stack(_hash_robots(k1[swarm], k2[swarm], t, robot, _MECH_STREAM), axis=0)
 
 
 def uniform(key: jax.Array) -> jnp.ndarray:

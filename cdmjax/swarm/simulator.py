@@ -199,7 +199,8 @@ def _decisions(mechanism: Mechanism, deciding, words: _Words, queue: messaging.Q
     capacity = decision_capacity(o.size)
     if o.ndim != 2 or capacity >= o.size:
         return dense()
-    n, b = o.shape
+    b = o.shape[1]
+    flat, fits = layout.few(deciding, capacity)
 
     def sparse():
         at = jnp.minimum(flat, o.size - 1)  # unused slots read the last robot; their results are dropped
@@ -214,7 +215,6 @@ def _decisions(mechanism: Mechanism, deciding, words: _Words, queue: messaging.Q
             words.at(robot, swarm), inputs, mp)
         return o.reshape(-1).at[flat].set(decided.astype(jnp.int32), mode="drop").reshape(o.shape)
 
-    flat, fits = layout.few(deciding, capacity)
     return jax.lax.cond(fits, sparse, dense)
 
 
@@ -227,9 +227,7 @@ def _decide(mechanism: Mechanism, keys, queue_view, g, o, own_quality, mech_para
     them ((N, Q, *batch) twice, (N, *batch)); g, o, own_quality (N, *batch). Returns the
     decisions (N, *batch) and the batched DecisionInputs they were made on.
     """
-    ops, quals, size = queue_view
-    inputs = make_inputs(jnp.moveaxis(ops, 1, -1), size, g, o, queue_max, quality=jnp.moveaxis(quals, 1, -1),
-                         own_quality=own_quality)
+    inputs = _inputs(queue_view, g, o, own_quality, queue_max)
     per_robot = jax.vmap(mechanism.fn, in_axes=(1, 0, None))
     if batch_ndim == 0:
         return per_robot(keys, inputs, mech_params), inputs
@@ -237,12 +235,21 @@ def _decide(mechanism: Mechanism, keys, queue_view, g, o, own_quality, mech_para
     return jax.vmap(per_robot, in_axes=(2, 1, in_mp), out_axes=1)(keys, inputs, mech_params), inputs
 
 
+def _inputs(queue_view, g, o, own_quality, queue_max: int):
+    """Every robot's DecisionInputs (batched, the queue axis moved last) from
+    messaging.view's (opinions, qualities, |Q|) and its own sensors."""
+    ops, quals, size = queue_view
+    return make_inputs(jnp.moveaxis(ops, 1, -1), size, g, o, queue_max, quality=jnp.moveaxis(quals, 1, -1),
+                       own_quality=own_quality)
+
+
 def step_with_noise(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: Mechanism,
                     config: SimConfig, params: ModelParams, u_motion, u_decision, mech_keys,
                     with_inputs: bool = False):
     """`step` with its random numbers given: (N, *batch) uniforms for motion and decision
     events, and (N, *batch, 2) raw PRNG keys of the robots' decisions."""
-    words = _Words(lambda: jnp.moveaxis(mech_keys, -1, 0), lambda robot, swarm: jnp.moveaxis(mech_keys[robot, swarm], -1, 0))
+    words = _Words(lambda: jnp.moveaxis(mech_keys, -1, 0),
+                   lambda robot, swarm: jnp.moveaxis(mech_keys[robot, swarm], -1, 0))
     return _step(state, t, setting, mech_params, mechanism, config, params, u_motion, u_decision, words,
                  with_inputs)
 
@@ -307,8 +314,7 @@ def _step(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: M
                               phase=phases.restart(phase, roles, u_decision, params, mechanism.modulated),
                               queue=messaging.clear(queue, roles.deciding))
     if with_inputs:
-        ops, quals, size = messaging.view(queue)
-        inputs = make_inputs(jnp.moveaxis(ops, 1, -1), size, g, state.opinion, config.queue_size)
+        inputs = _inputs(messaging.view(queue), g, state.opinion, state.phase.quality, config.queue_size)
         return new_state, (roles.deciding, inputs.features())
     return new_state
 
