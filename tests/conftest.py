@@ -9,15 +9,35 @@ os.environ.setdefault("JAX_PLATFORMS", "cpu")
 # device, process and notebook tests) included: many tests build the same kernel again
 # (a new Evolution, a command's main, another process), and XLA's CPU compile is most of
 # what such a test costs; a kernel found in the cache is the same executable.
+# Under pytest-xdist each worker keeps a cache of its own (a folder in the session's): JAX's
+# cache does not lock its files, and one worker could read an entry another is writing.
 if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
     _cache = tempfile.mkdtemp(prefix="cdmjax-test-xla-")
     atexit.register(shutil.rmtree, _cache, ignore_errors=True)
     os.environ.update(JAX_COMPILATION_CACHE_DIR=_cache, JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0",
-                      JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="0")
+                      JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="0", CDMJAX_TEST_XLA_CACHE=_cache)
+if os.environ.get("PYTEST_XDIST_WORKER") and os.environ.get("CDMJAX_TEST_XLA_CACHE"):
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = os.path.join(os.environ["CDMJAX_TEST_XLA_CACHE"],
+                                                           os.environ["PYTEST_XDIST_WORKER"])
+    os.makedirs(os.environ["JAX_COMPILATION_CACHE_DIR"], exist_ok=True)
 
 import pytest  # noqa: E402
 
 from cdmjax.config import get_preset  # noqa: E402
+
+
+def pytest_xdist_auto_num_workers(config):
+    """`-n auto` (the default run's): one test process per core this process may use, at
+    most 4. Each takes up to about 3 GB, and XLA's CPU compile, most of what a test costs
+    here, runs on one core."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1  # Linux, else
+    return max(1, min(4, cores))
+
+
+def pytest_collection_modifyitems(config, items):
+    """The `heavy` tests first: xdist's workers take the rest as they come free, so that the
+    run does not end with one worker on a minute-long test and the other idle."""
+    items.sort(key=lambda item: item.get_closest_marker("heavy") is None)  # stable: file order otherwise
 
 
 @pytest.fixture(scope="session")

@@ -15,6 +15,7 @@ def read(path):
         return list(csv.DictReader(f))
 
 
+@pytest.mark.heavy
 def test_benchmark_writes_every_output_and_resumes(tmp_path):
     out = tmp_path / "b"
     assert benchmark.main(SMALL + ["--out", str(out)]) == 0

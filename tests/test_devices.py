@@ -1,4 +1,4 @@
-"""Sharding the batch over 1, 2 or 8 (simulated) devices gives identical results."""
+"""Sharding the batch over 1 or 3 (simulated) devices, 2 and 8 with -m slow, gives identical results."""
 
 import functools
 import json
@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 SCRIPT = """
 import json, sys
@@ -35,22 +36,34 @@ def run_with(n, block=None):
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+def _same(a, b):
+    return a["t"] == b["t"] and a["f"] == b["f"] and a["fit"] == b["fit"]
+
+
+@pytest.mark.heavy
 def test_results_do_not_depend_on_the_device_count():
+    one, three = run_with(1), run_with(3)  # batches of 6 and 5 runs over 3 devices: the 5 padded
+    assert (one["devices"], three["devices"]) == (1, 3)
+    assert _same(three, one)
+
+
+@pytest.mark.slow
+def test_results_on_two_and_eight_devices():
     one, two, eight = run_with(1), run_with(2), run_with(8)
-    assert (one["devices"], two["devices"], eight["devices"]) == (1, 2, 8)
-    for other in (two, eight):
-        assert other["t"] == one["t"] and other["f"] == one["f"] and other["fit"] == one["fit"]
+    assert (two["devices"], eight["devices"]) == (2, 8)
+    assert _same(two, one) and _same(eight, one)
 
 
+@pytest.mark.heavy
 def test_blocked_rollouts_on_several_devices_give_the_same_results():
-    whole, blocked = run_with(2), run_with(2, block=1)  # the 11 runs in one block per device, or 1 run a block
+    whole, blocked = run_with(3), run_with(3, block=1)  # the 11 runs in one block per device, or 1 run a block
     assert (whole["block"], blocked["block"]) == (256, 1)
-    assert blocked["t"] == whole["t"] and blocked["f"] == whole["f"] and blocked["fit"] == whole["fit"]
+    assert _same(blocked, whole)
 
 
 def test_padding_repeats_the_last_run():
     """simulate pads a batch to its devices and blocks this way (the subprocess tests above
-    run 5- and 6-run batches on 2 and 8 devices, and blocks of 1 run)."""
+    run 6- and 5-run batches on 3 devices, and blocks of 1 run)."""
     from cdmjax.swarm import devices
     import jax.numpy as jnp
 

@@ -189,11 +189,11 @@ def test_checkpoint_older_than_a_setup_field_resumes_under_its_default(tmp_path)
     assert evolve.main(TINY_ARGS + ["--generations", "6", "--out", str(b), "--resume"]) == 2
 
 
-@pytest.mark.parametrize("strat", ["CMA_ES", pytest.param("SimpleGA", marks=pytest.mark.slow),
-                                   pytest.param("Open_ES_Adam", marks=pytest.mark.slow)])
+@pytest.mark.slow
+@pytest.mark.parametrize("strat", ["CMA_ES", "SimpleGA", "Open_ES_Adam"])
 def test_evosax_strategy_runs_end_to_end(tmp_path, strat):
-    """A distribution-based strategy in the default run (the paper's GA, population-based,
-    runs in most tests here); evosax's SimpleGA and the optax-driven Open_ES with -m slow."""
+    """evosax's strategies through `evolve` (-m slow). In the default run the paper's GA
+    runs in most tests here, and test_strategies' comparison runs Open_ES_Adam end to end."""
     out = tmp_path / strat
     assert evolve.main(TINY_ARGS + ["--generations", "3", "--strategy", strat, "--out", str(out)]) == 0
     doc = json.loads((out / "best_individuals.json").read_text())
@@ -326,6 +326,7 @@ def test_a_second_stage_starts_from_the_first_stages_last_population(tmp_path):
     assert evolve.main(TINY_ARGS + ["--init-from", str(tmp_path / "none"), "--out", str(tmp_path / "y")]) == 2
 
 
+@pytest.mark.heavy
 def test_several_difficulties_each_with_its_own_length():
     from cdmjax import mechanisms
     from cdmjax.swarm import arena
@@ -361,6 +362,7 @@ def test_bad_multi_difficulty_setups_are_refused(kw, match):
         EvolutionSetup(**kw).validate()
 
 
+@pytest.mark.heavy
 def test_multi_difficulty_late_evolution_end_to_end_resumes_and_re_simulates(tmp_path):
     from experiments import analyze, evolve
     args = ["--runs", "2", "--population", "4", "--difficulties", "0.25,0.82", "--durations", "20,30",
@@ -376,6 +378,7 @@ def test_multi_difficulty_late_evolution_end_to_end_resumes_and_re_simulates(tmp
     assert evolve.main(["--difficulties", "0.25,x", "--out", str(tmp_path / "bad")]) == 2
 
 
+@pytest.mark.heavy
 def test_evolving_the_table_network_gives_the_anns_log(tmp_path):
     # ann (the table where sure), ann_direct (the network robot by robot) and ann_table
     # (the table alone): the same fitness here; the log counts the unsure genomes

@@ -62,6 +62,7 @@ def test_bodies_apart_only_for_the_contact_model():
     assert not np.asarray(invariants.violations(_grid(st, 0.01), paper.config, paper.params)["bodies_apart"]).any()
 
 
+@pytest.mark.heavy
 def test_a_short_soak_of_every_preset_and_mechanism_passes():
     from experiments import soak
     assert soak.main(["--robot-steps", "1e4", "--min-per-combination", "1e4", "--runs", "4",

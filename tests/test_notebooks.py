@@ -51,6 +51,7 @@ def test_every_notebook_has_a_check():
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.name)
+@pytest.mark.heavy
 def test_notebook_runs(path, monkeypatch):
     monkeypatch.setenv("CDMJAX_NOTEBOOK_QUICK", "1")
     monkeypatch.setenv("MPLBACKEND", "Agg")

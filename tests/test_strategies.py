@@ -41,6 +41,7 @@ def test_evaluations_to_reach_a_threshold_on_hand_made_curves():
         strat.best_matrix(_log([[0.2, 0.3]])[1:])
 
 
+@pytest.mark.heavy
 def test_every_strategy_starts_from_the_same_uniform_population():
     ga = Evolution(EvolutionSetup(strategy="paper_ga", **TINY)).init()
     for name in ("CMA_ES", "Open_ES_Adam", "SimpleGA"):
@@ -61,6 +62,7 @@ def test_open_es_adam_uses_adam_and_needs_an_even_population():
         EvolutionSetup(strategy="Open_ES_Adam", population=7).validate()
 
 
+@pytest.mark.heavy
 def test_comparison_end_to_end_resumes_and_refuses_bad_input(tmp_path, capsys):
     out = tmp_path / "cmp"
     args = ["--strategies", "paper_ga,Open_ES_Adam", "--seeds", "2", "--generations", "2", "--population", "6",

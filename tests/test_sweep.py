@@ -77,6 +77,7 @@ def test_a_group_call_equals_each_point_run_alone():
                               equal_nan=True)
 
 
+@pytest.mark.heavy
 def test_sweep_command_end_to_end_with_networks_and_cache(tmp_path, capsys):
     rng = np.random.default_rng(0)
     save_individuals(tmp_path / "best.json", [dict(run=r, fitness=1.0, genome=rng.uniform(-1, 1, N_GENES))
