@@ -30,8 +30,8 @@ def pytest_xdist_auto_num_workers(config):
     """`-n auto` (the default run's): one test process per core this process may use, at
     most 4. Each takes up to about 3 GB, and XLA's CPU compile, most of what a test costs
     here, runs on one core."""
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1  # Linux, else
-    return max(1, min(4, cores))
+    usable = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else range(os.cpu_count() or 1)  # Linux only
+    return max(1, min(4, len(usable)))
 
 
 def pytest_collection_modifyitems(config, items):

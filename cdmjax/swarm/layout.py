@@ -31,8 +31,10 @@ def once(live, fn, *args):
     fusions; a conditional's branch is not fused into them, so its result is computed
     once and stored (`optimization_barrier`, which XLA's CPU pipeline drops, does not
     do this, and with identical branches XLA removes the conditional). The values are
-    the same either way.
+    the same either way. `live` None: `fn(*args)` inline.
     """
+    if live is None:
+        return fn(*args)
     shapes = jax.eval_shape(fn, *args)
 
     def never(*_):

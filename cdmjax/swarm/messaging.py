@@ -100,7 +100,7 @@ def deliver(queue: Queue, opinion, sender, listener, in_range, refresh: bool = F
         keep = new & (rank >= (n_new - q)[:, None])  # only the last Q new ones survive
         return jnp.where(keep, (queue_count[:, None] + rank) % q, q), n_new
 
-    target, n_new = targets(new) if live is None else once(live, targets, new)
+    target, n_new = once(live, targets, new)
     entry = ids * 2 + opinion + 1  # a new sender's id and opinion in one int (> 0): one reduction per slot
     new_ids, ops, quals = [], [], []
     for s in range(q):

@@ -47,8 +47,7 @@ def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams, 
     def directions(sin_h, cos_h, sin_a, cos_a):
         return cos_h[None] * cos_a - sin_h[None] * sin_a, sin_h[None] * cos_a + cos_h[None] * sin_a
 
-    dx, dy = (directions(sin_h, cos_h, sin_a, cos_a) if live is None
-              else once(live, directions, sin_h, cos_h, sin_a, cos_a))
+    dx, dy = once(live, directions, sin_h, cos_h, sin_a, cos_a)
     px, py = position[:, 0], position[:, 1]  # (N, *batch)
     size = params.arena_size
 
@@ -66,8 +65,7 @@ def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams, 
 
     if near is None:
         others = off_diagonal(n, nb)
-        rx, ry, c2 = (pairs(*pair_offsets(position), params.robot_radius) if live is None
-                      else once(live, lambda p, r: pairs(*pair_offsets(p), r), position, params.robot_radius))
+        rx, ry, c2 = once(live, lambda p, r: pairs(*pair_offsets(p), r), position, params.robot_radius)
     else:
         (rx, ry), others = neighbours.offsets(position, near), near.valid
         rx, ry, c2 = pairs(rx, ry, params.robot_radius)
