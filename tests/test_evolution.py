@@ -380,15 +380,16 @@ def test_multi_difficulty_late_evolution_end_to_end_resumes_and_re_simulates(tmp
 
 @pytest.mark.heavy
 def test_evolving_the_table_network_gives_the_anns_log(tmp_path):
-    # ann (the table where sure), ann_direct (the network robot by robot) and ann_table
-    # (the table alone): the same fitness here; the log counts the unsure genomes
+    # ann (the table where sure) and ann_direct (the network robot by robot): the same
+    # fitness here; the log counts the unsure genomes. (ann_table, the table alone, runs
+    # ann's own path when no genome is unsure, as here; its count is None, tested below.)
     logs = {}
-    for net in ("ann", "ann_direct", "ann_table"):
+    for net in ("ann", "ann_direct"):
         assert evolve.main(TINY_ARGS + ["--generations", "3", "--network", net, "--out", str(tmp_path / net)]) == 0
         logs[net] = io.read_csv(tmp_path / net / "log.csv")
     key = lambda r: (r["run"], r["generation"], r["best_fitness"], r["mean_fitness"], r["min_fitness"])
-    assert [key(r) for r in logs["ann"]] == [key(r) for r in logs["ann_direct"]] == [key(r) for r in logs["ann_table"]]
-    assert {r["unsure_genomes"] for r in logs["ann"]} == {"0"} and {r["unsure_genomes"] for r in logs["ann_table"]} == {""}
+    assert [key(r) for r in logs["ann"]] == [key(r) for r in logs["ann_direct"]]
+    assert {r["unsure_genomes"] for r in logs["ann"]} == {"0"} and {r["unsure_genomes"] for r in logs["ann_direct"]} == {""}
 
 
 def test_the_evolution_counts_the_genomes_its_table_is_unsure_of():

@@ -176,6 +176,39 @@ def test_late_window_in_a_rollout_and_its_checks(preset):
         simulator.simulate(mech, s, keys, c, prm, 30.0, late_window=40.0)
 
 
+def test_one_compiled_kernel_serves_every_duration_and_small_batch(preset):
+    """A run's length is traced, not static: durations (and late windows) share a compile,
+    and each run still stops at its own length (a shorter run is the longer one's prefix).
+    Small batches are padded to one size, so that they share a compile too."""
+    s, keys = settings_and_keys(preset, 3)
+    c, prm = preset.config, preset.params
+    mech = mechanisms.get("vm")
+    compiled = simulator._simulate._cache_size
+    runs = {30.0: simulator.simulate(mech, s, keys, c, prm, 30.0)}
+    kernels = compiled()  # this batch's kernel is compiled now (or was, by an earlier test)
+    for duration in (90.0, 150.0):
+        runs[duration] = simulator.simulate(mech, s, keys, c, prm, duration)
+    assert compiled() == kernels
+    simulator.simulate(mech, s, keys, c, prm, 30.0, late_window=10.0)  # a late window: one more kernel
+    kernels = compiled()
+    simulator.simulate(mech, s, keys, c, prm, 90.0, late_window=20.0)
+    assert compiled() == kernels
+    for n in (1, 2):  # the first runs of the batch alone: the same kernel, the same runs
+        part = jax.tree_util.tree_map(lambda x: x[:n], (s, keys))
+        r = simulator.simulate(mech, *part, c, prm, 90.0)
+        for f in ("consensus_time", "final_correct_fraction", "steps"):
+            np.testing.assert_array_equal(np.asarray(getattr(r, f)), np.asarray(getattr(runs[90.0], f))[:n])
+    assert compiled() == kernels
+    long = runs[150.0]
+    reached = np.asarray(long.consensus_time)
+    assert np.any(reached > 30.0) and np.any(reached <= 90.0)  # the prefixes below differ from the long run
+    for duration, r in runs.items():
+        assert np.all(np.asarray(r.steps) == c.n_steps(duration))
+        done = np.asarray(long.consensus_time) <= duration  # reached within the shorter run
+        np.testing.assert_array_equal(np.asarray(r.consensus_time)[done], np.asarray(long.consensus_time)[done])
+        assert np.all(np.isnan(np.asarray(r.consensus_time)[~done]))
+
+
 def test_queue_is_filled_only_within_range_and_cleared(preset):
     # Decisions happen with the queue the robot filled; check via a traced run that no
     # robot ever decides with more than Q entries and that l, w are consistent.

@@ -327,8 +327,8 @@ def init_tracker(batch_shape: tuple = ()) -> Tracker:
 
 def track(tracker: Tracker, opinion: jnp.ndarray, dominant, step_no, late_after: int | None = None) -> Tracker:
     """Record first consensus and first correct consensus after step `step_no` (1-based),
-    and, when `late_after` (static) is given, add the fraction correct of every step
-    after it to `late_sum`.
+    and, when `late_after` (a step number, traced or not) is given, add the fraction
+    correct of every step after it to `late_sum`.
 
     opinion (N, *batch); dominant and the tracker's fields (*batch)."""
     agree = jnp.all(opinion == opinion[0], axis=0)
@@ -416,8 +416,29 @@ def simulate(
             f"settings must be batched (B, {config.n_robots}, 2); got {settings.position.shape}")
     run_params = check_run_params(run_params, params, keys.shape[0])
     execution = (execution or devices.default_execution()).resolved()
-    return _simulate(mechanism, config, n_steps, bool(early_stop), int(chunk_steps), execution, late_steps,
-                     settings, keys, (mech_params, run_params), params)
+    b = keys.shape[0]
+    padded = small_batch_size(b, execution)
+    inputs = devices.pad_to((settings, keys, (mech_params, run_params)), b, padded)
+    result = _simulate(mechanism, config, bool(early_stop), int(chunk_steps), execution, late_steps > 0, *inputs,
+                       params, (jnp.int32(n_steps), jnp.int32(late_steps)))
+    return result if padded == b else jax.tree_util.tree_map(lambda x: x[:b], result)
+
+
+MIN_RUNS_PER_DEVICE = 8
+
+
+def small_batch_size(batch: int, execution: devices.Execution) -> int:
+    """The batch size `simulate` compiles for: a batch of fewer than MIN_RUNS_PER_DEVICE
+    runs per device is padded to that many (no further than one block), so that every
+    small batch shares one compiled kernel. A step of a few runs costs about its fixed
+    overhead whatever their number (57-62 us for 8 or 16 runs on one core here, 116 us
+    for 64), so the padding is nearly free; each run's outcome does not depend on the
+    batch it is in (tested)."""
+    per_dev = -(-batch // execution.devices)
+    target = max(per_dev, MIN_RUNS_PER_DEVICE)
+    if execution.block_size is not None:
+        target = min(target, max(per_dev, execution.block_size))
+    return batch if target == per_dev else target * execution.devices
 
 
 def late_window_steps(late_window: float, duration: float, config: SimConfig, early_stop: bool = False) -> int:
@@ -482,12 +503,15 @@ def _advance(mechanism, config, params, settings, mech_params, with_inputs=False
     return lambda state, t: step(state, t, settings, mech_params, mechanism, config, params, with_inputs)
 
 
-@partial(jax.jit, static_argnums=(0, 1, 2, 3, 4, 5, 6))
-def _simulate(mechanism, config, n_steps, early_stop, chunk_steps, execution, late_steps, settings, keys, per_run,
-              params):
-    """`simulate` of a flat batch: the one place that pads it, to the devices and blocks.
+@partial(jax.jit, static_argnums=(0, 1, 2, 3, 4, 5))
+def _simulate(mechanism, config, early_stop, chunk_steps, execution, late, settings, keys, per_run, params,
+              lengths):
+    """`simulate` of a flat batch: the one place that pads it to the devices and blocks
+    (`simulate` first pads a small batch to `small_batch_size`).
 
-    `per_run` = (mech_params, run_params), each with the batch's leading axis (or None).
+    `per_run` = (mech_params, run_params), each with the batch's leading axis (or None);
+    `lengths` = (n_steps, late_steps), int32 scalars, traced: one compiled kernel serves
+    every duration (and late window; `late` says whether there is one).
 
     With a block size, each device (`shard_map` over the batch mesh) simulates its share
     of the runs block after block, each block through all its steps before the next one
@@ -496,8 +520,8 @@ def _simulate(mechanism, config, n_steps, early_stop, chunk_steps, execution, la
     whatever the blocking and the device count (tested).
     """
     b, n_dev, per_block = keys.shape[0], execution.devices, execution.block_size
-    rollout = partial(_rollout, mechanism, config, n_steps, early_stop, chunk_steps, params=params,
-                      late_steps=late_steps)
+    rollout = partial(_rollout, mechanism, config, early_stop, chunk_steps, params=params, lengths=lengths,
+                      late=late)
     if per_block is None or b <= n_dev * per_block:
         padded = -(-b // n_dev) * n_dev
         results = rollout(*devices.pad_to((settings, keys, per_run), b, padded), constrain=execution.shard)
@@ -521,8 +545,8 @@ def _simulate(mechanism, config, n_steps, early_stop, chunk_steps, execution, la
     return devices.gather_results(jax.tree_util.tree_map(lambda x: x[:b], results))
 
 
-def _rollout(mechanism, config, n_steps, early_stop, chunk_steps, settings, keys, per_run, params,
-             constrain=True, late_steps=0):
+def _rollout(mechanism, config, early_stop, chunk_steps, settings, keys, per_run, params, lengths, late,
+             constrain=True):
     """One batched rollout from the initial states to the RunResult (traced inside `_simulate`)."""
     if constrain:
         settings, keys, per_run = devices.constrain_batch((settings, keys, per_run))
@@ -530,25 +554,26 @@ def _rollout(mechanism, config, n_steps, early_stop, chunk_steps, settings, keys
     states, trackers, settings = start(keys, settings, config, params, run_params)
     if run_params:  # (B,) values broadcast against the batch-last axis of every step array
         params = params.replace(**run_params)
-    late_after = n_steps - late_steps if late_steps else None
+    n_steps, late_steps = lengths
+    late_after = n_steps - late_steps if late else None
     init = (states, trackers)
 
     def run(mechanism, mech_params):
         advance = _advance(mechanism, config, params, settings, mech_params)
 
-        def body(carry, t):
+        def body(t, carry):
             states, trackers = carry
             states = advance(states, t)
-            return (states, track(trackers, states.opinion, settings.dominant, t + 1, late_after)), None
+            return states, track(trackers, states.opinion, settings.dominant, t + 1, late_after)
 
         if not early_stop:
-            (states, trackers), _ = jax.lax.scan(body, init, jnp.arange(n_steps))
+            states, trackers = jax.lax.fori_loop(0, n_steps, body, init)
             steps = jnp.full(keys.shape[:1], n_steps, jnp.int32)
         else:
-            chunk = min(chunk_steps, n_steps)
+            chunk = chunk_steps  # a chunk past the end steps no further (guarded)
 
             def guarded(carry, t):
-                return jax.lax.cond(t < n_steps, lambda c: body(c, t)[0], lambda c: c, carry), None
+                return jax.lax.cond(t < n_steps, lambda c: body(t, c), lambda c: c, carry), None
 
             def cond(c):
                 t0, states, trackers = c
@@ -562,13 +587,14 @@ def _rollout(mechanism, config, n_steps, early_stop, chunk_steps, settings, keys
             t_end, states, trackers = jax.lax.while_loop(cond, chunk_body, (jnp.int32(0), *init))
             steps = jnp.full(keys.shape[:1], jnp.minimum(t_end, n_steps), jnp.int32)
 
-        return _results(trackers, states.opinion, settings.dominant, steps, config.dt, late_steps)
+        return _results(trackers, states.opinion, settings.dominant, steps, config.dt, late_steps if late else None)
 
     return with_form(mechanism, mech_params, config.queue_size, run)
 
 
-def _results(trackers: Tracker, opinion, dominant, steps, dt, late_steps: int = 0) -> RunResult:
-    """RunResult of a batch from its trackers and final opinions (N, B)."""
+def _results(trackers: Tracker, opinion, dominant, steps, dt, late_steps=None) -> RunResult:
+    """RunResult of a batch from its trackers and final opinions (N, B); `late_steps`, the
+    late window's length in steps (traced), None without one."""
     reached = trackers.consensus_step >= 0
     exit_ = trackers.correct_step >= 0
     final = jnp.mean(opinion == dominant[None], axis=0)
@@ -579,7 +605,7 @@ def _results(trackers: Tracker, opinion, dominant, steps, dt, late_steps: int = 
         correct_time=jnp.where(exit_, trackers.correct_step * dt, jnp.nan),
         exit=exit_,
         final_correct_fraction=final,
-        late_correct_fraction=trackers.late_sum / late_steps if late_steps else final,
+        late_correct_fraction=trackers.late_sum / late_steps if late_steps is not None else final,
         steps=steps,
     )
 
