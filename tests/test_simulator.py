@@ -204,8 +204,8 @@ def test_one_compiled_kernel_serves_every_duration_and_small_batch(preset):
     assert np.any(reached > 30.0) and np.any(reached <= 90.0)  # the prefixes below differ from the long run
     for duration, r in runs.items():
         assert np.all(np.asarray(r.steps) == c.n_steps(duration))
-        done = np.asarray(long.consensus_time) <= duration  # reached within the shorter run
-        np.testing.assert_array_equal(np.asarray(r.consensus_time)[done], np.asarray(long.consensus_time)[done])
+        done = reached <= duration  # reached within the shorter run
+        np.testing.assert_array_equal(np.asarray(r.consensus_time)[done], reached[done])
         assert np.all(np.isnan(np.asarray(r.consensus_time)[~done]))
 
 

@@ -400,7 +400,7 @@ def simulate(
             RunResult.steps; the final state is then not the state at `duration`.
         chunk_steps: steps between early-stop checks.
         execution: blocks and devices (default: devices.default_execution()); any
-            batch size works, the padding to devices and blocks happens here.
+            batch size works, padded here to the devices and blocks (`batch_layout`).
         run_params: scalar ModelParams fields given per run, {name: (B,) array}, in place
             of `params`' values (e.g. a communication range per run, so that a sweep's
             grid points of one shape share a call). Each run is then the run it would
@@ -417,7 +417,7 @@ def simulate(
     run_params = check_run_params(run_params, params, keys.shape[0])
     execution = (execution or devices.default_execution()).resolved()
     b = keys.shape[0]
-    padded = small_batch_size(b, execution)
+    padded, _ = batch_layout(b, execution)
     inputs = devices.pad_to((settings, keys, (mech_params, run_params)), b, padded)
     result = _simulate(mechanism, config, bool(early_stop), int(chunk_steps), execution, late_steps > 0, *inputs,
                        params, (jnp.int32(n_steps), jnp.int32(late_steps)))
@@ -427,18 +427,22 @@ def simulate(
 MIN_RUNS_PER_DEVICE = 8
 
 
-def small_batch_size(batch: int, execution: devices.Execution) -> int:
-    """The batch size `simulate` compiles for: a batch of fewer than MIN_RUNS_PER_DEVICE
-    runs per device is padded to that many (no further than one block), so that every
-    small batch shares one compiled kernel. A step of a few runs costs about its fixed
-    overhead whatever their number (57-62 us for 8 or 16 runs on one core here, 116 us
-    for 64), so the padding is nearly free; each run's outcome does not depend on the
-    batch it is in (tested)."""
-    per_dev = -(-batch // execution.devices)
-    target = max(per_dev, MIN_RUNS_PER_DEVICE)
-    if execution.block_size is not None:
-        target = min(target, max(per_dev, execution.block_size))
-    return batch if target == per_dev else target * execution.devices
+def batch_layout(batch: int, execution: devices.Execution) -> tuple[int, int | None]:
+    """(padded, n_blocks): the size `simulate` pads a batch of `batch` runs to (repeating
+    its last run), and the blocks each device runs its share in (None: one rollout).
+
+    The devices get equal shares, and a device's blocks equal sizes. A share of fewer
+    than MIN_RUNS_PER_DEVICE runs is padded to that many (no further than one block), so
+    that every small batch shares one compiled kernel: a step of a few runs costs about
+    its fixed overhead whatever their number (57-62 us for 8 or 16 runs on one core here,
+    116 us for 64). Each run's outcome does not depend on the batch it is in (tested).
+    """
+    n_dev, per_block = execution.devices, execution.block_size
+    per_dev = -(-batch // n_dev)
+    if per_block is None or per_dev <= per_block:
+        return n_dev * max(per_dev, min(MIN_RUNS_PER_DEVICE, per_block or MIN_RUNS_PER_DEVICE)), None
+    n_blocks = -(-per_dev // per_block)
+    return n_dev * n_blocks * -(-per_dev // n_blocks), n_blocks
 
 
 def late_window_steps(late_window: float, duration: float, config: SimConfig, early_stop: bool = False) -> int:
@@ -506,8 +510,7 @@ def _advance(mechanism, config, params, settings, mech_params, with_inputs=False
 @partial(jax.jit, static_argnums=(0, 1, 2, 3, 4, 5))
 def _simulate(mechanism, config, early_stop, chunk_steps, execution, late, settings, keys, per_run, params,
               lengths):
-    """`simulate` of a flat batch: the one place that pads it to the devices and blocks
-    (`simulate` first pads a small batch to `small_batch_size`).
+    """`simulate` of a flat batch, already padded to `batch_layout`'s size.
 
     `per_run` = (mech_params, run_params), each with the batch's leading axis (or None);
     `lengths` = (n_steps, late_steps), int32 scalars, traced: one compiled kernel serves
@@ -515,22 +518,18 @@ def _simulate(mechanism, config, early_stop, chunk_steps, execution, late, setti
 
     With a block size, each device (`shard_map` over the batch mesh) simulates its share
     of the runs block after block, each block through all its steps before the next one
-    starts, so that a step's intermediates stay in cache; blocks are filled evenly. The
-    batch is padded by repeating its last run. Each run's arithmetic is the same
-    whatever the blocking and the device count (tested).
+    starts, so that a step's intermediates stay in cache. Each run's arithmetic is the
+    same whatever the blocking and the device count (tested).
     """
-    b, n_dev, per_block = keys.shape[0], execution.devices, execution.block_size
+    b = keys.shape[0]
+    padded, n_blocks = batch_layout(b, execution)
+    assert padded == b, (b, padded)  # simulate pads
     rollout = partial(_rollout, mechanism, config, early_stop, chunk_steps, params=params, lengths=lengths,
                       late=late)
-    if per_block is None or b <= n_dev * per_block:
-        padded = -(-b // n_dev) * n_dev
-        results = rollout(*devices.pad_to((settings, keys, per_run), b, padded), constrain=execution.shard)
-        return devices.gather_results(jax.tree_util.tree_map(lambda x: x[:b], results))
-    per_dev = -(-b // n_dev)
-    n_blocks = -(-per_dev // per_block)
-    size = -(-per_dev // n_blocks)
-    padded = n_dev * n_blocks * size
-    inputs = devices.pad_to((settings, keys, per_run), b, padded)
+    if n_blocks is None:
+        return devices.gather_results(rollout(settings, keys, per_run, constrain=execution.shard))
+    size = b // (execution.devices * n_blocks)
+    inputs = (settings, keys, per_run)
 
     def local(inputs):  # one device's runs, block after block
         blocks = jax.tree_util.tree_map(lambda x: x.reshape((n_blocks, size) + x.shape[1:]), inputs)
@@ -538,11 +537,10 @@ def _simulate(mechanism, config, early_stop, chunk_steps, execution, late, setti
         return jax.tree_util.tree_map(lambda x: x.reshape((n_blocks * size,) + x.shape[2:]), out)
 
     if not execution.shard:
-        return jax.tree_util.tree_map(lambda x: x[:b], local(inputs))
+        return local(inputs)
     spec = PartitionSpec(devices.BATCH)
-    results = jax.shard_map(local, mesh=devices.mesh(), in_specs=(spec,), out_specs=spec,
-                            check_vma=False)(inputs)
-    return devices.gather_results(jax.tree_util.tree_map(lambda x: x[:b], results))
+    return devices.gather_results(jax.shard_map(local, mesh=devices.mesh(), in_specs=(spec,), out_specs=spec,
+                                                check_vma=False)(inputs))
 
 
 def _rollout(mechanism, config, early_stop, chunk_steps, settings, keys, per_run, params, lengths, late,
@@ -555,7 +553,8 @@ def _rollout(mechanism, config, early_stop, chunk_steps, settings, keys, per_run
     if run_params:  # (B,) values broadcast against the batch-last axis of every step array
         params = params.replace(**run_params)
     n_steps, late_steps = lengths
-    late_after = n_steps - late_steps if late else None
+    late_steps = late_steps if late else None
+    late_after = None if late_steps is None else n_steps - late_steps
     init = (states, trackers)
 
     def run(mechanism, mech_params):
@@ -570,8 +569,6 @@ def _rollout(mechanism, config, early_stop, chunk_steps, settings, keys, per_run
             states, trackers = jax.lax.fori_loop(0, n_steps, body, init)
             steps = jnp.full(keys.shape[:1], n_steps, jnp.int32)
         else:
-            chunk = chunk_steps  # a chunk past the end steps no further (guarded)
-
             def guarded(carry, t):
                 return jax.lax.cond(t < n_steps, lambda c: body(t, c), lambda c: c, carry), None
 
@@ -581,13 +578,14 @@ def _rollout(mechanism, config, early_stop, chunk_steps, settings, keys, per_run
 
             def chunk_body(c):
                 t0, states, trackers = c
-                (states, trackers), _ = jax.lax.scan(guarded, (states, trackers), t0 + jnp.arange(chunk))
-                return t0 + chunk, states, trackers
+                # a chunk running past the end steps no further (guarded)
+                (states, trackers), _ = jax.lax.scan(guarded, (states, trackers), t0 + jnp.arange(chunk_steps))
+                return t0 + chunk_steps, states, trackers
 
             t_end, states, trackers = jax.lax.while_loop(cond, chunk_body, (jnp.int32(0), *init))
             steps = jnp.full(keys.shape[:1], jnp.minimum(t_end, n_steps), jnp.int32)
 
-        return _results(trackers, states.opinion, settings.dominant, steps, config.dt, late_steps if late else None)
+        return _results(trackers, states.opinion, settings.dominant, steps, config.dt, late_steps)
 
     return with_form(mechanism, mech_params, config.queue_size, run)
 
