@@ -6,6 +6,7 @@ axes (the x/y component, the ray), then any batch axes of independent swarms.
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 from cdmjax.swarm import neighbours, trig
@@ -16,7 +17,7 @@ _FAR = 1e6
 
 
 def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams, heading_sincos=None, near=None,
-              live=None):
+              live=None, reach_only: bool = False):
     """Nearest hit along each proximity ray of every robot of a swarm.
 
     Args:
@@ -33,6 +34,11 @@ def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams, 
             the rays' directions and the pair offsets are then computed once and stored.
             XLA otherwise recomputed them inside the (R, N, N, *batch) intersection, for
             every pair and every ray; None computes them inline. Same values either way.
+        reach_only: (static) trace each ray against the robots within its reach only
+            (`_within_reach`, at most REACH_SLOTS a robot; all pairs in a batch where
+            a robot has more, and for more than 32 robots): the same `detected`, the
+            same distances within ray_range and `nearest` where detected; a distance
+            beyond ray_range may be larger (as with `near`).
     Returns:
         distance: (N, R, *batch) distance from the robot centre to the nearest wall or
             other robot body along each ray (a large number when nothing is in range).
@@ -63,22 +69,90 @@ def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams, 
     def pairs(rx, ry, radius):
         return rx, ry, (rx * rx + ry * ry - radius**2)[None]  # (1, i, j, *batch)
 
-    if near is None:
-        others = off_diagonal(n, nb)
-        rx, ry, c2 = once(live, lambda p, r: pairs(*pair_offsets(p), r), position, params.robot_radius)
-    else:
-        (rx, ry), others = neighbours.offsets(position, near), near.valid
-        rx, ry, c2 = pairs(rx, ry, params.robot_radius)
-    b = dx[:, :, None] * rx[None] + dy[:, :, None] * ry[None]  # (R, i, j, *batch)
-    disc = b * b - c2
-    s = jnp.where(c2 < 0, 0.0, b - jnp.sqrt(jnp.maximum(disc, 0.0)))
-    valid = others[None] & (disc >= 0) & ((b > 0) | (c2 < 0))
-    d_robot = jnp.min(jnp.where(valid, s, _FAR), axis=2)  # (R, N, *batch)
+    def trace(rx, ry, c2, others):  # the hits (R, i, j, *batch) of rays dx, dy (R, i, *batch) on robots j
+        b = dx[:, :, None] * rx[None] + dy[:, :, None] * ry[None]
+        disc = b * b - c2
+        s = jnp.where(c2 < 0, 0.0, b - jnp.sqrt(jnp.maximum(disc, 0.0)))
+        return jnp.where(others[None] & (disc >= 0) & ((b > 0) | (c2 < 0)), s, _FAR)
 
-    distance = jnp.minimum(d_wall, d_robot)
+    # The walls' minimum is taken in each branch of `_within_reach`: outside it, XLA fused the
+    # walls into the reductions over rays below and ran them lane by lane (20 x the time).
+    def all_pairs():  # (R, N, *batch): the walls and the nearest robot hit of every ray
+        if near is None:
+            others = off_diagonal(n, nb)
+            rx, ry, c2 = once(live, lambda p, r: pairs(*pair_offsets(p), r), position, params.robot_radius)
+        else:
+            (rx, ry), others = neighbours.offsets(position, near), near.valid
+            rx, ry, c2 = pairs(rx, ry, params.robot_radius)
+        return jnp.minimum(d_wall, jnp.min(trace(rx, ry, c2, others), axis=2))
+
+    if near is None and reach_only and n <= 32:
+        distance = _within_reach(position, params, trace, all_pairs, d_wall, live)
+    else:
+        distance = all_pairs()
     detected = jnp.any(distance <= params.ray_range, axis=0)
     nearest = jnp.argmin(distance, axis=0).astype(jnp.int32)
     return jnp.moveaxis(distance, 0, 1), detected, nearest
+
+
+REACH_SLOTS = 3  # robots within reach that `reach_only` traces a robot's rays against
+# How far beyond the rays' reach (m) a robot still counts as within it, so that one
+# further away cannot give a hit within ray_range whatever float32 rounds (~1e-7 m).
+_REACH_MARGIN = 1e-3
+
+
+def _within_reach(position, params: ModelParams, trace, all_pairs, d_wall, live):
+    """Every ray's distance to the nearest wall (`d_wall`) or robot, (R, N, *batch),
+    traced only against the robots within reach of each robot, or `all_pairs()` for a
+    batch where one has more than REACH_SLOTS of them.
+
+    A hit at distance s along a ray lies on the body of a robot whose centre is within
+    s + robot_radius, so robots beyond ray_range + robot_radius give hits beyond
+    ray_range only; they are left out (their hits read _FAR). Those within reach are
+    the set bits of one int32 mask per robot; the lowest, next and highest set bits are
+    the slots, traced by `trace` on offsets computed as all pairs compute them, so a
+    hit within ray_range is the same float. At 20 robots a robot has one within reach
+    15 % of the time, two 0.7 %, three 1e-4, and four never in 430 k polls.
+    """
+    n, nb = position.shape[0], position.ndim - 2
+    px, py = position[:, 0], position[:, 1]  # (N, *batch)
+    ids = trailing(jnp.arange(n, dtype=jnp.int32), nb)
+    reach2 = (neighbours.ray_reach(params) + _REACH_MARGIN) ** 2
+
+    def within(px, py):  # one robot j at a time, elementwise over (i, *batch): no (N, N) array
+        bits = jnp.zeros(px.shape, jnp.int32)
+        for j in range(n):
+            rx, ry = px[j][None] - px, py[j][None] - py
+            bits = bits | (((rx * rx + ry * ry <= reach2) & (ids != j)).astype(jnp.int32) << j)
+        return bits
+
+    bits = once(live, within, px, py)  # alone: with the slots as outputs too, XLA copied the loop into each
+    count = jax.lax.population_count(bits)
+    slots = [_lowest_bit(bits), _lowest_bit(bits & (bits - 1)), 31 - jax.lax.clz(bits)]
+
+    def pick(slots, px, py):  # each slot's centre, by selects over j (a gather is a scalar load a robot)
+        out = []
+        for j_k in slots:
+            cx, cy = px, py
+            for j in range(n):
+                cx, cy = jnp.where(j_k == j, px[j][None], cx), jnp.where(j_k == j, py[j][None], cy)
+            out.append((cx, cy))
+        return out
+
+    def few():
+        centres = once(live, pick, slots, px, py)
+        rx = jnp.stack([cx - px for cx, _ in centres], axis=1)  # (i, slot, *batch), as pair_offsets
+        ry = jnp.stack([cy - py for _, cy in centres], axis=1)
+        c2 = (rx * rx + ry * ry - params.robot_radius**2)[None]
+        others = trailing(jnp.arange(REACH_SLOTS), nb)[None] < count[:, None]
+        return jnp.minimum(d_wall, jnp.min(trace(rx, ry, c2, others), axis=2))
+
+    return jax.lax.cond(jnp.all(count <= REACH_SLOTS), few, all_pairs)
+
+
+def _lowest_bit(x):
+    """Index of the lowest set bit of int32 x, elementwise (32 where none)."""
+    return 31 - jax.lax.clz(x & -x)
 
 
 def ir_readings(distance: jnp.ndarray, params: ModelParams) -> jnp.ndarray:

@@ -275,7 +275,7 @@ def _step(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: M
         sincos = (body.sin_heading, body.cos_heading)
         if near is None:
             distance, detected, nearest = sensors.proximity(body.position, body.heading, params, sincos,
-                                                            live=_live(t))
+                                                            live=_live(t), reach_only=True)
         else:  # lists rebuilt once a robot moved too far; all pairs while one overflows
             near = jax.lax.cond(neighbours.fresh(near, body.position, 0.5 * config.neighbour_skin), lambda: near,
                                 lambda: _build_near(body.position, config, params))
