@@ -1,6 +1,7 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from cdmjax.swarm import motion, sensors
 from cdmjax.config import ModelParams, SimConfig
@@ -216,52 +217,60 @@ def test_rays_computed_through_once_are_the_inline_rays():
     assert np.asarray(inline[1]).any()
 
 
-def _reach_only_agrees(pos, head):
+def _reach_only_agrees(pos, head, params=P):
     """proximity(reach_only=True) against all pairs, jitted as the simulator calls it:
     the same detections, the same distances within ray_range, the same nearest ray where
     detected, and beyond ray_range where all pairs read beyond it."""
-    run = jax.jit(lambda p, h, t, ro: sensors.proximity(p, h, P, live=t >= 0, reach_only=ro), static_argnums=3)
+    run = jax.jit(lambda p, h, t, ro: sensors.proximity(p, h, params, live=t >= 0, reach_only=ro), static_argnums=3)
     (d_all, det_all, near_all), (d, det, near) = ((np.asarray(x) for x in run(pos, head, jnp.int32(0), ro))
                                                     for ro in (False, True))
     np.testing.assert_array_equal(det, det_all)
     np.testing.assert_array_equal(near[det], near_all[det])
-    inside = d_all <= P.ray_range
+    inside = d_all <= params.ray_range
     np.testing.assert_array_equal(d[inside], d_all[inside])
-    assert np.all(d[~inside] > P.ray_range)
+    assert np.all(d[~inside] > params.ray_range)
     return det_all
 
 
-def _within_reach_counts(pos):
+def _within_reach_counts(pos, params=P):
     d2 = np.asarray(sensors.pairwise_sq_distance(pos))
     n = pos.shape[0]
-    reach = P.ray_range + P.robot_radius
+    reach = params.ray_range + params.robot_radius
     return ((d2 <= reach**2) & ~np.eye(n, dtype=bool)[:, :, None]).sum(axis=1)  # (N, B)
 
 
-def test_rays_traced_within_reach_read_what_all_pairs_read():
+@pytest.mark.parametrize("n, robots", [(20, (0, 1, 2, 3, 4)), (70, (31, 64, 32, 69, 5))])
+def test_rays_traced_within_reach_read_what_all_pairs_read(n, robots):
     """reach_only (the simulator's rays) traces each robot's rays against its 1-3 robots
-    within reach: swarms where robots have 0-3 of them, bodies overlapping, against walls."""
-    r = np.random.default_rng(11)
-    n, b = 20, 64
-    pos = r.uniform(P.robot_radius, P.arena_size - P.robot_radius, (n, 2, b))
-    pos[1, :, :8] = pos[0, :, :8] + 0.03  # overlapping bodies: rays start inside another robot
-    pos[0, :, 8:16] = r.uniform(0.2, 0.6, (2, 8))  # three around robot 0, the others away from them
-    pos[5:, 0, 8:16] = r.uniform(1.0, 1.9, (n - 5, 8))
-    pos[2, :, 8:16] = pos[0, :, 8:16] + np.array([0.06, 0.0])[:, None]
-    pos[3, :, 8:16] = pos[0, :, 8:16] + np.array([0.0, 0.07])[:, None]
-    pos[4, :, 8:16] = pos[0, :, 8:16] + np.array([-0.08, 0.0])[:, None]
-    pos = jnp.asarray(np.clip(pos, P.robot_radius, P.arena_size - P.robot_radius), jnp.float32)
-    head = jnp.asarray(r.uniform(-np.pi, np.pi, (n, b)), jnp.float32)
-    counts = _within_reach_counts(pos)
+    within reach: swarms where robots have 0-3 of them, bodies overlapping, against
+    walls; at 70 robots (the arena grown to keep the density) over three 32-robot masks,
+    with the robots placed by hand on both sides of their boundaries."""
+    params = P.replace(arena_size=P.arena_size * np.sqrt(n / 20))
+    size, r_ = float(params.arena_size), P.robot_radius
+    a, b1, b2, b3, c = robots
+    rng = np.random.default_rng(11)
+    b = 64
+    pos = rng.uniform(r_, size - r_, (n, 2, b))
+    pos[b1, :, :8] = pos[a, :, :8] + 0.03  # overlapping bodies: rays start inside another robot
+    others = [j for j in range(n) if j not in robots]
+    pos[a, :, 8:16] = rng.uniform(0.2, 0.6, (2, 8))  # three around robot a, the others away from them
+    pos[others, 0, 8:16] = rng.uniform(1.0, size - 0.1, (len(others), 8))
+    pos[b1, :, 8:16] = pos[a, :, 8:16] + np.array([0.06, 0.0])[:, None]
+    pos[b2, :, 8:16] = pos[a, :, 8:16] + np.array([0.0, 0.07])[:, None]
+    pos[b3, :, 8:16] = pos[a, :, 8:16] + np.array([-0.08, 0.0])[:, None]
+    pos[c, :, 8:16] = pos[a, :, 8:16] + np.array([0.0, -0.5])[:, None]
+    pos = jnp.asarray(np.clip(pos, r_, size - r_), jnp.float32)
+    head = jnp.asarray(rng.uniform(-np.pi, np.pi, (n, b)), jnp.float32)
+    counts = _within_reach_counts(pos, params)
     assert counts.max() == sensors.REACH_SLOTS and (counts == 1).any() and (counts == 2).any()
-    detected = _reach_only_agrees(pos, head)
+    detected = _reach_only_agrees(pos, head, params)
     assert 0.05 < detected.mean() < 0.5
 
 
-def test_rays_within_reach_fall_back_to_all_pairs_for_a_crowd_and_big_swarms():
+def test_rays_within_reach_fall_back_to_all_pairs_for_a_crowd():
     """A robot with more robots within reach than REACH_SLOTS (here one more, and the
     slot that would be left out is the robot ahead of it) sends its batch through all
-    pairs, as does a swarm of more than 32 robots: the same readings."""
+    pairs: the same readings."""
     r = np.random.default_rng(12)
     for n in (20, 40):
         pos = np.stack([r.uniform(0.05, 1.95, (n, 2)) for _ in range(2)], axis=-1)

@@ -6,6 +6,8 @@ axes (the x/y component, the ray), then any batch axes of independent swarms.
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 
@@ -36,7 +38,7 @@ def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams, 
             every pair and every ray; None computes them inline. Same values either way.
         reach_only: (static) trace each ray against the robots within its reach only
             (`_within_reach`, at most REACH_SLOTS a robot; all pairs in a batch where
-            a robot has more, and for more than 32 robots): the same `detected`, the
+            a robot has more): the same `detected`, the
             same distances within ray_range and `nearest` where detected; a distance
             beyond ray_range may be larger (as with `near`).
     Returns:
@@ -86,7 +88,7 @@ def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams, 
             rx, ry, c2 = pairs(rx, ry, params.robot_radius)
         return jnp.minimum(d_wall, jnp.min(trace(rx, ry, c2, others), axis=2))
 
-    if near is None and reach_only and n <= 32:
+    if near is None and reach_only:
         distance = _within_reach(position, params, trace, all_pairs, d_wall, live)
     else:
         distance = all_pairs()
@@ -109,10 +111,10 @@ def _within_reach(position, params: ModelParams, trace, all_pairs, d_wall, live)
     A hit at distance s along a ray lies on the body of a robot whose centre is within
     s + robot_radius, so robots beyond ray_range + robot_radius give hits beyond
     ray_range only; they are left out (their hits read _FAR). Those within reach are
-    the set bits of one int32 mask per robot; the lowest, next and highest set bits are
-    the slots, traced by `trace` on offsets computed as all pairs compute them, so a
-    hit within ray_range is the same float. At 20 robots a robot has one within reach
-    15 % of the time, two 0.7 %, three 1e-4, and four never in 430 k polls.
+    the set bits of int32 masks, one per 32 robots; the lowest, next and highest set
+    bits are the slots, traced by `trace` on offsets computed as all pairs compute them,
+    so a hit within ray_range is the same float. At 20 robots a robot has one within
+    reach 15 % of the time, two 0.7 %, three 1e-4, and four never in 430 k polls.
     """
     n, nb = position.shape[0], position.ndim - 2
     px, py = position[:, 0], position[:, 1]  # (N, *batch)
@@ -120,15 +122,21 @@ def _within_reach(position, params: ModelParams, trace, all_pairs, d_wall, live)
     reach2 = (neighbours.ray_reach(params) + _REACH_MARGIN) ** 2
 
     def within(px, py):  # one robot j at a time, elementwise over (i, *batch): no (N, N) array
-        bits = jnp.zeros(px.shape, jnp.int32)
-        for j in range(n):
-            rx, ry = px[j][None] - px, py[j][None] - py
-            bits = bits | (((rx * rx + ry * ry <= reach2) & (ids != j)).astype(jnp.int32) << j)
-        return bits
+        words = []
+        for first in range(0, n, 32):
+            bits = jnp.zeros(px.shape, jnp.int32)
+            for j in range(first, min(n, first + 32)):
+                rx, ry = px[j][None] - px, py[j][None] - py
+                bits = bits | (((rx * rx + ry * ry <= reach2) & (ids != j)).astype(jnp.int32) << (j - first))
+            words.append(bits)
+        return words
 
-    bits = once(live, within, px, py)  # alone: with the slots as outputs too, XLA copied the loop into each
-    count = jax.lax.population_count(bits)
-    slots = [_lowest_bit(bits), _lowest_bit(bits & (bits - 1)), 31 - jax.lax.clz(bits)]
+    # only the masks: with the slots as outputs too, XLA copied the loop into each
+    words = once(live, within, px, py)
+    count = functools.reduce(jnp.add, [jax.lax.population_count(w) for w in words])
+    low = _lowest_set(words)
+    rest = [jnp.where(low // 32 == k, w & (w - 1), w) for k, w in enumerate(words)]  # the lowest bit cleared
+    slots = [low, _lowest_set(rest), _highest_set(words)]
 
     def pick(slots, px, py):  # each slot's centre, by selects over j (a gather is a scalar load a robot)
         out = []
@@ -148,6 +156,23 @@ def _within_reach(position, params: ModelParams, trace, all_pairs, d_wall, live)
         return jnp.minimum(d_wall, jnp.min(trace(rx, ry, c2, others), axis=2))
 
     return jax.lax.cond(jnp.all(count <= REACH_SLOTS), few, all_pairs)
+
+
+def _lowest_set(words):
+    """Index of the lowest set bit of the int32 masks `words` (32 bits each, lowest
+    first), elementwise; 32 * len(words) where none is set."""
+    out = jnp.full(words[0].shape, 32 * len(words), jnp.int32)
+    for k in reversed(range(len(words))):
+        out = jnp.where(words[k] != 0, 32 * k + _lowest_bit(words[k]), out)
+    return out
+
+
+def _highest_set(words):
+    """Index of the highest set bit of the masks `words`, as `_lowest_set`."""
+    out = jnp.full(words[0].shape, 32 * len(words), jnp.int32)
+    for k, w in enumerate(words):
+        out = jnp.where(w != 0, 32 * k + 31 - jax.lax.clz(w), out)
+    return out
 
 
 def _lowest_bit(x):
