@@ -61,9 +61,10 @@ def deliver(queue: Queue, opinion, sender, listener, in_range, refresh: bool = F
         quality: (N, *batch) float32 quality estimates sent with the opinions; None sends
             none (the queues' qualities stay as they are, and no work is spent on them).
         live: `layout.once`'s predicate (a traced true; the simulator passes its `t >= 0`):
-            the new senders' target slots are then computed once and stored, where XLA
-            recomputed them, and the prefix sum behind them, in each slot's consumers;
-            None computes them inline. Same queues either way.
+            the new senders' target slots and the entries each slot takes are then
+            computed once and stored, where XLA recomputed them, and the prefix sum
+            behind them, in each of their consumers; None computes them inline. Same
+            queues either way.
     Returns:
         the queues after the round.
     """
@@ -78,16 +79,15 @@ def deliver(queue: Queue, opinion, sender, listener, in_range, refresh: bool = F
     # below into it and recomputed them for every slot (a broadcast round 4 x slower).
     holds = [(queue_ids[:, s][:, None] == ids[None]) & full[:, s][:, None] for s in range(q)]  # j in slot s
     known = functools.reduce(jnp.logical_or, holds)  # (N, N, *b): j holds a slot of i's queue
-    if refresh:  # a known sender's slot takes what it sends now (updated in place: rebuilding the
-        # opinion columns as per-slot lists for the inserts below measured 13 % slower per step)
-        for s in range(q):
-            upd = heard & holds[s]  # (N, N, *b): the heard sender j sits in slot s
-            sent = _pick(upd, opinion + 1)  # its opinion + 1, 0 where none: one reduction, not two
-            any_upd = sent > 0
-            queue_ops = queue_ops.at[:, s].set(jnp.where(any_upd, sent - 1, queue_ops[:, s]))
-            if quality is not None:
-                queue_quals = queue_quals.at[:, s].set(
-                    jnp.where(any_upd, _pick(upd, quality), queue_quals[:, s]).astype(queue_quals.dtype))
+    slots = trailing(jnp.arange(q, dtype=jnp.int32), nb)[None]  # (1, Q, 1...)
+    if refresh:  # a known sender's slot takes what it sends now (its slot and the insertion order stay)
+        def refreshed(heard, queue_ids, full):  # (N, Q, *b): the opinion + 1 (0: none) and quality it sent
+            return _picks(lambda j: heard[:, j][:, None] & (queue_ids == j) & full, opinion + 1, quality, n)
+
+        sent, sent_quality = once(live, refreshed, heard, queue_ids, full)
+        queue_ops = jnp.where(sent > 0, sent - 1, queue_ops)
+        if quality is not None:
+            queue_quals = jnp.where(sent > 0, sent_quality, queue_quals).astype(queue_quals.dtype)
     new = heard & ~known
     # Order of insertion among this round's new senders: a prefix sum over senders,
     # unrolled (N is static) so that it stays elementwise over the batch axis.
@@ -101,26 +101,30 @@ def deliver(queue: Queue, opinion, sender, listener, in_range, refresh: bool = F
         return jnp.where(keep, (queue_count[:, None] + rank) % q, q), n_new
 
     target, n_new = once(live, targets, new)
-    entry = ids * 2 + opinion + 1  # a new sender's id and opinion in one int (> 0): one reduction per slot
-    new_ids, ops, quals = [], [], []
-    for s in range(q):
-        hit = target == s  # (N, N, *b): new sender j goes to slot s of i (at most one j)
-        got = _pick(hit, entry)
-        any_hit = got > 0
-        new_ids.append(jnp.where(any_hit, (got - 1) >> 1, queue_ids[:, s]))
-        ops.append(jnp.where(any_hit, (got - 1) & 1, queue_ops[:, s]))
+    entry = ids * 2 + opinion + 1  # a new sender's id and opinion in one int (> 0)
+    got, got_quality = once(live, lambda target: _picks(lambda j: target[:, j][:, None] == slots, entry, quality, n),
+                            target)  # (N, Q, *b): the new sender's entry (0: none) and quality each slot takes
+    any_hit = got > 0
+    queue_quals = (jnp.where(any_hit, got_quality, queue_quals).astype(queue_quals.dtype) if quality is not None
+                   else queue_quals)
+    return Queue(jnp.where(any_hit, (got - 1) >> 1, queue_ids), jnp.where(any_hit, (got - 1) & 1, queue_ops),
+                 queue_quals, queue_count + n_new.astype(jnp.int32))
+
+
+def _picks(onehot, values, quality, n: int):
+    """(picked, picked_quality), each (N, Q, *b): values[j] (0 where none) and quality[j]
+    (None without qualities) of the one sender j per (robot, slot) with onehot(j), an
+    (N, Q, *b) bool mask for sender j, true for at most one j per entry. Sender by sender,
+    elementwise: as a masked sum over senders per slot, XLA's CPU reduction over the
+    middle axis ran lane by lane."""
+    picked = jnp.zeros(onehot(0).shape, values.dtype)
+    picked_q = None if quality is None else jnp.zeros(picked.shape, quality.dtype)
+    for j in range(n):
+        hit = onehot(j)
+        picked = jnp.where(hit, values[j][None], picked)
         if quality is not None:
-            quals.append(jnp.where(any_hit, _pick(hit, quality), queue_quals[:, s]).astype(queue_quals.dtype))
-    queue_quals = jnp.stack(quals, axis=1) if quality is not None else queue_quals
-    return Queue(jnp.stack(new_ids, axis=1), jnp.stack(ops, axis=1), queue_quals,
-                 queue_count + n_new.astype(jnp.int32))
-
-
-def _pick(onehot, values):
-    """sum_j onehot[i, j] * values[j], (N, *b), for a mask with at most one j per i: the
-    value of that j (0 where none); values (N, *b) broadcast over i."""
-    zero = jnp.zeros((), values.dtype)
-    return jnp.sum(jnp.where(onehot, values[None], zero), axis=1)
+            picked_q = jnp.where(hit, quality[j][None], picked_q)
+    return picked, picked_q
 
 
 def clear(queue: Queue, mask) -> Queue:
