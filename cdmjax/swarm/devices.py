@@ -1,9 +1,9 @@
 """Spreading the batch axis over every device: the host's cores on a CPU, or the GPUs.
 
 The simulation batch (settings x genomes x runs, flattened) is embarrassingly parallel.
-`constrain_batch` asks XLA's SPMD partitioner to split its leading axis over a 1-D
-mesh of all local devices; each run's arithmetic is unchanged, so results do not depend
-on the number of devices. On a CPU, `use_host_cores()` (called by the experiment
+`simulate` splits its leading axis over `mesh()`, a 1-D mesh of every device, with
+`shard_map`, so that each device runs its own share (its own conditionals too); each
+run's arithmetic is unchanged, so results do not depend on the number of devices. On a CPU, `use_host_cores()` (called by the experiment
 commands before JAX starts) splits the host into one XLA device per core.
 
 How a batch is run (block size, whether to spread it over the devices) is an explicit,
@@ -171,26 +171,6 @@ def device_count() -> int:
 def mesh() -> Mesh:
     """1-D mesh over every device, axis name 'batch'."""
     return Mesh(np.array(jax.devices()), (BATCH,))
-
-
-def constrain_batch(tree):
-    """Shard the leading axis of every array in `tree` over all devices (inside jit).
-
-    A no-op with one device, or when the leading axis does not divide evenly (simulate
-    pads the batch first).
-    """
-    n = device_count()
-    if n == 1:
-        return tree
-    m = mesh()
-
-    def one(x):
-        if getattr(x, "ndim", 0) == 0 or x.shape[0] % n:
-            return x
-        spec = PartitionSpec(BATCH, *([None] * (x.ndim - 1)))
-        return jax.lax.with_sharding_constraint(x, NamedSharding(m, spec))
-
-    return jax.tree_util.tree_map(one, tree)
 
 
 def gather_results(tree):

@@ -101,7 +101,8 @@ class RunResult:
             last simulated step (the fitness F of one evaluation).
         late_correct_fraction: that fraction averaged over the steps of the late window
             (simulate's `late_window`); without one, equal to final_correct_fraction.
-        steps: steps simulated (smaller than the duration when stopped early).
+        steps: steps simulated (smaller than the duration when stopped early: then the
+            steps of the runs simulated together with it, its device's share or block).
     """
 
     consensus_time: jnp.ndarray
@@ -516,24 +517,28 @@ def _simulate(mechanism, config, early_stop, chunk_steps, execution, late, setti
     `lengths` = (n_steps, late_steps), int32 scalars, traced: one compiled kernel serves
     every duration (and late window; `late` says whether there is one).
 
-    With a block size, each device (`shard_map` over the batch mesh) simulates its share
-    of the runs block after block, each block through all its steps before the next one
+    Each device (`shard_map` over the batch mesh) simulates its share of the runs, with
+    a block size block after block, each block through all its steps before the next one
     starts, so that a step's intermediates stay in cache. Each run's arithmetic is the
-    same whatever the blocking and the device count (tested).
+    same whatever the blocking and the device count (tested). The step's conditionals
+    (`lax.cond` on a predicate over its swarms) are then each device's own: with the
+    batch split by sharding constraints instead, every predicate was reduced across the
+    devices at every step (a batch of 512 runs on two CPU devices ran at 0.44 x the rate
+    of a batch of 1024 in blocks).
     """
     b = keys.shape[0]
     padded, n_blocks = batch_layout(b, execution)
     assert padded == b, (b, padded)  # simulate pads
     rollout = partial(_rollout, mechanism, config, early_stop, chunk_steps, params=params, lengths=lengths,
                       late=late)
-    if n_blocks is None:
-        return devices.gather_results(rollout(settings, keys, per_run, constrain=execution.shard))
-    size = b // (execution.devices * n_blocks)
     inputs = (settings, keys, per_run)
 
-    def local(inputs):  # one device's runs, block after block
+    def local(inputs):  # one device's runs, block after block (one rollout without a block size)
+        if n_blocks is None:
+            return rollout(*inputs)
+        size = inputs[1].shape[0] // n_blocks
         blocks = jax.tree_util.tree_map(lambda x: x.reshape((n_blocks, size) + x.shape[1:]), inputs)
-        out = jax.lax.map(lambda blk: rollout(*blk, constrain=False), blocks)
+        out = jax.lax.map(lambda blk: rollout(*blk), blocks)
         return jax.tree_util.tree_map(lambda x: x.reshape((n_blocks * size,) + x.shape[2:]), out)
 
     if not execution.shard:
@@ -543,11 +548,8 @@ def _simulate(mechanism, config, early_stop, chunk_steps, execution, late, setti
                                                 check_vma=False)(inputs))
 
 
-def _rollout(mechanism, config, early_stop, chunk_steps, settings, keys, per_run, params, lengths, late,
-             constrain=True):
+def _rollout(mechanism, config, early_stop, chunk_steps, settings, keys, per_run, params, lengths, late):
     """One batched rollout from the initial states to the RunResult (traced inside `_simulate`)."""
-    if constrain:
-        settings, keys, per_run = devices.constrain_batch((settings, keys, per_run))
     mech_params, run_params = per_run
     states, trackers, settings = start(keys, settings, config, params, run_params)
     if run_params:  # (B,) values broadcast against the batch-last axis of every step array
