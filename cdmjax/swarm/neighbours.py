@@ -14,6 +14,11 @@ contact on them, and all pairs otherwise. The broadcast keeps all pairs: its 0.7
 would need lists rebuilt about once per broadcast round (robots move 10 cm between
 rounds), which costs what the round itself costs.
 
+Since the simulator traces the rays against the robots within reach only
+(`sensors.proximity(..., reach_only=True)`), which needs no list, the lists no longer
+pay for the rays at any swarm size measured (20-200 robots, README); they restrict the
+contact solver's pairs too.
+
 Why lists rebuilt from all pairs and not a grid of cells: the kernel's swarms are a
 batch axis of its arrays, and a cell grid needs each swarm's robots sorted by cell and
 gathered per cell, scalar work per swarm on a CPU; the lists' rebuild is elementwise
