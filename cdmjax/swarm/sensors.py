@@ -37,10 +37,10 @@ def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams, 
             XLA otherwise recomputed them inside the (R, N, N, *batch) intersection, for
             every pair and every ray; None computes them inline. Same values either way.
         reach_only: (static) trace each ray against the robots within its reach only
-            (`_within_reach`, at most REACH_SLOTS a robot; all pairs in a batch where
-            a robot has more): the same `detected`, the
-            same distances within ray_range and `nearest` where detected; a distance
-            beyond ray_range may be larger (as with `near`).
+            (`_within_reach`, at most REACH_SLOTS a robot; all pairs in a batch where a
+            robot has more): the same `detected`, the same distances within ray_range
+            and `nearest` where detected; a distance beyond ray_range may be larger (as
+            with `near`). The simulator traces its rays so.
     Returns:
         distance: (N, R, *batch) distance from the robot centre to the nearest wall or
             other robot body along each ray (a large number when nothing is in range).
