@@ -3,8 +3,9 @@
 The simulation batch (settings x genomes x runs, flattened) is embarrassingly parallel.
 `simulate` splits its leading axis over `mesh()`, a 1-D mesh of every device, with
 `shard_map`, so that each device runs its own share (its own conditionals too); each
-run's arithmetic is unchanged, so results do not depend on the number of devices. On a CPU, `use_host_cores()` (called by the experiment
-commands before JAX starts) splits the host into one XLA device per core.
+run's arithmetic is unchanged, so results do not depend on the number of devices. On a
+CPU, `use_host_cores()` (called by the experiment commands before JAX starts) splits the
+host into one XLA device per core.
 
 How a batch is run (block size, whether to spread it over the devices) is an explicit,
 static `Execution`, passed to `simulate` and everything above it; it never changes a

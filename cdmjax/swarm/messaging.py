@@ -79,7 +79,6 @@ def deliver(queue: Queue, opinion, sender, listener, in_range, refresh: bool = F
     # below into it and recomputed them for every slot (a broadcast round 4 x slower).
     holds = [(queue_ids[:, s][:, None] == ids[None]) & full[:, s][:, None] for s in range(q)]  # j in slot s
     known = functools.reduce(jnp.logical_or, holds)  # (N, N, *b): j holds a slot of i's queue
-    slots = trailing(jnp.arange(q, dtype=jnp.int32), nb)[None]  # (1, Q, 1...)
     if refresh:  # a known sender's slot takes what it sends now (its slot and the insertion order stay)
         def refreshed(heard, queue_ids, full):  # (N, Q, *b): the opinion + 1 (0: none) and quality it sent
             return _picks(lambda j: heard[:, j][:, None] & (queue_ids == j) & full, opinion + 1, quality, n)
@@ -102,6 +101,7 @@ def deliver(queue: Queue, opinion, sender, listener, in_range, refresh: bool = F
 
     target, n_new = once(live, targets, new)
     entry = ids * 2 + opinion + 1  # a new sender's id and opinion in one int (> 0)
+    slots = trailing(jnp.arange(q, dtype=jnp.int32), nb)[None]  # (1, Q, 1...)
     got, got_quality = once(live, lambda target: _picks(lambda j: target[:, j][:, None] == slots, entry, quality, n),
                             target)  # (N, Q, *b): the new sender's entry (0: none) and quality each slot takes
     any_hit = got > 0

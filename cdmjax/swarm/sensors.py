@@ -134,11 +134,11 @@ def _within_reach(position, params: ModelParams, trace, all_pairs, d_wall, live)
     # only the masks: with the slots as outputs too, XLA copied the loop into each
     words = once(live, within, px, py)
     count = functools.reduce(jnp.add, [jax.lax.population_count(w) for w in words])
-    low = _lowest_set(words)
+    low = _bit_index(words)
     rest = [jnp.where(low // 32 == k, w & (w - 1), w) for k, w in enumerate(words)]  # the lowest bit cleared
-    slots = [low, _lowest_set(rest), _highest_set(words)]
+    slots = [low, _bit_index(rest), _bit_index(words, highest=True)]  # robot indices; past the count masked
 
-    def pick(slots, px, py):  # each slot's centre, by selects over j (a gather is a scalar load a robot)
+    def centres(slots, px, py):  # each slot's centre, by selects over j (a gather is a scalar load a robot)
         out = []
         for j_k in slots:
             cx, cy = px, py
@@ -148,9 +148,9 @@ def _within_reach(position, params: ModelParams, trace, all_pairs, d_wall, live)
         return out
 
     def few():
-        centres = once(live, pick, slots, px, py)
-        rx = jnp.stack([cx - px for cx, _ in centres], axis=1)  # (i, slot, *batch), as pair_offsets
-        ry = jnp.stack([cy - py for _, cy in centres], axis=1)
+        picked = once(live, centres, slots, px, py)
+        rx = jnp.stack([cx - px for cx, _ in picked], axis=1)  # (i, slot, *batch), as pair_offsets
+        ry = jnp.stack([cy - py for _, cy in picked], axis=1)
         c2 = (rx * rx + ry * ry - params.robot_radius**2)[None]
         others = trailing(jnp.arange(REACH_SLOTS), nb)[None] < count[:, None]
         return jnp.minimum(d_wall, jnp.min(trace(rx, ry, c2, others), axis=2))
@@ -158,26 +158,14 @@ def _within_reach(position, params: ModelParams, trace, all_pairs, d_wall, live)
     return jax.lax.cond(jnp.all(count <= REACH_SLOTS), few, all_pairs)
 
 
-def _lowest_set(words):
-    """Index of the lowest set bit of the int32 masks `words` (32 bits each, lowest
-    first), elementwise; 32 * len(words) where none is set."""
+def _bit_index(words, highest: bool = False):
+    """Index of the lowest (or highest) set bit of the int32 masks `words` (32 bits each,
+    lowest first), elementwise; 32 * len(words) where none is set."""
     out = jnp.full(words[0].shape, 32 * len(words), jnp.int32)
-    for k in reversed(range(len(words))):
-        out = jnp.where(words[k] != 0, 32 * k + _lowest_bit(words[k]), out)
+    for k in (range(len(words)) if highest else reversed(range(len(words)))):
+        w = words[k]
+        out = jnp.where(w != 0, 32 * k + 31 - jax.lax.clz(w if highest else w & -w), out)
     return out
-
-
-def _highest_set(words):
-    """Index of the highest set bit of the masks `words`, as `_lowest_set`."""
-    out = jnp.full(words[0].shape, 32 * len(words), jnp.int32)
-    for k, w in enumerate(words):
-        out = jnp.where(w != 0, 32 * k + 31 - jax.lax.clz(w), out)
-    return out
-
-
-def _lowest_bit(x):
-    """Index of the lowest set bit of int32 x, elementwise (32 where none)."""
-    return 31 - jax.lax.clz(x & -x)
 
 
 def ir_readings(distance: jnp.ndarray, params: ModelParams) -> jnp.ndarray:
