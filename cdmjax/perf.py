@@ -11,7 +11,7 @@ import numpy as np
 from cdmjax import benchmark, mechanisms, reference
 from cdmjax.config import get_preset, override, resized
 from cdmjax.evolution.fitness import FitnessTask, environments, evaluate
-from cdmjax.evolution.loop import NETWORKS, EvolutionSetup
+from cdmjax.evolution.setup import NETWORKS, EvolutionSetup
 from cdmjax.mechanisms.network import N_GENES
 from cdmjax.swarm import arena, simulator
 
@@ -52,10 +52,12 @@ def time_best(fn, repeats: int = REPEATS):
 
 
 def measure_benchmark(mechanism: str, batch: int, duration: float, preset: str, robots: int | None = None,
-                      repeats: int = REPEATS, grow_arena: bool = False, neighbour_slots: int = 0) -> dict:
+                      repeats: int = REPEATS, grow_arena: bool = False, neighbour_slots: int = 0,
+                      execution=None) -> dict:
     """Benchmark kernel: one batched rollout of a hand-coded rule (optionally with another
     swarm size, in the preset's arena or, with `grow_arena`, one of the same density, and
-    with the rays' neighbour lists of `neighbour_slots` slots)."""
+    with the rays' neighbour lists of `neighbour_slots` slots), under `execution` (blocks,
+    devices, backend policy; default: the process's)."""
     p = get_preset(preset)
     if robots:
         p = resized(p, robots, fixed_arena=not grow_arena)
@@ -68,10 +70,11 @@ def measure_benchmark(mechanism: str, batch: int, duration: float, preset: str, 
     if mech.name in NETWORKS:  # one random genome per run
         mp = jax.random.uniform(jax.random.PRNGKey(3), (batch, N_GENES), minval=-2, maxval=2)
     wall, comp = time_best(lambda: jax.block_until_ready(
-        simulator.simulate(mech, settings, keys, p.config, p.params, duration, mech_params=mp).final_correct_fraction),
-        repeats)
+        simulator.simulate(mech, settings, keys, p.config, p.params, duration, mech_params=mp,
+                           execution=execution).final_correct_fraction), repeats)
     steps = batch * p.config.n_steps(duration) * p.config.n_robots
     return dict(kernel="benchmark", mechanism=mechanism, batch=batch, robots=p.config.n_robots,
+                **_execution_fields(execution),
                 arena_m=float(p.params.arena_size), neighbour_slots=neighbour_slots, wall_s=wall, compile_s=comp,
                 robot_steps=steps, robot_steps_per_s=steps / wall, unsure_runs=unsure_runs(mech, mp, p.config))
 
@@ -85,19 +88,27 @@ def unsure_runs(mech, mech_params, config) -> int | None:
     return int(np.sum(np.asarray(mech.unsure_params(flat, config.queue_size))))
 
 
+def _execution_fields(execution) -> dict:
+    """The block size and backend policy a measurement ran with."""
+    from cdmjax.swarm import devices
+    e = (execution or devices.default_execution()).resolved()
+    return dict(block_size=e.block_size, policy=e.policy)
+
+
 def measure_evolution(population: int, runs: int, duration: float, preset: str, repeats: int = REPEATS,
-                      network: str = "ann") -> dict:
+                      network: str = "ann", execution=None) -> dict:
     """Evolution kernel: fitness of runs x population genomes in 6 environments each,
-    driving `network` (a mechanism of evolution.loop.NETWORKS)."""
+    driving `network` (a mechanism of evolution.setup.NETWORKS), under `execution`."""
     p = get_preset(preset)
     task = FitnessTask(patterns=3, rho=0.25, duration=duration, mechanism=network)
     env_keys = jax.random.split(jax.random.PRNGKey(2), runs)
     settings, keys = jax.vmap(lambda k: environments(k, task, p.config, p.params))(env_keys)
     genomes = jax.random.uniform(jax.random.PRNGKey(3), (runs, population, N_GENES), minval=-2, maxval=2)
-    fn = jax.jit(lambda g: evaluate(g, settings, keys, task, p.config, p.params))
+    fn = jax.jit(lambda g: evaluate(g, settings, keys, task, p.config, p.params, execution))
     wall, comp = time_best(lambda: jax.block_until_ready(fn(genomes)), repeats)
     steps = runs * population * task.environments * p.config.n_steps(duration) * p.config.n_robots
     return dict(kernel="evolution", mechanism=network, batch=runs * population * task.environments,
+                **_execution_fields(execution),
                 population=population, runs=runs, wall_s=wall, compile_s=comp, robot_steps=steps,
                 robot_steps_per_s=steps / wall,
                 unsure_genomes=unsure_runs(mechanisms.get(network), genomes, p.config))
@@ -126,3 +137,42 @@ def projection(bench_rate: float, evo_rate: float, preset: str) -> dict:
     bench_steps = cells * p.settings * c.n_steps(p.duration) * c.n_robots
     return dict(evolution_robot_steps=evo_steps, evolution_s=evo_steps / evo_rate,
                 benchmark_robot_steps_full_length=bench_steps, benchmark_s_full_length=bench_steps / bench_rate)
+
+
+def step_inputs(batch: int, mechanism: str = "hc2", preset: str = "paper"):
+    """(states, settings, mech_params) of `batch` swarms at their start, in the kernel's
+    layout: what one `simulator.step` takes."""
+    import jax.numpy as jnp
+
+    p = get_preset(preset)
+    settings = arena.make_settings(jax.random.PRNGKey(0), batch, 0.25, p.config, p.params)
+    keys = jax.random.split(jax.random.PRNGKey(1), batch)
+    states, _, settings = simulator.start(keys, settings, p.config, p.params)
+    mech = mechanisms.get(mechanism)
+    mp = None
+    if mech.name in NETWORKS:
+        mp = mech.prepared(jnp.zeros((batch, N_GENES), jnp.float32), p.config.queue_size)
+    return states, settings, mp
+
+
+def step_cost(batch: int, mechanism: str = "hc2", preset: str = "paper", policy: str = "auto") -> dict:
+    """XLA's cost analysis of one unblocked step of `batch` swarms, compiled for the default
+    backend: flops and bytes accessed, in all and per run.
+
+    The step is compiled alone (not inside the rollout's loop, whose body XLA's analysis
+    would count once whatever its trip count). Each conditional counts as its costliest
+    branch (XLA's HloCostAnalysis takes the maximum over branches for every property), so
+    the figures bound a step that polls, samples the ground, broadcasts and decides all at
+    once. Work linear in the batch keeps the per-run figures constant as `batch` grows.
+    Only the step is compiled (its inputs are shapes), so a large batch costs no memory.
+    """
+    import jax.numpy as jnp
+
+    p, mech = get_preset(preset), mechanisms.get(mechanism)
+    states, settings, mp = jax.eval_shape(lambda: step_inputs(batch, mechanism, preset))  # shapes only
+    fn = jax.jit(lambda s, t, st, m: simulator.step(s, t, st, m, mech, p.config, p.params, policy=policy))
+    cost = fn.lower(states, jnp.int32(0), settings, mp).compile().cost_analysis()
+    cost = cost[0] if isinstance(cost, (list, tuple)) else cost
+    flops, bytes_ = float(cost.get("flops", 0.0)), float(cost.get("bytes accessed", 0.0))
+    return dict(batch=batch, mechanism=mechanism, policy=policy, flops=flops, bytes_accessed=bytes_,
+                flops_per_run=flops / batch, bytes_per_run=bytes_ / batch)

@@ -23,6 +23,7 @@ from __future__ import annotations
 import experiments  # noqa: F401  (one device per CPU core when on a CPU)
 
 import argparse
+import dataclasses
 import hashlib
 import json
 import platform
@@ -36,7 +37,7 @@ import numpy as np
 
 from cdmjax import io, mechanisms
 from cdmjax.config import get_preset, resized
-from cdmjax.swarm import arena, simulator
+from cdmjax.swarm import arena, devices, simulator
 
 STORE = Path(__file__).resolve().parent.parent / "tests" / "data" / "fingerprints.json"
 PRESETS = ("paper", "beeground", "argos", "argos-code")
@@ -177,8 +178,12 @@ def main(argv=None) -> int:
     mode.add_argument("--list", action="store_true", help="list the cases")
     ap.add_argument("--subset", default="all",
                     help="all (default), quick (the test suite's cases) or a comma-separated list of cases")
+    ap.add_argument("--policy", default="auto", choices=["auto", "cpu", "plain"],
+                    help="the backend's forms to run (default auto: cpu on a CPU); every policy must give "
+                         "the stored hashes")
     ap.add_argument("--store", default=str(STORE), help=f"the hashes' file (default {STORE.relative_to(STORE.parents[2])})")
     args = ap.parse_args(argv)
+    devices.set_default_execution(dataclasses.replace(devices.default_execution(), policy=args.policy))
     table = cases()
     if args.list:
         print("\n".join(table))

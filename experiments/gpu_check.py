@@ -15,9 +15,19 @@ bit-identity is not expected; the check passes when
     difference|) and by at most 0.10 in mean absolute difference (F moves in steps of 1/20),
 and exits 1 naming what disagreed. It also runs a 100-robot cell (HC2, 256 runs, 60 s)
 with and without the rays' neighbour lists (SimConfig.neighbour_slots = 8) on the
-device itself, where every run must come out identical. Then it times the benchmark and
-evolution kernels at growing batch sizes, and the benchmark kernel at --swarm-sizes with
-and without the lists, and prints one JSON object.
+device itself, where every run must come out identical (not with --quick).
+
+Then it times the benchmark kernel (HC2) and the evolution kernel (the ANN, 10 runs x
+6 environments x batch/60 genomes) at --batches under the device's own backend policy
+("plain" on a GPU, cdmjax/swarm/backend.py), and at --other-policy-batches under the
+other ("cpu"), stopping a kernel's batches at the first that runs out of memory and
+starting no measurement once --budget-s has passed. It prints one Markdown table
+(rate, compile time, peak device memory so far) and one JSON object (also written to
+--json-out after every row, so that a run cut short keeps what it measured) with the
+projected time of the paper's whole protocol at the best rates.
+
+    python -m experiments.gpu_check --quick      # about 2 minutes on one H100 (target)
+    python -m experiments.gpu_check              # about 5 minutes
 """
 
 from __future__ import annotations
@@ -120,17 +130,99 @@ def compare(now: dict, ref: dict) -> dict:
     return dict(out, failed=failed, passed=not failed)
 
 
+def peak_memory_bytes() -> int | None:
+    """The default device's peak memory in use so far (None where the backend keeps no count)."""
+    try:
+        stats = jax.local_devices()[0].memory_stats()
+    except Exception:  # noqa: BLE001  (a backend without memory statistics)
+        return None
+    return None if not stats else stats.get("peak_bytes_in_use")
+
+
+def _out_of_memory(e: Exception) -> bool:
+    text = f"{type(e).__name__} {e}".lower()
+    return "resource_exhausted" in text or "out of memory" in text or "oom" in text.split()
+
+
+def timings(batches, other_batches, duration: float, repeats: int, budget_s: float, start: float, record) -> list:
+    """Rows of the benchmark and evolution kernels at each batch and policy (see the module doc)."""
+    from cdmjax.perf import measure_benchmark, measure_evolution
+    from cdmjax.swarm import backend, devices
+
+    own = backend.resolve("auto")
+    other = backend.CPU if own == backend.PLAIN else backend.PLAIN
+    rows = []
+    for policy, sizes in ((own, batches), (other, other_batches)):
+        execution = devices.Execution(policy=policy)
+        for kernel in ("benchmark", "evolution"):
+            for b in sizes:
+                if time.perf_counter() - start > budget_s:
+                    rows.append(dict(kernel=kernel, policy=policy, batch=b, skipped="time budget spent"))
+                    record(rows)
+                    continue
+                try:
+                    if kernel == "benchmark":
+                        row = measure_benchmark("hc2", b, duration, "paper", repeats=repeats, execution=execution)
+                    else:
+                        row = measure_evolution(max(1, round(b / 60)), 10, duration, "paper", repeats=repeats,
+                                                execution=execution)
+                except Exception as e:  # noqa: BLE001  (out of memory ends this kernel's batches)
+                    if not _out_of_memory(e):
+                        raise
+                    rows.append(dict(kernel=kernel, policy=policy, batch=b, skipped="out of memory"))
+                    record(rows)
+                    break
+                row["peak_memory_bytes"] = peak_memory_bytes()
+                rows.append(row)
+                record(rows)
+                print(f"{kernel:>9} {policy:>5} batch {row['batch']:>7}: {row['robot_steps_per_s'] / 1e9:.3f} G "
+                      f"robot-steps/s (compile {row['compile_s']:.1f} s)", file=sys.stderr, flush=True)
+    return rows
+
+
+def markdown(rows) -> str:
+    """The timing rows as one Markdown table."""
+    lines = ["| kernel | policy | batch | G robot-steps/s | compile (s) | peak memory (GiB) |",
+             "|---|---|---:|---:|---:|---:|"]
+    for r in rows:
+        if "skipped" in r:
+            lines.append(f"| {r['kernel']} | {r['policy']} | {r['batch']} | {r['skipped']} | | |")
+            continue
+        mem = r.get("peak_memory_bytes")
+        lines.append(f"| {r['kernel']} | {r['policy']} | {r['batch']} | {r['robot_steps_per_s'] / 1e9:.3f} | "
+                     f"{r['compile_s']:.1f} | {'' if mem is None else f'{mem / 2**30:.2f}'} |")
+    return "\n".join(lines)
+
+
+def _ints(text: str) -> list[int]:
+    return [int(x) for x in text.split(",") if x.strip()]
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m experiments.gpu_check", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--write-reference", action="store_true", help="store this machine's results as the reference")
-    ap.add_argument("--batches", default="4096,16384,65536", help="benchmark-kernel batch sizes to time")
-    ap.add_argument("--populations", default="50,200", help="evolution-kernel populations (x 10 runs x 6 envs)")
-    ap.add_argument("--duration", type=float, default=20.0, help="simulated seconds per timing")
-    ap.add_argument("--swarm-sizes", default="100,200",
-                    help="swarm sizes (arena grown to keep the density) timed with and without neighbour lists")
-    ap.add_argument("--swarm-batch", type=int, default=4096, help="batch of the swarm-size timings (default 4096)")
+    ap.add_argument("--quick", action="store_true",
+                    help="the agreement check and batches 4096,16384 under the device's policy alone, 10 s runs")
+    ap.add_argument("--batches", default=None,
+                    help="batch sizes (runs) timed under the device's own policy, for both kernels "
+                         "(default 4096,16384,65536,262144; 4096,16384 with --quick)")
+    ap.add_argument("--other-policy-batches", default=None,
+                    help="batch sizes timed under the other policy (the CPU's forms on a GPU; default 16384, "
+                         "none with --quick); '' for none")
+    ap.add_argument("--duration", type=float, default=None,
+                    help="simulated seconds per timing (default 20; 10 with --quick)")
+    ap.add_argument("--repeats", type=int, default=None,
+                    help="timed calls per measurement, best kept (default 2; 1 with --quick)")
+    ap.add_argument("--budget-s", type=float, default=None,
+                    help="start no measurement after this many seconds (default 270; 100 with --quick)")
+    ap.add_argument("--json-out", default="", help="also write the JSON object here (after every row)")
     args = ap.parse_args(argv)
+    defaults = (("4096,16384", "", 10.0, 1, 100.0) if args.quick else
+                ("4096,16384,65536,262144", "16384", 20.0, 2, 270.0))
+    for name, value in zip(("batches", "other_policy_batches", "duration", "repeats", "budget_s"), defaults):
+        if getattr(args, name) is None:
+            setattr(args, name, value)
     model = get_preset("paper")
     if not args.write_reference:  # check the reference before any compute
         if not REFERENCE.exists():
@@ -145,36 +237,41 @@ def main(argv=None) -> int:
             print(f"error: {REFERENCE} was computed with another model than today's 'paper' preset; "
                   f"write it again on a CPU with --write-reference", file=sys.stderr)
             return 2
+    start = time.perf_counter()
     out = dict(backend=jax.default_backend(), devices=[str(d) for d in jax.devices()], jax=jax.__version__)
-    t0 = time.perf_counter()
     now = small_results()
-    out["check_s"] = time.perf_counter() - t0
+    out["check_s"] = time.perf_counter() - start
     if args.write_reference:
         io.atomic_write_json(REFERENCE, dict(now, backend=out["backend"], jax=out["jax"], model=model_record(model)))
         print(json.dumps(dict(out, wrote=str(REFERENCE))))
         return 0
     out["comparison"] = compare(now, ref)
-    out["neighbour_lists"] = lists_check()
-    if out["neighbour_lists"]["identical_share"] < 1.0:
-        out["comparison"]["failed"].append(f"neighbour lists change {1 - out['neighbour_lists']['identical_share']:.1%} "
-                                           f"of the 100-robot runs on this device")
-        out["comparison"]["passed"] = False
-    from cdmjax.perf import measure_benchmark, measure_evolution, projection
+    if not args.quick:
+        out["neighbour_lists"] = lists_check()
+        if out["neighbour_lists"]["identical_share"] < 1.0:
+            out["comparison"]["failed"].append(f"neighbour lists change "
+                                               f"{1 - out['neighbour_lists']['identical_share']:.1%} "
+                                               f"of the 100-robot runs on this device")
+            out["comparison"]["passed"] = False
 
-    rows = [measure_benchmark("hc2", int(b), args.duration, "paper") for b in args.batches.split(",") if b]
-    rows += [measure_evolution(int(g), 10, args.duration, "paper") for g in args.populations.split(",") if g]
-    for n in [int(x) for x in args.swarm_sizes.split(",") if x]:
-        for slots in (0, 8):
-            rows.append(measure_benchmark("hc2", args.swarm_batch, args.duration, "paper", robots=n, grow_arena=True,
-                                          neighbour_slots=slots))
-            rows[-1]["kernel"] = f"bench-N{n}" + (f"-near{slots}" if slots else "")
-    for r in rows:
-        print(f"{r['kernel']:>9} batch {r['batch']:>7}: {r['robot_steps_per_s'] / 1e9:.3f} G robot-steps/s "
-              f"(compile {r['compile_s']:.1f} s)", file=sys.stderr, flush=True)
-    bench = max((r for r in rows if r["kernel"] == "benchmark"), key=lambda r: r["robot_steps_per_s"])  # N = 20
-    evo = max((r for r in rows if r["kernel"] == "evolution"), key=lambda r: r["robot_steps_per_s"])
-    out.update(robot_steps_per_s=bench["robot_steps_per_s"], evolution_robot_steps_per_s=evo["robot_steps_per_s"],
-               projection=projection(bench["robot_steps_per_s"], evo["robot_steps_per_s"], "paper"), rows=rows)
+    def record(rows):
+        out["rows"] = rows
+        if args.json_out:
+            io.atomic_write_json(Path(args.json_out), out)
+
+    rows = timings(_ints(args.batches), _ints(args.other_policy_batches), args.duration, args.repeats,
+                   args.budget_s, start, record)
+    from cdmjax.perf import projection
+
+    done = [r for r in rows if "skipped" not in r]
+    best = {k: max((r["robot_steps_per_s"] for r in done if r["kernel"] == k), default=None)
+            for k in ("benchmark", "evolution")}
+    out.update(robot_steps_per_s=best["benchmark"], evolution_robot_steps_per_s=best["evolution"], rows=rows,
+               wall_s=time.perf_counter() - start)
+    if best["benchmark"] and best["evolution"]:
+        out["projection"] = projection(best["benchmark"], best["evolution"], "paper")
+    record(rows)
+    print(markdown(rows))
     print(json.dumps(out))
     for reason in out["comparison"]["failed"]:
         print(f"disagrees with the CPU reference: {reason}", file=sys.stderr)

@@ -99,9 +99,11 @@ def test_qualities_travel_with_the_opinions():
     assert float(jnp.abs(cleared.quals).sum()) == 0.0
 
 
-def test_a_round_computed_through_once_is_the_inline_round():
-    """deliver(live=...) stores the new senders' target slots once (layout.once), as the
-    simulator calls it: the same queues as inline, batched, with refreshes and qualities."""
+def test_a_round_with_the_cpu_forms_is_the_plain_round():
+    """deliver with the CPU's forms (the new senders' target slots stored once), as the
+    simulator calls it: the same queues as the plain form, batched, with refreshes and
+    qualities."""
+    from cdmjax.swarm import backend
     import jax
 
     r = np.random.default_rng(5)
@@ -110,7 +112,7 @@ def test_a_round_computed_through_once_is_the_inline_round():
     queue = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x[..., None], x.shape + (b,)), queue)
     for refresh in (False, True):
         inline = jax.jit(lambda *x: messaging.deliver(*x[:5], refresh=refresh, quality=x[5]))
-        once = jax.jit(lambda *x: messaging.deliver(*x[:5], refresh=refresh, quality=x[5], live=x[6] >= 0))
+        once = jax.jit(lambda *x: messaging.deliver(*x[:5], refresh=refresh, quality=x[5], forms=backend.forms("cpu", x[6])))
         a = c = queue
         for _ in range(6):
             op = jnp.asarray(r.integers(0, 2, (n, b)), jnp.int32)

@@ -3,7 +3,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from cdmjax.swarm import motion, sensors
+from cdmjax.swarm import backend, cpu, motion, sensors
 from cdmjax.config import ModelParams, SimConfig
 
 P, C = ModelParams(), SimConfig()
@@ -179,7 +179,8 @@ def test_vector_avoidance_has_no_avoid_state_and_rotates_on_time():
     assert int(m.mode[0]) == motion.ROTATE and np.isclose(float(m.rotate_left[0]), P.rotation_max * 0.6)
 
 
-def test_wrap_angle_is_the_float_remainder_bit_for_bit():
+@pytest.mark.parametrize("policy", backend.POLICIES)
+def test_wrap_angle_is_the_float_remainder_bit_for_bit(policy):
     rng_ = np.random.default_rng(0)
     pi, two_pi = np.float32(np.pi), np.float32(2 * np.pi)
     edges = []
@@ -192,10 +193,10 @@ def test_wrap_angle_is_the_float_remainder_bit_for_bit():
                 edges.append(w)
     x = np.concatenate([rng_.uniform(-3 * np.pi, 3 * np.pi, 100_000), edges, [0.0, -0.0]]).astype(np.float32)
     ref = jax.jit(lambda a: (a + jnp.pi) % (2 * jnp.pi) - jnp.pi)
-    np.testing.assert_array_equal(np.asarray(jax.jit(motion.wrap_angle)(x)).view(np.uint32),
-                                  np.asarray(ref(x)).view(np.uint32))
-    far = np.asarray([40.0, -100.0, np.nan], np.float32)  # beyond the elementwise range: the % path
-    np.testing.assert_array_equal(np.asarray(motion.wrap_angle(far)), np.asarray(ref(far)))
+    wrap = jax.jit(lambda a, t: motion.wrap_angle(a, backend.forms(policy, t)))
+    np.testing.assert_array_equal(np.asarray(wrap(x, 0)).view(np.uint32), np.asarray(ref(x)).view(np.uint32))
+    far = np.asarray([40.0, -100.0, np.nan], np.float32)  # beyond the CPU's elementwise range: the % path
+    np.testing.assert_array_equal(np.asarray(wrap(far, 0)), np.asarray(ref(far)))
 
 
 def test_ray_angle_picks_the_ray():
@@ -203,27 +204,32 @@ def test_ray_angle_picks_the_ray():
     np.testing.assert_array_equal(np.asarray(motion.ray_angle(P, rays)), np.asarray(P.ray_angles[rays]))
 
 
-def test_rays_computed_through_once_are_the_inline_rays():
-    """proximity(live=...) stores the rays' directions and the pair offsets once
-    (layout.once), as the simulator calls it: the same readings as inline, bit for bit."""
+def test_rays_of_the_cpu_forms_are_the_plain_rays():
+    """proximity with the CPU's forms (directions and pair offsets stored once, the rays
+    traced within reach), as the simulator calls it: the same readings as the plain
+    form, bit for bit, where the robots are spread out."""
     r = np.random.default_rng(4)
     n, b = 20, 8
     pos = jnp.asarray(r.uniform(0.05, P.arena_size - 0.05, (n, 2, b)), jnp.float32)
     head = jnp.asarray(r.uniform(-np.pi, np.pi, (n, b)), jnp.float32)
     inline = jax.jit(lambda p, h: sensors.proximity(p, h, P))(pos, head)
-    once = jax.jit(lambda p, h, t: sensors.proximity(p, h, P, live=t >= 0))(pos, head, jnp.int32(5))
-    for a, c in zip(inline, once):
-        np.testing.assert_array_equal(np.asarray(c), np.asarray(a))
+    cpu = jax.jit(lambda p, h, t: sensors.proximity(p, h, P, forms=backend.forms("cpu", t)))(pos, head, jnp.int32(5))
+    (d, det, near), (d_c, det_c, near_c) = ([np.asarray(x) for x in r] for r in (inline, cpu))
+    np.testing.assert_array_equal(det_c, det)
+    np.testing.assert_array_equal(near_c[det], near[det])
+    np.testing.assert_array_equal(d_c[d <= P.ray_range], d[d <= P.ray_range])
     assert np.asarray(inline[1]).any()
 
 
 def _reach_only_agrees(pos, head, params=P):
-    """proximity(reach_only=True) against all pairs, jitted as the simulator calls it:
-    the same detections, the same distances within ray_range, the same nearest ray where
-    detected, and beyond ray_range where all pairs read beyond it."""
-    run = jax.jit(lambda p, h, t, ro: sensors.proximity(p, h, params, live=t >= 0, reach_only=ro), static_argnums=3)
-    (d_all, det_all, near_all), (d, det, near) = ((np.asarray(x) for x in run(pos, head, jnp.int32(0), ro))
-                                                    for ro in (False, True))
+    """proximity with the CPU's forms (rays within reach) against the plain form (all
+    pairs), jitted as the simulator calls it: the same detections, the same distances
+    within ray_range, the same nearest ray where detected, and beyond ray_range where
+    all pairs read beyond it."""
+    run = jax.jit(lambda p, h, t, pol: sensors.proximity(p, h, params, forms=backend.forms(pol, t)),
+                  static_argnums=3)
+    (d_all, det_all, near_all), (d, det, near) = ((np.asarray(x) for x in run(pos, head, jnp.int32(0), pol))
+                                                    for pol in ("plain", "cpu"))
     np.testing.assert_array_equal(det, det_all)
     np.testing.assert_array_equal(near[det], near_all[det])
     inside = d_all <= params.ray_range
@@ -241,7 +247,7 @@ def _within_reach_counts(pos, params=P):
 
 @pytest.mark.parametrize("n, robots", [(20, (0, 1, 2, 3, 4)), (70, (31, 64, 32, 69, 5))])
 def test_rays_traced_within_reach_read_what_all_pairs_read(n, robots):
-    """reach_only (the simulator's rays) traces each robot's rays against its 1-3 robots
+    """The CPU's rays trace each robot's rays against its 1-3 robots
     within reach: swarms where robots have 0-3 of them, bodies overlapping, against
     walls; at 70 robots (the arena grown to keep the density) over three 32-robot masks,
     with the robots placed by hand on both sides of their boundaries."""
@@ -262,7 +268,7 @@ def test_rays_traced_within_reach_read_what_all_pairs_read(n, robots):
     pos = jnp.asarray(np.clip(pos, r_, size - r_), jnp.float32)
     head = jnp.asarray(rng.uniform(-np.pi, np.pi, (n, b)), jnp.float32)
     counts = _within_reach_counts(pos, params)
-    assert counts.max() == sensors.REACH_SLOTS and (counts == 1).any() and (counts == 2).any()
+    assert counts.max() == cpu.REACH_SLOTS and (counts == 1).any() and (counts == 2).any()
     detected = _reach_only_agrees(pos, head, params)
     assert 0.05 < detected.mean() < 0.5
 
@@ -281,5 +287,5 @@ def test_rays_within_reach_fall_back_to_all_pairs_for_a_crowd():
         head[0, 0] = np.pi  # facing robot 3
         pos, head = jnp.asarray(pos, jnp.float32), jnp.asarray(head, jnp.float32)
         counts = _within_reach_counts(pos)
-        assert counts[0, 0] == sensors.REACH_SLOTS + 1 and np.sort(counts.ravel())[-2] <= sensors.REACH_SLOTS
+        assert counts[0, 0] == cpu.REACH_SLOTS + 1 and np.sort(counts.ravel())[-2] <= cpu.REACH_SLOTS
         _reach_only_agrees(pos, head)

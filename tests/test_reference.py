@@ -68,7 +68,7 @@ def test_each_step_matches_the_reference(preset_name, rule, options):
                 np.testing.assert_allclose(new[f], ref[f], atol=2e-4, err_msg=f"{f} at step {t}")
             elif f == "nearest" and not c.vector_avoidance:  # the nearest ray, used only where detected:
                 # the kernel traces the rays against the robots within reach (sensors.proximity's
-                # reach_only), so where nothing is in range it may name another ray than all pairs
+                # within reach on a CPU), so where nothing is in range it may name another ray than all pairs
                 held = new["detected"]
                 mismatches += not np.array_equal(new[f][held].astype(ref[f].dtype), ref[f][held])
             elif not np.array_equal(new[f].astype(ref[f].dtype), ref[f]):

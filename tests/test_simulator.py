@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from cdmjax import mechanisms
-from cdmjax.swarm import arena, devices, layout, messaging, rng, simulator
+from cdmjax.swarm import arena, backend, cpu, devices, messaging, rng, simulator
 from cdmjax.config import ModelParams, SimConfig, get_preset
 from cdmjax.swarm.simulator import Tracker, init_tracker, track
 from conftest import flat_state
@@ -356,10 +356,10 @@ def test_per_run_model_parameters_equal_separate_calls(preset):
 
 
 def test_once_is_its_function_where_live():
-    """layout.once: the function's values (a pytree) where live, zeros of its shapes where not."""
+    """cpu.once: the function's values (a pytree) where live, zeros of its shapes where not."""
     f = lambda x, y: (x * 2.0 + y, (x > y).astype(jnp.int32))
     x, y = jnp.arange(6.0).reshape(2, 3), jnp.full((2, 3), 2.5)
-    run = jax.jit(lambda live, x, y: layout.once(live, f, x, y))
+    run = jax.jit(lambda live, x, y: cpu.once(live, f, x, y))
     for got, want in zip(run(True, x, y), f(x, y)):
         np.testing.assert_array_equal(got, want)
         assert got.dtype == want.dtype
@@ -369,7 +369,7 @@ def test_once_is_its_function_where_live():
 
 def test_few_finds_every_true_entry_or_says_it_cannot():
     r = np.random.default_rng(3)
-    find = jax.jit(layout.few, static_argnums=1)
+    find = jax.jit(cpu.few, static_argnums=1)
     for shape, capacity, p in [((20, 64), 52, 0.01), ((3, 5), 6, 0.3), ((7, 40), 40, 0.1), ((20, 256), 112, 0.003),
                                ((4, 33), 200, 0.9)]:
         for _ in range(20):
@@ -390,7 +390,7 @@ def test_few_finds_every_true_entry_or_says_it_cannot():
 
 @pytest.mark.parametrize("rule", ["vm", "hc2"])
 def test_step_draws_the_hashed_uniforms_and_keys(preset, rule):
-    """`step` (its uniforms and ground reading computed once, layout.once) is
+    """`step` (its uniforms and ground reading computed once on a CPU) is
     `step_with_noise` given the step's hashed uniforms and keys, bit for bit."""
     s, keys = settings_and_keys(preset, 3)
     c, prm, mech, n = preset.config, preset.params, mechanisms.get(rule), preset.config.n_robots
@@ -431,17 +431,18 @@ def _decision_case(name, n=20, b=64, deciders=30, q=4, seed=0):
 
 
 def test_decisions_of_the_deciding_robots_alone_are_the_dense_decisions():
-    """The step runs the mechanism only on its deciding robots (30 fit the 52 slots of
-    1280 robots; with 200, every robot decides densely): each of them decides as when
-    the mechanism runs on every robot, for every registered mechanism."""
+    """The CPU's step runs the mechanism only on its deciding robots (30 fit the 52 slots
+    of 1280 robots; with 200, every robot decides densely): each of them decides as when
+    the mechanism runs on every robot (the plain form), for every registered mechanism."""
     n, b, t = 20, 64, 17
-    assert simulator.decision_capacity(n * b) == 52
+    assert cpu.decision_capacity(n * b) == 52
     for name in mechanisms.names():
         mech, few, keys, queue, g, o, own, params = _decision_case(name, n, b, 30)
         many = _decision_case(name, n, b, 200, seed=1)[1]
         words = simulator._Words(lambda: rng.step_mechanism_words(keys, t, n),
                                  lambda robot, swarm: rng.mechanism_words_at(keys, t, robot, swarm))
-        decide = jax.jit(lambda d: simulator._decisions(mech, d, words, queue, g, o, own, params, 4))
+        decide = jax.jit(lambda d: simulator._decisions(mech, d, words, queue, g, o, own, params, 4,
+                                                        backend.forms("cpu", t)))
         dense, _ = jax.jit(lambda: simulator._decide(mech, words.every(), messaging.view(queue), g, o, own, params,
                                                      4, 1))()
         for deciding in (few, many):

@@ -10,7 +10,6 @@ a consensus.
 
 from __future__ import annotations
 
-import numpy as np
 
 from cdmjax import metrics
 from cdmjax.evolution.individuals import is_network

@@ -28,6 +28,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from cdmjax.swarm import backend
+
 BATCH = "batch"
 _FLAG = "--xla_force_host_platform_device_count"
 # How long a device waits for the others at a collective before XLA's CPU runtime aborts
@@ -114,21 +116,27 @@ class Execution:
             robot-steps/s between batch 1024 and 8192 on this project's 2-core machine,
             with blocks it stays at 27-29 M) and None on a GPU.
         shard: spread the batch over every local device (False: the default device only).
+        policy: the forms of the step's backend-sensitive operations
+            (cdmjax/swarm/backend.py): "cpu", "plain", or "auto" ("cpu" on a CPU,
+            "plain" on a GPU). The same results whichever.
     """
 
     block_size: int | None | str = AUTO
     shard: bool = True
+    policy: str = AUTO
 
     def __post_init__(self):
         b = self.block_size
         if not (b is None or b == AUTO or (isinstance(b, int) and not isinstance(b, bool) and b >= 1)):
             raise ValueError(f"block_size must be a positive int, None or {AUTO!r}; got {b!r}")
+        backend.check(self.policy)  # a clear error for an unknown policy (before JAX starts)
 
     def resolved(self) -> "Execution":
-        """This execution with "auto" replaced by the block size for the default backend."""
-        if self.block_size != AUTO:
-            return self
-        return dataclasses.replace(self, block_size=256 if jax.default_backend() == "cpu" else None)
+        """This execution with each "auto" replaced by the default backend's choice."""
+        block = self.block_size
+        if block == AUTO:
+            block = 256 if jax.default_backend() == "cpu" else None
+        return dataclasses.replace(self, block_size=block, policy=backend.resolve(self.policy))
 
     @property
     def devices(self) -> int:
@@ -137,15 +145,17 @@ class Execution:
 
     @classmethod
     def from_env(cls) -> "Execution":
-        """The execution that CDMJAX_BLOCK asks for (n: blocks of n runs, 0: no blocks; unset: auto)."""
+        """The execution that CDMJAX_BLOCK (n: blocks of n runs, 0: no blocks; unset: auto)
+        and CDMJAX_POLICY (cpu, plain; unset: auto) ask for."""
+        policy = backend.check(os.environ.get("CDMJAX_POLICY", "").strip() or AUTO)
         env = os.environ.get("CDMJAX_BLOCK")
         if env is None or env.strip() == "":
-            return cls()
+            return cls(policy=policy)
         try:
             n = int(env)
         except ValueError:
             raise ValueError(f"CDMJAX_BLOCK must be an integer, got {env!r}") from None
-        return cls(block_size=n or None)
+        return cls(block_size=n or None, policy=policy)
 
 
 _default = Execution()

@@ -7,7 +7,8 @@ import functools
 import jax.numpy as jnp
 from flax import struct
 
-from cdmjax.swarm.layout import off_diagonal, once, trailing
+from cdmjax.swarm.backend import PLAIN_FORMS, Forms
+from cdmjax.swarm.layout import off_diagonal, trailing
 
 
 @struct.dataclass
@@ -42,7 +43,7 @@ def filled(queue: Queue) -> jnp.ndarray:
 
 
 def deliver(queue: Queue, opinion, sender, listener, in_range, refresh: bool = False, quality=None,
-            live=None) -> Queue:
+            forms: Forms = PLAIN_FORMS) -> Queue:
     """Deliver one broadcast round of a swarm into every listener's queue.
 
     `queue.count` counts insertions since the last clear, and a new sender beyond Q
@@ -60,11 +61,10 @@ def deliver(queue: Queue, opinion, sender, listener, in_range, refresh: bool = F
             first-heard entry.
         quality: (N, *batch) float32 quality estimates sent with the opinions; None sends
             none (the queues' qualities stay as they are, and no work is spent on them).
-        live: `layout.once`'s predicate (a traced true; the simulator passes its `t >= 0`):
-            the new senders' target slots and the entries each slot takes are then
-            computed once and stored, where XLA recomputed them, and the prefix sum
-            behind them, in each of their consumers; None computes them inline. Same
-            queues either way.
+        forms: the backend's forms (cdmjax/swarm/backend.py). The CPU's compute the new
+            senders' target slots and the entries each slot takes once and store them,
+            where XLA recomputed them, and the prefix sum behind them, in each of their
+            consumers. Same queues either way.
     Returns:
         the queues after the round.
     """
@@ -83,7 +83,7 @@ def deliver(queue: Queue, opinion, sender, listener, in_range, refresh: bool = F
         def refreshed(heard, queue_ids, full):  # (N, Q, *b): the opinion + 1 (0: none) and quality it sent
             return _picks(lambda j: heard[:, j][:, None] & (queue_ids == j) & full, opinion + 1, quality, n)
 
-        sent, sent_quality = once(live, refreshed, heard, queue_ids, full)
+        sent, sent_quality = forms.once(refreshed, heard, queue_ids, full)
         queue_ops = jnp.where(sent > 0, sent - 1, queue_ops)
         if quality is not None:
             queue_quals = jnp.where(sent > 0, sent_quality, queue_quals).astype(queue_quals.dtype)
@@ -99,10 +99,10 @@ def deliver(queue: Queue, opinion, sender, listener, in_range, refresh: bool = F
         keep = new & (rank >= (n_new - q)[:, None])  # only the last Q new ones survive
         return jnp.where(keep, (queue_count[:, None] + rank) % q, q), n_new
 
-    target, n_new = once(live, targets, new)
+    target, n_new = forms.once(targets, new)
     entry = ids * 2 + opinion + 1  # a new sender's id and opinion in one int (> 0)
     slots = trailing(jnp.arange(q, dtype=jnp.int32), nb)[None]  # (1, Q, 1...)
-    got, got_quality = once(live, lambda target: _picks(lambda j: target[:, j][:, None] == slots, entry, quality, n),
+    got, got_quality = forms.once(lambda target: _picks(lambda j: target[:, j][:, None] == slots, entry, quality, n),
                             target)  # (N, Q, *b): the new sender's entry (0: none) and quality each slot takes
     any_hit = got > 0
     queue_quals = (jnp.where(any_hit, got_quality, queue_quals).astype(queue_quals.dtype) if quality is not None

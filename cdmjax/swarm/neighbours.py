@@ -15,7 +15,7 @@ would need lists rebuilt about once per broadcast round (robots move 10 cm betwe
 rounds), which costs what the round itself costs.
 
 Since the simulator traces the rays against the robots within reach only
-(`sensors.proximity(..., reach_only=True)`), which needs no list, the lists no longer
+(the CPU form of `backend.Forms.nearest_hits`), which needs no list, the lists no longer
 pay for the rays at any swarm size measured (20-200 robots, README); they restrict the
 contact solver's pairs too.
 

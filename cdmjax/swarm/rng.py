@@ -13,6 +13,9 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from cdmjax.swarm import cpu
+from cdmjax.swarm.backend import PLAIN_FORMS, Forms
+
 _MECH_STREAM = 0x80000000  # counter bit that separates the mechanisms' keys from the uniforms
 
 
@@ -23,41 +26,23 @@ def _key_words(key: jax.Array):
     return data[..., 0], data[..., 1]
 
 
-_ROTATIONS = ((13, 15, 26, 6), (17, 29, 16, 24))
-
-
-def threefry2x32(k1, k2, x1, x2):
+def threefry2x32(k1, k2, x1, x2, forms: Forms = PLAIN_FORMS):
     """Threefry-2x32 (20 rounds, Salmon et al. 2011), elementwise over broadcastable
-    uint32 arrays: the hash of jax.random's default generator, bit for bit (tested
-    against its primitive).
-
-    Written out here because XLA's CPU lowering of that primitive is a rolled loop of
-    five iterations (a while loop, each iteration a separate kernel), which took 14 %
-    of a simulation step; unrolled, the hash is one elementwise fusion with its users.
-    """
-    k1, k2, x1, x2 = (jnp.asarray(v, jnp.uint32) for v in (k1, k2, x1, x2))
-    ks = (k1, k2, k1 ^ k2 ^ jnp.uint32(0x1BD11BDA))
-    x1, x2 = x1 + ks[0], x2 + ks[1]
-    for i in range(5):
-        for r in _ROTATIONS[i % 2]:
-            x1 = x1 + x2
-            x2 = ((x2 << jnp.uint32(r)) | (x2 >> jnp.uint32(32 - r))) ^ x1
-        x1 = x1 + ks[(i + 1) % 3]
-        x2 = x2 + ks[(i + 2) % 3] + jnp.uint32(i + 1)
-    return x1, x2
+    uint32 arrays: the hash of jax.random's default generator, in the backend's form."""
+    return forms.threefry(k1, k2, x1, x2)
 
 
-def _hash(key: jax.Array, t, stream: int, n: int):
+def _hash(key: jax.Array, t, stream: int, n: int, forms: Forms):
     k1, k2 = _key_words(key)
-    return _hash_robots(k1[None], k2[None], t, jnp.arange(n).reshape((n,) + (1,) * k1.ndim), stream)
+    return _hash_robots(k1[None], k2[None], t, jnp.arange(n).reshape((n,) + (1,) * k1.ndim), stream, forms)
 
 
-def _hash_robots(k1, k2, t, robot, stream: int):
+def _hash_robots(k1, k2, t, robot, stream: int, forms: Forms):
     """The hash of the counters (t, robot | stream) under the key words (k1, k2), broadcast together."""
     robot = jnp.asarray(robot).astype(jnp.uint32) | jnp.uint32(stream)
     shape = jnp.broadcast_shapes(k1.shape, robot.shape)
     step = jnp.asarray(t).astype(jnp.uint32)
-    return threefry2x32(*(jnp.broadcast_to(x, shape) for x in (k1, k2, step, robot)))
+    return threefry2x32(*(jnp.broadcast_to(x, shape) for x in (k1, k2, step, robot)), forms=forms)
 
 
 def to_uniform(bits: jnp.ndarray) -> jnp.ndarray:
@@ -66,28 +51,29 @@ def to_uniform(bits: jnp.ndarray) -> jnp.ndarray:
     return one - 1.0
 
 
-def step_uniforms(key: jax.Array, t, n: int):
+def step_uniforms(key: jax.Array, t, n: int, forms: Forms = PLAIN_FORMS):
     """(u_motion, u_decision), each (N, *batch) uniforms, of step `t` of runs with `key` (*batch)."""
-    b1, b2 = _hash(key, t, 0, n)
+    b1, b2 = _hash(key, t, 0, n, forms)
     return to_uniform(b1), to_uniform(b2)
 
 
-def step_mechanism_keys(key: jax.Array, t, n: int) -> jnp.ndarray:
+def step_mechanism_keys(key: jax.Array, t, n: int, forms: Forms = PLAIN_FORMS) -> jnp.ndarray:
     """(N, *batch, 2) raw PRNG keys of the robots' decisions at step `t` (independent of the uniforms)."""
-    return jnp.stack(step_mechanism_words(key, t, n), axis=-1)
+    return jnp.stack(step_mechanism_words(key, t, n, forms), axis=-1)
 
 
-def step_mechanism_words(key: jax.Array, t, n: int) -> jnp.ndarray:
+def step_mechanism_words(key: jax.Array, t, n: int, forms: Forms = PLAIN_FORMS) -> jnp.ndarray:
     """The same keys as (2, N, *batch), each key word contiguous over the batch (the
     kernel's layout: stacked last, XLA interleaved the two words in memory every step)."""
-    return jnp.stack(_hash(key, t, _MECH_STREAM, n), axis=0)
+    return jnp.stack(_hash(key, t, _MECH_STREAM, n, forms), axis=0)
 
 
-def mechanism_words_at(key: jax.Array, t, robot: jnp.ndarray, swarm: jnp.ndarray) -> jnp.ndarray:
+def mechanism_words_at(key: jax.Array, t, robot: jnp.ndarray, swarm: jnp.ndarray,
+                       forms: Forms = PLAIN_FORMS) -> jnp.ndarray:
     """`step_mechanism_words(key, t, n)[:, robot, swarm]` for runs with `key` (B,) and
     index arrays `robot`, `swarm` of one shape S: (2, *S), only those robots hashed."""
     k1, k2 = _key_words(key)
-    return jnp.stack(_hash_robots(k1[swarm], k2[swarm], t, robot, _MECH_STREAM), axis=0)
+    return jnp.stack(_hash_robots(k1[swarm], k2[swarm], t, robot, _MECH_STREAM, forms), axis=0)
 
 
 def uniform(key: jax.Array) -> jnp.ndarray:
@@ -95,20 +81,15 @@ def uniform(key: jax.Array) -> jnp.ndarray:
     of a raw (2,) uint32 key, bit for bit (tested), through the unrolled hash: what the
     built-in rules that draw at their decision (VM, DC) use."""
     k1, k2 = _key_words(key)
-    b1, b2 = threefry2x32(k1, k2, jnp.uint32(0), jnp.uint32(0))
+    # A mechanism gets no Forms: its draws take the unrolled hash on every backend (one
+    # elementwise kernel, as fast a form on a GPU as the primitive).
+    b1, b2 = cpu.threefry2x32(k1, k2, jnp.uint32(0), jnp.uint32(0))
     return to_uniform(b1 ^ b2)
 
 
-def exponential(u: jnp.ndarray, mean) -> jnp.ndarray:
+def exponential(u: jnp.ndarray, mean, forms: Forms = PLAIN_FORMS) -> jnp.ndarray:
     """Exp(mean) sample from a uniform u in [0, 1)."""
-    return -mean * _log1p(-u)
-
-
-def _log1p(x: jnp.ndarray) -> jnp.ndarray:
-    """jnp.log1p(x), computed in a kernel of its own (a conditional's branch; the other
-    branch, taken only for x < -1, gives the same NaNs): fused into the step's large
-    elementwise kernels, XLA's CPU backend evaluated log1p one lane at a time."""
-    return jax.lax.cond(jnp.all(x >= -1), jnp.log1p, lambda x: jnp.where(x < -1, jnp.nan, jnp.log1p(x)), x)
+    return -mean * forms.log1p(-u)
 
 
 def split_uniform(u: jnp.ndarray):

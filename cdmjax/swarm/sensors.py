@@ -6,20 +6,19 @@ axes (the x/y component, the ray), then any batch axes of independent swarms.
 
 from __future__ import annotations
 
-import functools
-
 import jax
 import jax.numpy as jnp
 
 from cdmjax.swarm import neighbours, trig
-from cdmjax.config import ModelParams
-from cdmjax.swarm.layout import off_diagonal, once, trailing
+from cdmjax.config import ModelParams, SimConfig
+from cdmjax.swarm.backend import PLAIN_FORMS, Forms
+from cdmjax.swarm.layout import off_diagonal, trailing
 
 _FAR = 1e6
 
 
 def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams, heading_sincos=None, near=None,
-              live=None, reach_only: bool = False):
+              forms: Forms = PLAIN_FORMS):
     """Nearest hit along each proximity ray of every robot of a swarm.
 
     Args:
@@ -32,15 +31,12 @@ def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams, 
             ray_range, `detected`, and `nearest` where detected are the same; a
             distance beyond ray_range may be larger (a far robot not listed), so
             `nearest` of a robot that detects nothing may differ (it is not used then).
-        live: `layout.once`'s predicate (a traced true; the simulator passes its `t >= 0`):
-            the rays' directions and the pair offsets are then computed once and stored.
-            XLA otherwise recomputed them inside the (R, N, N, *batch) intersection, for
-            every pair and every ray; None computes them inline. Same values either way.
-        reach_only: (static) trace each ray against the robots within its reach only
-            (`_within_reach`, at most REACH_SLOTS a robot; all pairs in a batch where a
-            robot has more): the same `detected`, the same distances within ray_range
-            and `nearest` where detected; a distance beyond ray_range may be larger (as
-            with `near`). The simulator traces its rays so.
+        forms: the backend's forms (cdmjax/swarm/backend.py). The CPU's store the rays'
+            directions and the pair offsets once (XLA recomputed them inside the
+            (R, N, N, *batch) intersection, for every pair and every ray) and trace each
+            ray against the robots within reach only: the same `detected`, the same
+            distances within ray_range and `nearest` where detected; a distance beyond
+            ray_range may be larger (as with `near`).
     Returns:
         distance: (N, R, *batch) distance from the robot centre to the nearest wall or
             other robot body along each ray (a large number when nothing is in range).
@@ -55,7 +51,7 @@ def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams, 
     def directions(sin_h, cos_h, sin_a, cos_a):
         return cos_h[None] * cos_a - sin_h[None] * sin_a, sin_h[None] * cos_a + cos_h[None] * sin_a
 
-    dx, dy = once(live, directions, sin_h, cos_h, sin_a, cos_a)
+    dx, dy = forms.once(directions, sin_h, cos_h, sin_a, cos_a)
     px, py = position[:, 0], position[:, 1]  # (N, *batch)
     size = params.arena_size
 
@@ -77,95 +73,37 @@ def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams, 
         s = jnp.where(c2 < 0, 0.0, b - jnp.sqrt(jnp.maximum(disc, 0.0)))
         return jnp.where(others[None] & (disc >= 0) & ((b > 0) | (c2 < 0)), s, _FAR)
 
-    # The walls' minimum is taken in each branch of `_within_reach`: outside it, XLA fused the
+    # The walls' minimum is taken in each branch of the CPU's form: outside it, XLA fused the
     # walls into the reductions over rays below and ran them lane by lane (20 x the time).
     def all_pairs():  # (R, N, *batch): the walls and the nearest robot hit of every ray
         if near is None:
             others = off_diagonal(n, nb)
-            rx, ry, c2 = once(live, lambda p, r: pairs(*pair_offsets(p), r), position, params.robot_radius)
+            rx, ry, c2 = forms.once(lambda p, r: pairs(*pair_offsets(p), r), position, params.robot_radius)
         else:
             (rx, ry), others = neighbours.offsets(position, near), near.valid
             rx, ry, c2 = pairs(rx, ry, params.robot_radius)
         return jnp.minimum(d_wall, jnp.min(trace(rx, ry, c2, others), axis=2))
 
-    if near is None and reach_only:
-        distance = _within_reach(position, params, trace, all_pairs, d_wall, live)
-    else:
-        distance = all_pairs()
+    distance = forms.nearest_hits(position, params, trace, all_pairs, d_wall) if near is None else all_pairs()
     detected = jnp.any(distance <= params.ray_range, axis=0)
     nearest = jnp.argmin(distance, axis=0).astype(jnp.int32)
     return jnp.moveaxis(distance, 0, 1), detected, nearest
 
 
-REACH_SLOTS = 3  # robots within reach that `reach_only` traces a robot's rays against
-# How far beyond the rays' reach (m) a robot still counts as within it, so that one
-# further away cannot give a hit within ray_range whatever float32 rounds (~1e-7 m).
-_REACH_MARGIN = 1e-3
-
-
-def _within_reach(position, params: ModelParams, trace, all_pairs, d_wall, live):
-    """Every ray's distance to the nearest wall (`d_wall`) or robot, (R, N, *batch),
-    traced only against the robots within reach of each robot, or `all_pairs()` for a
-    batch where one has more than REACH_SLOTS of them.
-
-    A hit at distance s along a ray lies on the body of a robot whose centre is within
-    s + robot_radius, so robots beyond ray_range + robot_radius give hits beyond
-    ray_range only; they are left out (their hits read _FAR). Those within reach are
-    the set bits of int32 masks, one per 32 robots; the lowest, next and highest set
-    bits are the slots, traced by `trace` on offsets computed as all pairs compute them,
-    so a hit within ray_range is the same float. At 20 robots a robot has one within
-    reach 15 % of the time, two 0.7 %, three 1e-4, and four never in 430 k polls.
-    """
-    n, nb = position.shape[0], position.ndim - 2
-    px, py = position[:, 0], position[:, 1]  # (N, *batch)
-    ids = trailing(jnp.arange(n, dtype=jnp.int32), nb)
-    reach2 = (neighbours.ray_reach(params) + _REACH_MARGIN) ** 2
-
-    def within(px, py):  # one robot j at a time, elementwise over (i, *batch): no (N, N) array
-        words = []
-        for first in range(0, n, 32):
-            bits = jnp.zeros(px.shape, jnp.int32)
-            for j in range(first, min(n, first + 32)):
-                rx, ry = px[j][None] - px, py[j][None] - py
-                bits = bits | (((rx * rx + ry * ry <= reach2) & (ids != j)).astype(jnp.int32) << (j - first))
-            words.append(bits)
-        return words
-
-    # only the masks: with the slots as outputs too, XLA copied the loop into each
-    words = once(live, within, px, py)
-    count = functools.reduce(jnp.add, [jax.lax.population_count(w) for w in words])
-    low = _bit_index(words)
-    rest = [jnp.where(low // 32 == k, w & (w - 1), w) for k, w in enumerate(words)]  # the lowest bit cleared
-    slots = [low, _bit_index(rest), _bit_index(words, highest=True)]  # robot indices; past the count masked
-
-    def centres(slots, px, py):  # each slot's centre, by selects over j (a gather is a scalar load a robot)
-        out = []
-        for j_k in slots:
-            cx, cy = px, py
-            for j in range(n):
-                cx, cy = jnp.where(j_k == j, px[j][None], cx), jnp.where(j_k == j, py[j][None], cy)
-            out.append((cx, cy))
-        return out
-
-    def few():
-        picked = once(live, centres, slots, px, py)
-        rx = jnp.stack([cx - px for cx, _ in picked], axis=1)  # (i, slot, *batch), as pair_offsets
-        ry = jnp.stack([cy - py for _, cy in picked], axis=1)
-        c2 = (rx * rx + ry * ry - params.robot_radius**2)[None]
-        others = trailing(jnp.arange(REACH_SLOTS), nb)[None] < count[:, None]
-        return jnp.minimum(d_wall, jnp.min(trace(rx, ry, c2, others), axis=2))
-
-    return jax.lax.cond(jnp.all(count <= REACH_SLOTS), few, all_pairs)
-
-
-def _bit_index(words, highest: bool = False):
-    """Index of the lowest (or highest) set bit of the int32 masks `words` (32 bits each,
-    lowest first), elementwise; 32 * len(words) where none is set."""
-    out = jnp.full(words[0].shape, 32 * len(words), jnp.int32)
-    for k in (range(len(words)) if highest else reversed(range(len(words)))):
-        w = words[k]
-        out = jnp.where(w != 0, 32 * k + 31 - jax.lax.clz(w if highest else w & -w), out)
-    return out
+def poll(position, heading, params: ModelParams, config: SimConfig, heading_sincos=None, near=None,
+         forms: Forms = PLAIN_FORMS):
+    """One poll of the proximity rays: `proximity`'s (distance, detected, nearest) and the
+    rays' neighbour lists (None without them, config.neighbour_slots = 0). The lists are
+    rebuilt once a robot moved too far, and the rays traced against every robot while a
+    list overflows: the same readings as without lists."""
+    if near is None:
+        return (*proximity(position, heading, params, heading_sincos, forms=forms), None)
+    near = jax.lax.cond(neighbours.fresh(near, position, 0.5 * config.neighbour_skin), lambda: near,
+                        lambda: neighbours.build(position, neighbours.radius(params, config.neighbour_skin),
+                                                 config.neighbour_slots))
+    reading = jax.lax.cond(jnp.any(near.overflow), lambda: proximity(position, heading, params, heading_sincos),
+                           lambda: proximity(position, heading, params, heading_sincos, near))
+    return (*reading, near)
 
 
 def ir_readings(distance: jnp.ndarray, params: ModelParams) -> jnp.ndarray:

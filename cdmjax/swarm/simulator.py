@@ -7,8 +7,12 @@ decision mechanism, a function of one robot, is vmapped over robots and swarms.
 `simulate` takes a flat leading batch axis (settings x genomes x runs, flattened by
 the caller), moves it last, and advances time with `lax.scan`, accumulating the
 metrics in the carry. The step index is shared by the whole batch, so the periodic
-events (proximity polls, ground samples, broadcast rounds) are real `lax.cond`
-branches, skipped on the steps where they do not happen.
+events (proximity polls, broadcast rounds) are real `lax.cond` branches, skipped on the
+steps where they do not happen.
+
+The step is written as the model: its few operations whose fast form differs between
+backends are named calls of `backend.Forms` (the plain form, what a GPU runs, or the
+CPU's in cdmjax/swarm/cpu.py, bit for bit the same), picked by the `Execution`'s policy.
 """
 
 from __future__ import annotations
@@ -22,7 +26,7 @@ import jax.numpy as jnp
 from flax import struct
 from jax.sharding import PartitionSpec
 
-from cdmjax.swarm import devices, layout, messaging, motion, neighbours, phases, rng, sensors, trig
+from cdmjax.swarm import backend, devices, messaging, motion, neighbours, phases, rng, sensors, trig
 from cdmjax.swarm.arena import Setting
 from cdmjax.config import ModelParams, SimConfig, validate_duration
 from cdmjax.mechanisms import Mechanism, make_inputs
@@ -146,77 +150,127 @@ def _build_near(position, config: SimConfig, params: ModelParams):
 
 
 def step(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: Mechanism,
-         config: SimConfig, params: ModelParams, with_inputs: bool = False):
+         config: SimConfig, params: ModelParams, with_inputs: bool = False, policy: str = backend.AUTO):
     """Advance a swarm (or a batch of swarms, batch axis last) by one step of config.dt.
 
     `t` is the 0-based step index; the step's random numbers are hashed from the run's
     key and `t` (cdmjax/swarm/rng.py). `setting` has the state's layout (pattern
     (G, G, *batch)); `mech_params` has a leading batch axis and is what the mechanism's
-    `fn` takes (`Mechanism.prepared` of the runs' params). Returns the new state
-    (and, when `with_inputs`, the (decided, inputs) of this step).
+    `fn` takes (`Mechanism.prepared` of the runs' params). `policy`: the backend's forms
+    (cdmjax/swarm/backend.py; the same state whichever). Returns the new state (and,
+    when `with_inputs`, the (decided, inputs) of this step).
     """
-    n = config.n_robots
-    # once: XLA computed the hash (130 integer operations an element) again in each of its
-    # eight consumers (+25 % for the step, bit for bit). The two uniforms leave it as one
-    # complex64 array: as two arrays, each word's fusion computed the whole hash.
-    both = layout.once(_live(t), lambda k: jax.lax.complex(*rng.step_uniforms(k, t, n)), state.key)
-    u_motion, u_decision = jnp.real(both), jnp.imag(both)
-    words = _Words(lambda: rng.step_mechanism_words(state.key, t, n),
-                   lambda robot, swarm: rng.mechanism_words_at(state.key, t, robot, swarm))
-    return _step(state, t, setting, mech_params, mechanism, config, params, u_motion, u_decision, words,
+    forms, n = backend.forms(policy, t), config.n_robots
+    u_motion, u_decision = forms.once_pair(lambda k: rng.step_uniforms(k, t, n, forms), state.key)
+    words = _Words(lambda: rng.step_mechanism_words(state.key, t, n, forms),
+                   lambda robot, swarm: rng.mechanism_words_at(state.key, t, robot, swarm, forms))
+    return _step(state, t, setting, mech_params, mechanism, config, params, u_motion, u_decision, words, forms,
                  with_inputs)
 
 
-def _live(t):
-    """`layout.once`'s predicate in a step: true for every step index t >= 0."""
-    return jnp.asarray(t) >= 0
+def step_with_noise(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: Mechanism,
+                    config: SimConfig, params: ModelParams, u_motion, u_decision, mech_keys,
+                    with_inputs: bool = False, policy: str = backend.AUTO):
+    """`step` with its random numbers given: (N, *batch) uniforms for motion and decision
+    events, and (N, *batch, 2) raw PRNG keys of the robots' decisions."""
+    words = _Words(lambda: jnp.moveaxis(mech_keys, -1, 0),
+                   lambda robot, swarm: jnp.moveaxis(mech_keys[robot, swarm], -1, 0))
+    return _step(state, t, setting, mech_params, mechanism, config, params, u_motion, u_decision, words,
+                 backend.forms(policy, t), with_inputs)
 
 
-def decision_capacity(robots: int) -> int:
-    """How many decisions a step of `robots` robots (all swarms of a block together)
-    computes one by one; a step with more deciding robots decides all of them densely.
-    Robots decide about once in 400 steps in the paper's model (13 of a block of 5120
-    per step on average, at most 40 by a Poisson tail of 1e-9)."""
-    return min(robots, 32 + robots // 64)
+class _Words(NamedTuple):
+    """The robots' decision keys of a step as uint32 words: `every()` (2, N, *batch), or
+    `at(robot, swarm)` (2, K) for index arrays (K,) of a single batch axis; the kernel
+    hashes only what it asks for."""
+
+    every: Callable[[], jnp.ndarray]
+    at: Callable[[jnp.ndarray, jnp.ndarray], jnp.ndarray]
+
+
+def _step(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: Mechanism, config: SimConfig,
+          params: ModelParams, u_motion, u_decision, words: _Words, forms: backend.Forms, with_inputs: bool = False):
+    """One step of the model, in its order: sense, walk, move, ground, phase, broadcast,
+    decide, restart (`step_with_noise` with the decisions' keys as `_Words`)."""
+    walk, near = _sense(state, t, config, params, forms)
+    walk = motion.transition(walk, u_motion, state.body.heading, params, config, forms)
+    walk, body = motion.act(walk, state.body, params, config, near, forms)
+    g = _ground(body, setting, params, forms)
+    phase, roles = phases.advance(state.phase, state.opinion, g, _due(t, config, config.ground_period), params,
+                                  config)
+    queue = _broadcast(state, t, body, roles, mechanism, config, params, forms)
+    decided = _decisions(mechanism, roles.deciding, words, queue, g, state.opinion, state.phase.quality,
+                         mech_params, config.queue_size, forms)
+    new_state = state.replace(body=body, walk=walk, near=near, opinion=jnp.where(roles.deciding, decided, state.opinion),
+                              phase=phases.restart(phase, roles, u_decision, params, mechanism.modulated, forms),
+                              queue=messaging.clear(queue, roles.deciding))
+    if with_inputs:
+        inputs = _inputs(messaging.view(queue), g, state.opinion, state.phase.quality, config.queue_size)
+        return new_state, (roles.deciding, inputs.features())
+    return new_state
+
+
+def _due(t, config: SimConfig, period: float):
+    """Whether an event of `period` seconds happens at step `t` (every whole number of periods)."""
+    return t % config.every(period) == 0
+
+
+def _on_schedule(t, config: SimConfig, period: float, event, state):
+    """`event(state)` at the steps where an event of `period` seconds happens, else `state`.
+
+    The step index is shared by a whole batch, so this is one conditional for the batch:
+    the event's work is skipped at the steps between (a proximity poll every 3 steps of
+    the paper's model, a broadcast round every 20)."""
+    return jax.lax.cond(_due(t, config, period), event, lambda s: s, state)
+
+
+def _sense(state: SwarmState, t, config: SimConfig, params: ModelParams, forms: backend.Forms):
+    """The proximity sensors, polled every proximity_period (the reading held in between):
+    the walk with the new reading, and the rays' neighbour lists (None without them)."""
+    def poll(walk_near):
+        walk, near = walk_near
+        body = state.body
+        distance, detected, nearest, near = sensors.poll(body.position, body.heading, params, config,
+                                                         (body.sin_heading, body.cos_heading), near, forms)
+        if config.vector_avoidance:  # the reading is the pivot decision and its direction
+            detected, nearest = sensors.vector_reading(distance, params)
+        return walk.replace(detected=detected, nearest=nearest), near
+
+    return _on_schedule(t, config, config.proximity_period, poll, (state.walk, state.near))
+
+
+def _ground(body: motion.Body, setting: Setting, params: ModelParams, forms: backend.Forms):
+    """The ground sensor's reading of every robot after its move (computed once for its
+    three users: XLA:CPU copied the tile lookup, a select per row, into each)."""
+    return forms.once(lambda p, m: sensors.ground(p, m, params), body.position, setting.pattern)
+
+
+def _broadcast(state: SwarmState, t, body: motion.Body, roles: phases.Roles, mechanism: Mechanism,
+               config: SimConfig, params: ModelParams, forms: backend.Forms) -> messaging.Queue:
+    """The queues after this step's broadcast round (every broadcast_period, after the
+    move): each sender's opinion (and, for a mechanism that uses them, its quality) to
+    every listener within comm_range."""
+    def round_(queue):
+        in_range = forms.once(lambda p, r: sensors.pairwise_sq_distance(p) <= r**2, body.position, params.comm_range)
+        return messaging.deliver(queue, state.opinion, roles.sender, roles.listener, in_range,
+                                 refresh=config.refresh_known_sender,
+                                 quality=state.phase.quality if mechanism.uses_quality else None, forms=forms)
+
+    return _on_schedule(t, config, config.broadcast_period, round_, state.queue)
 
 
 def _decisions(mechanism: Mechanism, deciding, words: _Words, queue: messaging.Queue, g, o, own_quality,
-               mech_params, queue_max: int):
+               mech_params, queue_max: int, forms: backend.Forms = backend.PLAIN_FORMS):
     """(N, *batch) int32 holding every deciding robot's new opinion (the other robots'
-    entries are not decisions: the caller keeps their opinions).
-
-    Robots decide rarely, so with one batch axis the mechanism runs only on the
-    deciding robots, gathered into `decision_capacity` slots (their keys hashed, their
-    inputs built there); a step with more of them, or a batch of another rank, runs it
-    on every robot (`_decide`), as does one where they do not fit `layout.few`'s slots.
-    Each decision is the same either way: the mechanism is a function of one robot's
-    key, inputs and params.
-    """
+    entries are not decisions: the caller keeps their opinions): the mechanism of each
+    robot on its queue, sensors and key (the CPU's form runs it on the deciding robots
+    alone, `Forms.decisions`)."""
     def dense():
         decided, _ = _decide(mechanism, words.every(), messaging.view(queue), g, o, own_quality, mech_params,
                              queue_max, o.ndim - 1)
         return decided.astype(jnp.int32)
 
-    capacity = decision_capacity(o.size)
-    if o.ndim != 2 or capacity >= o.size:
-        return dense()
-    b = o.shape[1]
-    flat, fits = layout.few(deciding, capacity)
-
-    def sparse():
-        at = jnp.minimum(flat, o.size - 1)  # unused slots read the last robot; their results are dropped
-        robot, swarm = at // b, at % b
-        picked = messaging.Queue(queue.ids[robot, :, swarm], queue.ops[robot, :, swarm],
-                                 queue.quals[robot, :, swarm], queue.count[robot, swarm])
-        ops, quals, size = messaging.view(picked)
-        inputs = make_inputs(ops, size, g[robot, swarm], o[robot, swarm], queue_max, quality=quals,
-                             own_quality=own_quality[robot, swarm])
-        mp = None if mech_params is None else jax.tree_util.tree_map(lambda x: x[swarm], mech_params)
-        decided = jax.vmap(mechanism.fn, in_axes=(1, 0, None if mp is None else 0))(
-            words.at(robot, swarm), inputs, mp)
-        return o.reshape(-1).at[flat].set(decided.astype(jnp.int32), mode="drop").reshape(o.shape)
-
-    return jax.lax.cond(fits, sparse, dense)
+    return forms.decisions(dense, mechanism, deciding, words, queue, g, o, own_quality, mech_params, queue_max)
 
 
 def _decide(mechanism: Mechanism, keys, queue_view, g, o, own_quality, mech_params, queue_max: int, batch_ndim: int):
@@ -242,82 +296,6 @@ def _inputs(queue_view, g, o, own_quality, queue_max: int):
     ops, quals, size = queue_view
     return make_inputs(jnp.moveaxis(ops, 1, -1), size, g, o, queue_max, quality=jnp.moveaxis(quals, 1, -1),
                        own_quality=own_quality)
-
-
-def step_with_noise(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: Mechanism,
-                    config: SimConfig, params: ModelParams, u_motion, u_decision, mech_keys,
-                    with_inputs: bool = False):
-    """`step` with its random numbers given: (N, *batch) uniforms for motion and decision
-    events, and (N, *batch, 2) raw PRNG keys of the robots' decisions."""
-    words = _Words(lambda: jnp.moveaxis(mech_keys, -1, 0),
-                   lambda robot, swarm: jnp.moveaxis(mech_keys[robot, swarm], -1, 0))
-    return _step(state, t, setting, mech_params, mechanism, config, params, u_motion, u_decision, words,
-                 with_inputs)
-
-
-class _Words(NamedTuple):
-    """The robots' decision keys of a step as uint32 words: `every()` (2, N, *batch), or
-    `at(robot, swarm)` (2, K) for index arrays (K,) of a single batch axis; the kernel
-    hashes only what it asks for."""
-
-    every: Callable[[], jnp.ndarray]
-    at: Callable[[jnp.ndarray, jnp.ndarray], jnp.ndarray]
-
-
-def _step(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: Mechanism, config: SimConfig,
-          params: ModelParams, u_motion, u_decision, words: _Words, with_inputs: bool = False):
-    """`step_with_noise` with the decisions' keys as `_Words`."""
-    nb = state.opinion.ndim - 1
-    every = config.every
-
-    def poll(walk_near):  # proximity sensors, polled every proximity_period (held in between)
-        walk, near = walk_near
-        body = state.body
-        sincos = (body.sin_heading, body.cos_heading)
-        if near is None:
-            distance, detected, nearest = sensors.proximity(body.position, body.heading, params, sincos,
-                                                            live=_live(t), reach_only=True)
-        else:  # lists rebuilt once a robot moved too far; all pairs while one overflows
-            near = jax.lax.cond(neighbours.fresh(near, body.position, 0.5 * config.neighbour_skin), lambda: near,
-                                lambda: _build_near(body.position, config, params))
-            distance, detected, nearest = jax.lax.cond(
-                jnp.any(near.overflow), lambda: sensors.proximity(body.position, body.heading, params, sincos),
-                lambda: sensors.proximity(body.position, body.heading, params, sincos, near))
-        if config.vector_avoidance:  # the reading is the pivot decision and its direction
-            detected, nearest = sensors.vector_reading(distance, params)
-        return walk.replace(detected=detected, nearest=nearest), near
-
-    walk, near = jax.lax.cond(t % every(config.proximity_period) == 0, poll, lambda wn: wn,
-                              (state.walk, state.near))
-    walk = motion.transition(walk, u_motion, state.body.heading, params, config)
-    walk, body = motion.act(walk, state.body, params, config, near)
-
-    # once: XLA copied the tile lookup (a select per row) into each of its three consumers
-    g = layout.once(_live(t), lambda p, m: sensors.ground(p, m, params), body.position, setting.pattern)
-    phase, roles = phases.advance(state.phase, state.opinion, g, t % every(config.ground_period) == 0,
-                                  params, config)
-
-    def broadcast(queue):  # every broadcast_period, to every listener in range
-        # after this step's move; once: XLA computed the distances again in each of the round's consumers
-        in_range = layout.once(_live(t), lambda p, r: sensors.pairwise_sq_distance(p) <= r**2, body.position,
-                               params.comm_range)
-        return messaging.deliver(queue, state.opinion, roles.sender, roles.listener, in_range,
-                                 refresh=config.refresh_known_sender,
-                                 quality=state.phase.quality if mechanism.uses_quality else None, live=_live(t))
-
-    queue = jax.lax.cond(t % every(config.broadcast_period) == 0, broadcast, lambda q: q, state.queue)
-
-    # Decisions at the end of dissemination, then a new phase where one ended.
-    decided = _decisions(mechanism, roles.deciding, words, queue, g, state.opinion, state.phase.quality,
-                         mech_params, config.queue_size)
-    opinion = jnp.where(roles.deciding, decided, state.opinion)
-    new_state = state.replace(body=body, walk=walk, opinion=opinion, near=near,
-                              phase=phases.restart(phase, roles, u_decision, params, mechanism.modulated),
-                              queue=messaging.clear(queue, roles.deciding))
-    if with_inputs:
-        inputs = _inputs(messaging.view(queue), g, state.opinion, state.phase.quality, config.queue_size)
-        return new_state, (roles.deciding, inputs.features())
-    return new_state
 
 
 def init_tracker(batch_shape: tuple = ()) -> Tracker:
@@ -503,9 +481,9 @@ def with_form(mechanism: Mechanism, mech_params, queue_max: int, run):
                         lambda: run(mechanism, prepared))
 
 
-def _advance(mechanism, config, params, settings, mech_params, with_inputs=False):
+def _advance(mechanism, config, params, settings, mech_params, with_inputs=False, policy=backend.AUTO):
     """step of a batch with its mechanism's params as `fn` takes them (`with_form`)."""
-    return lambda state, t: step(state, t, settings, mech_params, mechanism, config, params, with_inputs)
+    return lambda state, t: step(state, t, settings, mech_params, mechanism, config, params, with_inputs, policy)
 
 
 @partial(jax.jit, static_argnums=(0, 1, 2, 3, 4, 5))
@@ -530,7 +508,7 @@ def _simulate(mechanism, config, early_stop, chunk_steps, execution, late, setti
     padded, n_blocks = batch_layout(b, execution)
     assert padded == b, (b, padded)  # simulate pads
     rollout = partial(_rollout, mechanism, config, early_stop, chunk_steps, params=params, lengths=lengths,
-                      late=late)
+                      late=late, policy=execution.policy)
     inputs = (settings, keys, per_run)
 
     def local(inputs):  # one device's runs, block after block (one rollout without a block size)
@@ -548,7 +526,8 @@ def _simulate(mechanism, config, early_stop, chunk_steps, execution, late, setti
                                                 check_vma=False)(inputs))
 
 
-def _rollout(mechanism, config, early_stop, chunk_steps, settings, keys, per_run, params, lengths, late):
+def _rollout(mechanism, config, early_stop, chunk_steps, settings, keys, per_run, params, lengths, late,
+             policy=backend.AUTO):
     """One batched rollout from the initial states to the RunResult (traced inside `_simulate`)."""
     mech_params, run_params = per_run
     states, trackers, settings = start(keys, settings, config, params, run_params)
@@ -560,7 +539,7 @@ def _rollout(mechanism, config, early_stop, chunk_steps, settings, keys, per_run
     init = (states, trackers)
 
     def run(mechanism, mech_params):
-        advance = _advance(mechanism, config, params, settings, mech_params)
+        advance = _advance(mechanism, config, params, settings, mech_params, policy=policy)
 
         def body(t, carry):
             states, trackers = carry
@@ -623,17 +602,18 @@ def trajectory(
     n_steps = config.n_steps(validate_duration(duration))
     batch = jax.tree_util.tree_map(lambda x: x[None], setting)
     mp = None if mech_params is None else jax.tree_util.tree_map(lambda x: x[None], mech_params)
-    trace, result = _trajectory(mechanism, config, n_steps, batch, key[None], mp, params)
+    policy = devices.default_execution().resolved().policy
+    trace, result = _trajectory(mechanism, config, n_steps, policy, batch, key[None], mp, params)
     return (jax.tree_util.tree_map(lambda x: x[..., 0], trace),
             jax.tree_util.tree_map(lambda x: x[0], result))
 
 
-@partial(jax.jit, static_argnums=(0, 1, 2))
-def _trajectory(mechanism, config, n_steps, settings, keys, mech_params, params):
+@partial(jax.jit, static_argnums=(0, 1, 2, 3))
+def _trajectory(mechanism, config, n_steps, policy, settings, keys, mech_params, params):
     states, trackers, settings = start(keys, settings, config, params)
 
     def run(mechanism, mech_params):
-        advance = _advance(mechanism, config, params, settings, mech_params, with_inputs=True)
+        advance = _advance(mechanism, config, params, settings, mech_params, with_inputs=True, policy=policy)
 
         def body(carry, t):
             states, trackers = carry

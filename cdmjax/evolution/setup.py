@@ -1,0 +1,109 @@
+"""An evolution experiment's setup: what defines it and is saved with its checkpoints.
+
+Kept apart from the loop (cdmjax/evolution/loop.py) so that reading a setup, or the
+paper's protocol sizes, needs no evolution library (evosax): the device check runs on
+images with jax, flax, numpy and scipy only.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from cdmjax.config import get_preset, validate_difficulty, validate_duration
+from cdmjax.evolution.fitness import VARIANTS, FitnessTask
+
+# mechanisms driven by a genome of N_GENES
+NETWORKS = ("ann", "ann_half_empty", "ann_table", "ann_direct", "ann_half_empty_direct")
+
+
+@dataclasses.dataclass(frozen=True)
+class EvolutionSetup:
+    """Everything that defines an evolution experiment (saved with its checkpoints).
+
+    Attributes:
+        runs: independent evolutionary runs (batched together).
+        generations: evaluated populations per run, the initial one included.
+        population: genomes per generation.
+        strategy: "paper_ga", "Open_ES_Adam" or the name of an evosax algorithm (e.g.
+            "CMA_ES"); see make_strategy.
+        seed: root seed.
+        preset: model preset.
+        patterns: random evaluation patterns (each also evaluated inverted).
+        rho: difficulty of the evaluation patterns.
+        duration: seconds per evaluation.
+        fresh_environments: draw new evaluation patterns, poses and opinions each
+            generation (shared by all genomes of a run's generation); False keeps one
+            set per run for the whole evolution.
+        fitness: the fitness variant (fitness.VARIANTS): "min" over the evaluations of
+            the final fraction correct (the paper's), "mean", "late" / "late-mean"
+            (the fraction correct averaged over the last `late_window` seconds) or
+            "area" / "area-mean" (averaged over the whole evaluation).
+        network: the network mechanism evolved: "ann", the paper's (by its decision
+            table, the direct network where the table is unsure; the same decisions as
+            "ann_direct", the network evaluated robot by robot), "ann_half_empty" (and
+            its "ann_half_empty_direct"), or "ann_table", the table alone.
+        difficulties: evaluate at these rho* (P patterns and inverses each) instead of
+            `rho` alone; () is the paper's single difficulty.
+        durations: seconds per evaluation at each of `difficulties` (() for
+            fitness.default_durations: `duration` scaled with HC2's consensus time).
+        late_window: seconds averaged by the "late" variants.
+        init_from: "" (the paper's U[-0.5, 0.5] start) or the checkpoint.npz of another
+            evolution with the same runs, population and strategy, whose last population
+            (run by run) is this one's first generation, evaluated under this setup's
+            task: a second stage (e.g. another fitness) that starts where the first ended.
+            The file is read whenever the setup is loaded, a resume included.
+    """
+
+    runs: int = 10
+    generations: int = 600
+    population: int = 50
+    strategy: str = "paper_ga"
+    seed: int = 0
+    preset: str = "paper"
+    patterns: int = 3
+    rho: float = 0.25
+    duration: float = 200.0
+    fresh_environments: bool = True
+    fitness: str = "min"
+    network: str = "ann"
+    difficulties: tuple = ()
+    durations: tuple = ()
+    late_window: float = 50.0
+    init_from: str = ""
+
+    def __post_init__(self):  # lists from a JSON setup become tuples (the task is static)
+        object.__setattr__(self, "difficulties", tuple(float(x) for x in self.difficulties))
+        object.__setattr__(self, "durations", tuple(float(x) for x in self.durations))
+
+    def validate(self) -> "EvolutionSetup":
+        for name in ("runs", "generations", "population", "patterns"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.population < 2:
+            raise ValueError(f"population must be >= 2, got {self.population}")
+        validate_duration(self.duration)
+        validate_difficulty(self.rho)
+        if self.fitness not in VARIANTS:
+            raise ValueError(f"unknown fitness {self.fitness!r}; known: {', '.join(VARIANTS)}")
+        for r in self.difficulties:
+            validate_difficulty(r)
+        if self.durations and len(self.durations) != len(self.difficulties):
+            raise ValueError(f"durations: one per difficulty ({len(self.difficulties)}), got {len(self.durations)}")
+        for d in self.durations:
+            validate_duration(d)
+        shortest = min(d for _, d in self.task().levels)
+        if VARIANTS[self.fitness][0] == "late" and not 0 < self.late_window <= shortest:
+            raise ValueError(f"late_window must lie in (0, {shortest:g}] s (the shortest evaluation), "
+                             f"got {self.late_window}")
+        if self.network not in NETWORKS:
+            raise ValueError(f"unknown network {self.network!r}; known: {', '.join(NETWORKS)}")
+        get_preset(self.preset)
+        from cdmjax.evolution.loop import make_strategy  # (evosax: not needed to read a setup)
+        make_strategy(self.strategy, self.population)
+        return self
+
+    def task(self) -> FitnessTask:
+        """The fitness task this setup evaluates."""
+        return FitnessTask(patterns=self.patterns, rho=self.rho, duration=self.duration, aggregate=self.fitness,
+                           mechanism=self.network, difficulties=self.difficulties, durations=self.durations,
+                           late_window=self.late_window)

@@ -1,0 +1,133 @@
+"""The backend seam (cdmjax/swarm/backend.py): each operation's CPU form gives its plain
+form's bits, the plain policy (what a GPU runs) gives the CPU policy's outcomes, a step's
+work is linear in the batch, and the kernel lowers for CUDA on a machine without one."""
+
+import json
+import re
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from jax import export
+
+from cdmjax import mechanisms
+from cdmjax.config import get_preset
+from cdmjax.evolution.fitness import FitnessTask, environments, evaluate
+from cdmjax.mechanisms.network import N_GENES
+from cdmjax.perf import step_cost, step_inputs
+from cdmjax.swarm import arena, backend, devices, simulator
+from experiments import fingerprint
+
+P = get_preset("paper")
+GPU = devices.Execution(block_size=None, shard=False, policy=backend.PLAIN)
+
+# Where each operation's pair is checked bit for bit (besides the fingerprints below).
+CHECKED_IN = {
+    "once": "test_backend.py::test_once_and_once_pair_are_their_function",
+    "once_pair": "test_backend.py::test_once_and_once_pair_are_their_function",
+    "log1p": "test_backend.py::test_log1p_of_either_form_is_jnp_log1p",
+    "wrap_angle": "test_motion.py::test_wrap_angle_is_the_float_remainder_bit_for_bit",
+    "threefry": "test_rng.py::test_threefry_of_either_form_equals_the_primitive_bit_for_bit",
+    "nearest_hits": "test_motion.py::test_rays_traced_within_reach_read_what_all_pairs_read",
+    "decisions": "test_simulator.py::test_decisions_of_the_deciding_robots_alone_are_the_dense_decisions",
+}
+
+
+def test_every_operation_with_a_backend_form_is_listed_and_checked():
+    methods = {m for m in vars(backend.Forms) if not m.startswith("_") and callable(getattr(backend.Forms, m))}
+    assert methods == set(backend.OPERATIONS) == set(CHECKED_IN)
+    from pathlib import Path
+    here = Path(__file__).parent
+    for where in CHECKED_IN.values():
+        module, test = where.split("::")
+        assert f"def {test}(" in (here / module).read_text(), where
+
+
+def test_the_policy_is_resolved_once_and_checked():
+    assert backend.resolve("auto") == ("cpu" if jax.default_backend() == "cpu" else "plain")
+    assert devices.Execution(policy="plain").resolved().policy == "plain"
+    with pytest.raises(ValueError, match="unknown backend policy"):
+        devices.Execution(policy="tpu-magic")
+    assert backend.forms("plain", 3) is backend.PLAIN_FORMS
+
+
+def test_once_and_once_pair_are_their_function():
+    x = jnp.linspace(-3.0, 3.0, 64, dtype=jnp.float32).reshape(8, 8)
+    fn = lambda a: (jnp.sin(a) * 2.0, (a > 0).astype(jnp.int32))
+    pair = lambda a: (jnp.cos(a), a * a)
+    for policy in backend.POLICIES:
+        got = jax.jit(lambda a, t: backend.forms(policy, t).once(fn, a))(x, 0)
+        got_pair = jax.jit(lambda a, t: backend.forms(policy, t).once_pair(pair, a))(x, 0)
+        for g, w in zip(got + got_pair, fn(x) + pair(x)):
+            np.testing.assert_array_equal(np.asarray(g), np.asarray(w))
+            assert g.dtype == w.dtype
+
+
+def test_log1p_of_either_form_is_jnp_log1p():
+    x = np.concatenate([np.random.default_rng(0).uniform(-1, 1, 10_000), [-1.0, -0.0, 0.0, 1e-30, -2.0]])
+    x = jnp.asarray(x, jnp.float32)
+    want = np.asarray(jax.jit(jnp.log1p)(x))
+    for policy in backend.POLICIES:
+        got = np.asarray(jax.jit(lambda a, t: backend.forms(policy, t).log1p(a))(x, 0))
+        ok = np.asarray(x) >= -1  # below -1 (never evaluated: x = -u, u in [0, 1)) a NaN of either sign
+        np.testing.assert_array_equal(got[ok].view(np.uint32), want[ok].view(np.uint32))
+        assert np.isnan(got[~ok]).all() and np.isnan(want[~ok]).all()
+
+
+STORED = json.loads(fingerprint.STORE.read_text())
+
+
+@pytest.mark.skipif(jax.__version__ != STORED["environment"]["jax"],
+                    reason=f"NOT CHECKED: fingerprints made with JAX {STORED['environment']['jax']}")
+def test_the_plain_policy_gives_the_cpu_policys_fingerprints():
+    """The GPU's policy, run on this CPU: the stored (CPU policy) hashes of a benchmark
+    cell, a network's runs and an early-stopped VM, bit for bit."""
+    old = devices.default_execution()
+    devices.set_default_execution(devices.Execution(policy=backend.PLAIN))
+    try:
+        got = fingerprint.fingerprints(["outcome/hc2/paper/0.52", "outcome/ann/paper/0.52", "early_stop/vm/200"])
+    finally:
+        devices.set_default_execution(old)
+    assert fingerprint.compare(got, STORED["cases"]) == []
+
+
+@pytest.mark.parametrize("policy", backend.POLICIES)
+def test_a_steps_work_is_linear_in_the_batch(policy):
+    """XLA's cost analysis of one unblocked step (each conditional counted as its
+    costliest branch): flops and bytes per run at 65536 runs within 5 % of those at 1024."""
+    small, large = (step_cost(b, "hc2", policy=policy) for b in (1024, 65536))
+    for k in ("flops_per_run", "bytes_per_run"):
+        assert small[k] > 0 and abs(large[k] / small[k] - 1) < 0.05, (k, small[k], large[k])
+
+
+def _conditionals(text: str) -> int:
+    return len(re.findall(r"stablehlo\.(?:case|if)\b", text))
+
+
+def test_the_plain_step_lowers_for_cuda_with_its_named_conditionals():
+    mech = mechanisms.get("hc2")
+    args = jax.eval_shape(lambda: step_inputs(256, "hc2"))
+    fn = jax.jit(lambda s, t, st, m: simulator.step(s, t, st, m, mech, P.config, P.params, policy=backend.PLAIN))
+    text = export.export(fn, platforms=("cuda",))(args[0], jax.ShapeDtypeStruct((), jnp.int32), *args[1:]).mlir_module()
+    assert _conditionals(text) == len(backend.PLAIN_STEP_CONDITIONALS) == 2
+    assert "custom_call" not in text
+    cpu_text = jax.jit(lambda s, t, st, m: simulator.step(s, t, st, m, mech, P.config, P.params, policy=backend.CPU)
+                       ).lower(args[0], jnp.int32(0), *args[1:]).as_text()
+    assert _conditionals(cpu_text) > 2  # the CPU's forms add theirs
+
+
+def test_the_benchmark_rollout_and_the_fitness_evaluation_lower_for_cuda():
+    b = 4096
+    settings, keys = jax.eval_shape(lambda: (arena.make_settings(jax.random.PRNGKey(0), b, 0.52, P.config, P.params),
+                                             jax.random.split(jax.random.PRNGKey(1), b)))
+    bench = jax.jit(lambda s, k: simulator.simulate(mechanisms.get("hc2"), s, k, P.config, P.params, 400.0,
+                                                    early_stop=True, execution=GPU))
+    exported = export.export(bench, platforms=("cuda",))(settings, keys)
+    assert exported.platforms == ("cuda",) and "custom_call" not in exported.mlir_module()
+    task = FitnessTask(patterns=3, rho=0.25, duration=200.0)
+    s2, k2 = jax.eval_shape(lambda: environments(jax.random.PRNGKey(2), task, P.config, P.params))
+    genomes = jax.ShapeDtypeStruct((50, N_GENES), jnp.float32)
+    fit = jax.jit(lambda g, s, k: evaluate(g, s, k, task, P.config, P.params, GPU))
+    exported = export.export(fit, platforms=("cuda",))(genomes, s2, k2)
+    assert exported.out_avals[0].shape == (50,) and "custom_call" not in exported.mlir_module()
