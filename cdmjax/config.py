@@ -2,7 +2,7 @@
 
 Everything that fixes an array shape or a loop count lives in `SimConfig` (hashable,
 passed as a static argument); every number one may want to sweep lives in
-`ModelParams` (a pytree, so it can be vmapped). Defaults follow ``MODEL.md``;
+`ModelParams` (a pytree, so it can be vmapped). Defaults are the paper simulator's values;
 see ``docs/model.md`` for each choice and the measurement behind it.
 """
 

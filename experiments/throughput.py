@@ -27,7 +27,8 @@ import sys
 
 import jax
 
-from cdmjax.perf import REPEATS, cpu_model, measure_benchmark, measure_evolution, measure_numpy, projection
+from cdmjax.perf import (REPEATS, cpu_model, measure_benchmark, measure_evolution, measure_numpy, projection,
+                         step_cost)
 
 
 def _unsure(row) -> str:
@@ -59,6 +60,9 @@ def main(argv=None) -> int:
     ap.add_argument("--mechanism", default="hc2", help="rule of the benchmark kernel (default hc2)")
     ap.add_argument("--preset", default="paper")
     ap.add_argument("--repeats", type=int, default=REPEATS, help="timed calls per measurement, best kept (default 3)")
+    ap.add_argument("--step-cost", default="",
+                    help="also print XLA's cost analysis of one unblocked step (flops and bytes per run) at these "
+                         "batch sizes, under both backend policies, e.g. 1024,65536 (compiles only, runs nothing)")
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     args = ap.parse_args(argv)
 
@@ -94,6 +98,12 @@ def main(argv=None) -> int:
     if args.numpy_duration > 0:
         rows.append(measure_numpy(args.numpy_duration, args.preset))
         say(rows[-1])
+    costs = [step_cost(b, args.mechanism, args.preset, policy) for policy in ("plain", "cpu")
+             for b in (int(x) for x in args.step_cost.split(",") if x.strip())]
+    if not args.json:
+        for c in costs:
+            print(f"step cost {c['policy']:>5} batch {c['batch']:>6}: {c['flops_per_run'] / 1e3:.1f} k flops, "
+                  f"{c['bytes_per_run'] / 1e3:.1f} k bytes per run", flush=True)
 
     best = {k: max((r for r in rows if r["kernel"] == k), key=lambda r: r["robot_steps_per_s"], default=None)
             for k in ("benchmark", "evolution", "numpy")}
@@ -106,7 +116,7 @@ def main(argv=None) -> int:
         peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
         devices=[str(d) for d in jax.devices()], backend=jax.default_backend(), jax=jax.__version__,
         machine=platform.processor() or platform.machine(), cpu=cpu_model(),
-        projection=projection(bench_rate, evo_rate, args.preset), rows=rows)
+        projection=projection(bench_rate, evo_rate, args.preset), rows=rows, step_costs=costs)
     if args.json:
         print(json.dumps(summary))
     else:

@@ -1,4 +1,4 @@
-"""Hand-coded decision mechanisms: voter model, majority rule, HC1, HC2 (MODEL.md),
+"""Hand-coded decision mechanisms: voter model, majority rule, HC1, HC2 (as the paper defines them),
 Valentini et al.'s (2016) direct comparison, and this project's HC3."""
 
 from __future__ import annotations

@@ -15,7 +15,7 @@ the command boundary (`experiments/__init__.py`), never while tracing.
 Several hosts: start every process with `jax.distributed.initialize(coordinator,
 num_processes, process_id)` before any computation; `jax.devices()` then lists the
 devices of all hosts and the same mesh spans them (each process feeds its share of
-the batch). See the README, section "Devices".
+the batch). See docs/devices.md.
 """
 
 from __future__ import annotations

@@ -16,7 +16,7 @@ rounds), which costs what the round itself costs.
 
 Since the simulator traces the rays against the robots within reach only
 (the CPU form of `backend.Forms.nearest_hits`), which needs no list, the lists no longer
-pay for the rays at any swarm size measured (20-200 robots, README); they restrict the
+pay for the rays at any swarm size measured (20-200 robots, docs/devices.md); they restrict the
 contact solver's pairs too.
 
 Why lists rebuilt from all pairs and not a grid of cells: the kernel's swarms are a
