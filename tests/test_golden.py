@@ -23,7 +23,7 @@ import make_golden  # noqa: E402
 
 VERSIONS = json.loads((GOLDEN / "versions.json").read_text())
 pytestmark = pytest.mark.skipif(jax.__version__ != VERSIONS["jax"],
-                                reason=f"goldens made with JAX {VERSIONS['jax']}, this is {jax.__version__}")
+                                reason=f"NOT CHECKED: goldens made with JAX {VERSIONS['jax']}, this is {jax.__version__}")
 
 
 def _same(a: float, b: float) -> bool:
