@@ -13,7 +13,7 @@ from cdmjax.config import get_preset, override, resized
 from cdmjax.evolution.fitness import FitnessTask, environments, evaluate
 from cdmjax.evolution.setup import NETWORKS, EvolutionSetup
 from cdmjax.mechanisms.network import N_GENES
-from cdmjax.swarm import arena, simulator
+from cdmjax.swarm import arena, devices, simulator
 
 REPEATS = 3
 
@@ -90,7 +90,6 @@ def unsure_runs(mech, mech_params, config) -> int | None:
 
 def _execution_fields(execution) -> dict:
     """The block size and backend policy a measurement ran with."""
-    from cdmjax.swarm import devices
     e = (execution or devices.default_execution()).resolved()
     return dict(block_size=e.block_size, policy=e.policy)
 

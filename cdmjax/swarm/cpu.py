@@ -12,13 +12,11 @@ import functools
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from cdmjax.config import ModelParams
 from cdmjax.swarm import messaging, neighbours
+from cdmjax.swarm.backend import _TWO_PI
 from cdmjax.swarm.layout import trailing
-
-_TWO_PI = np.float32(2 * np.pi)
 
 
 def once(live, fn, *args):
