@@ -4,7 +4,7 @@
     cdmjax evolve --runs 2 --generations 20 --out results/e
     cdmjax --help                                      # the commands, grouped
 
-`cdmjax NAME ARGS...` runs `python -m experiments.NAME ARGS...` in this process, with the
+`cdmjax NAME ARGS...` runs `cdmjax.commands.NAME` (in a checkout also `python -m experiments.NAME`) in this process, with the
 same flags, outputs and exit codes.
 """
 
@@ -54,7 +54,7 @@ def main(argv=None) -> int:
     if name not in USER_COMMANDS and name not in MAINTAINER_COMMANDS:
         print(f"error: unknown command {argv[0]!r}\n\n{usage()}", file=sys.stderr)
         return 2
-    module = importlib.import_module(f"experiments.{name}")  # splits the CPU into devices before JAX starts
+    module = importlib.import_module(f"cdmjax.commands.{name}")  # splits the CPU into devices before JAX starts
     return int(module.main(rest) or 0)
 
 

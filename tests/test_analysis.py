@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from cdmjax.analysis import shap_analysis, tables
-from experiments import report
+from cdmjax.commands import report
 
 DATA = Path(__file__).parent / "data" / "small_results"
 
@@ -135,7 +135,7 @@ def test_approach_counts_mark_close_calls_undecided():
 
 def test_analyze_writes_both_shap_reports(tmp_path):
     from cdmjax.evolution.individuals import save_individuals
-    from experiments import analyze
+    from cdmjax.commands import analyze
 
     g_only = np.zeros(19)
     g_only[3 + 2 * 3], g_only[16] = 2.0, 3.0

@@ -17,7 +17,7 @@ from cdmjax.evolution.fitness import FitnessTask, environments, evaluate
 from cdmjax.mechanisms.network import N_GENES
 from cdmjax.perf import step_cost, step_inputs
 from cdmjax.swarm import arena, backend, devices, simulator
-from experiments import fingerprint
+from cdmjax.commands import fingerprint
 
 P = get_preset("paper")
 GPU = devices.Execution(block_size=None, shard=False, policy=backend.PLAIN)

@@ -8,7 +8,7 @@ import pytest
 
 from cdmjax import io
 from cdmjax.evolution.individuals import save_individuals
-from experiments import analyze, benchmark, evolve, fidelity, report, snapshots
+from cdmjax.commands import analyze, benchmark, evolve, fidelity, report, snapshots
 
 TINY_EVOLVE = ["--runs", "2", "--population", "6", "--patterns", "1", "--duration", "8", "--generations", "2"]
 
@@ -117,10 +117,10 @@ def test_an_output_folder_that_is_a_file_is_refused(tmp_path, capsys):
         assert command(args + ["--out", str(f)]) == 2, command
         assert "is a file" in _one_line_error(capsys)
     assert f.read_text() == "x"
-    assert snapshots.main(["--evolution", str(tmp_path), "--out", str(f)]) == 2  # no snapshots there
+    assert snapshots.main(["--evolved", str(tmp_path), "--out", str(f)]) == 2  # no snapshots there
     _one_line_error(capsys)
 
 
 def test_evolution_difficulty_outside_the_unit_interval_is_refused(tmp_path, capsys):
-    assert evolve.main(TINY_EVOLVE + ["--rho", "1.5", "--out", str(tmp_path / "o")]) == 2
+    assert evolve.main(TINY_EVOLVE + ["--difficulty", "1.5", "--out", str(tmp_path / "o")]) == 2
     assert "difficulty" in _one_line_error(capsys) and not (tmp_path / "o").exists()

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from cdmjax import io, metrics
-from experiments import benchmark
+from cdmjax.commands import benchmark
 
 SMALL = ["--mechanisms", "vm,hc1", "--difficulties", "0.25", "--settings", "6", "--duration", "60"]
 
@@ -43,7 +43,7 @@ def test_benchmark_writes_every_output_and_resumes(tmp_path):
 
 @pytest.mark.parametrize("bad", [["--mechanisms", "vm,oracle"], ["--difficulties", "0.25,1.2"],
                                  ["--difficulties", "0"], ["--duration", "-1"], ["--settings", "0"],
-                                 ["--evolved", "/nonexistent/folder"], ["--dominant", "Grey"]])
+                                 ["--evolved", "/nonexistent/folder"], ["--dominants", "Grey"]])
 def test_bad_input_fails_before_compute(tmp_path, bad, capsys):
     assert benchmark.main(bad + ["--out", str(tmp_path / "x")]) == 2
     assert "error:" in capsys.readouterr().err
@@ -103,7 +103,7 @@ def test_cell_cache_knows_the_genome(tmp_path):
     save_individuals(tmp_path / "a.json", [dict(run=0, fitness=1.0, genome=a[0]), dict(run=1, fitness=1.0, genome=a[1])])
     save_individuals(tmp_path / "b.json", [dict(run=0, fitness=1.0, genome=b[0]), dict(run=1, fitness=1.0, genome=a[1])])
     args = ["--mechanisms", "hc2", "--difficulties", "0.52", "--settings", "5", "--duration", "60",
-            "--dominant", "White", "--out", str(tmp_path / "o")]
+            "--dominants", "White", "--out", str(tmp_path / "o")]
     assert benchmark.main(args + ["--evolved", str(tmp_path / "a.json")]) == 0
     first = {r["mechanism"]: r for r in read(tmp_path / "o" / "summary.csv")}
     assert benchmark.main(args + ["--evolved", str(tmp_path / "b.json")]) == 0
@@ -136,7 +136,7 @@ def test_independent_colours_draw_other_black_runs(tmp_path):
 def test_broken_cache_and_file_as_out_are_clear_errors(tmp_path, capsys):
     out = tmp_path / "o"
     args = ["--mechanisms", "hc2", "--difficulties", "0.25", "--settings", "3", "--duration", "30",
-            "--dominant", "White", "--out", str(out)]
+            "--dominants", "White", "--out", str(out)]
     assert benchmark.main(args) == 0
     cell = out / "raw" / "hc2_rho0.25_White.npz"
     cell.write_bytes(cell.read_bytes()[:40])  # truncated

@@ -73,7 +73,7 @@ def test_padding_repeats_the_last_run():
 
 
 def test_gpu_check_comparison():
-    from experiments.gpu_check import compare
+    from cdmjax.commands.gpu_check import compare
 
     rng = np.random.default_rng(0)
     t = rng.normal(60.0, 15.0, 1024)
@@ -98,17 +98,17 @@ def test_gpu_check_comparison():
 
 
 def test_the_commands_split_the_cpu_before_jax_starts():
-    """Importing `experiments` (every command does first) gives one device per core."""
+    """Importing `cdmjax.commands` (every command does first) gives one device per core."""
     env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
     env.update(CDMJAX_HOST_DEVICES="3", JAX_PLATFORMS="cpu",
                PYTHONPATH=str(Path(__file__).parent.parent) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    code = "import experiments, jax; print(jax.device_count())"
+    code = "import cdmjax.commands, jax; print(jax.device_count())"
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
     assert out.stdout.strip().splitlines()[-1] == "3"
 
 
 def test_gpu_check_refuses_a_reference_of_another_model(tmp_path, monkeypatch, capsys):
-    from experiments import gpu_check
+    from cdmjax.commands import gpu_check
 
     ref = tmp_path / "ref.json"
     ref.write_text(json.dumps(dict(consensus_time=[1.0], exit=[1], fitness=[1.0])))  # no model: the old one

@@ -57,7 +57,7 @@ def test_two_processes_run_an_evolution_bit_for_bit(tmp_path):
 
 
 def test_launch_refuses_an_unknown_command(capsys):
-    from experiments import launch
+    from cdmjax.commands import launch
     assert launch.main(["--processes", "2", "nonsense"]) == 2
     assert "unknown command" in capsys.readouterr().err
 

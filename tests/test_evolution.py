@@ -13,7 +13,7 @@ from cdmjax.evolution import paper_ga
 from cdmjax.evolution.fitness import FitnessTask, environments, evaluate, swarm_fitness
 from cdmjax.evolution.loop import Evolution, EvolutionSetup, load_checkpoint, make_strategy, saved_setup
 from cdmjax.mechanisms.network import N_GENES
-from experiments import evolve
+from cdmjax.commands import evolve
 from conftest import crafted_near_ties
 
 
@@ -240,11 +240,11 @@ def test_half_empty_network_sees_w_one_half_only_on_an_empty_queue():
 
 
 def test_snapshots_follow_accuracy_and_bias_over_generations(tmp_path):
-    from experiments import snapshots
+    from cdmjax.commands import snapshots
     evo = tmp_path / "e"
     assert evolve.main(TINY_ARGS + ["--generations", "4", "--snapshot-every", "2", "--out", str(evo)]) == 0
     out = tmp_path / "s"
-    args = ["--evolution", str(evo), "--difficulties", "0.52", "--settings", "3", "--duration", "40", "--out", str(out)]
+    args = ["--evolved", str(evo), "--difficulties", "0.52", "--settings", "3", "--duration", "40", "--out", str(out)]
     assert snapshots.main(args) == 0
     rows = io.read_csv(out / "snapshots.csv")
     assert {(r["generation"], r["network"]) for r in rows} == {(g, n) for g in ("2", "4") for n in ("evo0", "evo1")}
@@ -254,7 +254,7 @@ def test_snapshots_follow_accuracy_and_bias_over_generations(tmp_path):
     bias = np.median([abs(by["4", n, "White"] - by["4", n, "Black"]) for n in ("evo0", "evo1")])
     assert float(summary[1]["median_colour_bias"]) == pytest.approx(bias)
     assert (out / "fig_snapshots.png").stat().st_size > 0
-    assert snapshots.main(["--evolution", str(tmp_path / "none"), "--out", str(tmp_path / "x")]) == 2
+    assert snapshots.main(["--evolved", str(tmp_path / "none"), "--out", str(tmp_path / "x")]) == 2
 
 
 def test_fitness_variants_on_hand_made_fractions():
@@ -308,10 +308,10 @@ def test_area_fitness_is_the_fraction_correct_averaged_over_every_step():
 
 
 def test_a_second_stage_starts_from_the_first_stages_last_population(tmp_path):
-    from experiments import evolve
+    from cdmjax.commands import evolve
     first, second = tmp_path / "first", tmp_path / "second"
     assert evolve.main(TINY_ARGS + ["--generations", "3", "--out", str(first)]) == 0
-    stage2 = TINY_ARGS + ["--fitness", "area-mean", "--seed", "1", "--init-from", str(first), "--out", str(second)]
+    stage2 = TINY_ARGS + ["--fitness", "area-mean", "--seed", "1", "--evolved", str(first), "--out", str(second)]
     assert evolve.main(stage2 + ["--generations", "1"]) == 0
     one = EvolutionSetup(**saved_setup(json.loads((first / "setup.json").read_text())))
     a, _ = load_checkpoint(first / "checkpoint.npz", Evolution(one))
@@ -322,8 +322,8 @@ def test_a_second_stage_starts_from_the_first_stages_last_population(tmp_path):
     assert int(b.generation) == 1 and not np.array_equal(np.asarray(b.fitness), np.asarray(a.fitness))
     assert evolve.main(stage2 + ["--generations", "2", "--resume"]) == 0  # resumes like any run
     # a source of another shape, or none, is refused before any compute
-    assert evolve.main(["--runs", "3"] + TINY_ARGS[2:] + ["--init-from", str(first), "--out", str(tmp_path / "x")]) == 2
-    assert evolve.main(TINY_ARGS + ["--init-from", str(tmp_path / "none"), "--out", str(tmp_path / "y")]) == 2
+    assert evolve.main(["--runs", "3"] + TINY_ARGS[2:] + ["--evolved", str(first), "--out", str(tmp_path / "x")]) == 2
+    assert evolve.main(TINY_ARGS + ["--evolved", str(tmp_path / "none"), "--out", str(tmp_path / "y")]) == 2
 
 
 @pytest.mark.heavy
@@ -364,7 +364,7 @@ def test_bad_multi_difficulty_setups_are_refused(kw, match):
 
 @pytest.mark.heavy
 def test_multi_difficulty_late_evolution_end_to_end_resumes_and_re_simulates(tmp_path):
-    from experiments import analyze, evolve
+    from cdmjax.commands import analyze, evolve
     args = ["--runs", "2", "--population", "4", "--difficulties", "0.25,0.82", "--durations", "20,30",
             "--fitness", "late", "--late-window", "10", "--patterns", "1", "--out", str(tmp_path / "e")]
     assert evolve.main(args + ["--generations", "2"]) == 0
@@ -401,7 +401,7 @@ def test_the_evolution_counts_the_genomes_its_table_is_unsure_of():
 
 
 def test_compare_logs_finds_the_first_differing_generation(tmp_path):
-    from experiments import compare_logs
+    from cdmjax.commands import compare_logs
     a, b = tmp_path / "a", tmp_path / "b"
     rows = [dict(run=r, generation=g, best_fitness=0.5, mean_fitness=0.25, min_fitness=0.0, wall_s=1.0)
             for g in (1, 2, 3) for r in (0, 1)]

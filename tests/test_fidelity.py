@@ -2,7 +2,7 @@ import pytest
 
 from cdmjax import io
 from cdmjax.config import SimConfig, steps_of
-from experiments import fidelity
+from cdmjax.commands import fidelity
 
 SMALL = ["--variants", "base,dt=0.1", "--difficulties", "0.25,0.82", "--settings", "3",
          "--duration", "30"]

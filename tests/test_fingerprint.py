@@ -7,7 +7,7 @@ import jax
 import numpy as np
 import pytest
 
-from experiments import fingerprint
+from cdmjax.commands import fingerprint
 
 STORED = json.loads(fingerprint.STORE.read_text())
 pytestmark = pytest.mark.skipif(

@@ -13,7 +13,7 @@ import jax
 import pytest
 
 from cdmjax import io
-from experiments import benchmark, evolve
+from cdmjax.commands import benchmark, evolve
 
 GOLDEN = Path(__file__).parent / "data" / "golden"
 import sys  # noqa: E402

@@ -64,12 +64,12 @@ def test_bodies_apart_only_for_the_contact_model():
 
 @pytest.mark.heavy
 def test_a_short_soak_of_every_preset_and_mechanism_passes():
-    from experiments import soak
+    from cdmjax.commands import soak
     assert soak.main(["--robot-steps", "1e4", "--min-per-combination", "1e4", "--runs", "4",
                       "--mechanisms", "vm,ann"]) == 0
 
 
 @pytest.mark.slow
 def test_soak_1e8_robot_steps():
-    from experiments import soak
+    from cdmjax.commands import soak
     assert soak.main([]) == 0

@@ -8,7 +8,7 @@ import pytest
 
 from cdmjax.analysis import strategies as strat
 from cdmjax.evolution.loop import Evolution, EvolutionSetup, make_strategy
-from experiments import compare_strategies
+from cdmjax.commands import compare_strategies
 
 TINY = dict(runs=2, population=6, patterns=1, duration=8.0, generations=2)
 

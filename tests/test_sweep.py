@@ -12,7 +12,7 @@ from cdmjax.config import get_preset, override
 from cdmjax.evolution.individuals import save_individuals
 from cdmjax.mechanisms import N_GENES
 from cdmjax.swarm import simulator
-from experiments import sweep as sweep_cli
+from cdmjax.commands import sweep as sweep_cli
 
 PAPER = get_preset("paper")
 
@@ -108,7 +108,7 @@ def test_sweep_command_end_to_end_with_networks_and_cache(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("extra,match", [(["--grid", "n_robots=7"], "even"), (["--evolved", "missing.json"], "no evolved"),
-                                         (["--mechanisms", "ann"], "genome"), (["--rho", "1.5"], "rho")])
+                                         (["--mechanisms", "ann"], "genome"), (["--difficulties", "1.5"], "rho")])
 def test_sweep_command_refuses_bad_input_before_compute(tmp_path, capsys, extra, match):
     assert sweep_cli.main(["--evolved", "none", "--out", str(tmp_path / "o")] + extra) == 2
     err = capsys.readouterr().err

@@ -50,7 +50,7 @@ def test_the_table_mechanism_runs_like_the_rule_in_the_kernel():
 
 def test_the_neighbourhood_search_end_to_end(tmp_path):
     from cdmjax import io
-    from experiments import table_search
+    from cdmjax.commands import table_search
     out = tmp_path / "n"
     assert table_search.main(["--settings", "4", "--difficulties", "0.82", "--duration", "60", "--out", str(out)]) == 0
     rows = io.read_csv(out / "variants.csv")

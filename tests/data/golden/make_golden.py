@@ -70,7 +70,7 @@ def main(out: Path = HERE) -> None:
     import tempfile
 
     from cdmjax import io
-    from experiments import benchmark, evolve
+    from cdmjax.commands import benchmark, evolve
 
     with tempfile.TemporaryDirectory() as tmp:
         assert benchmark.main(BENCH_ARGS + ["--out", f"{tmp}/b"]) == 0
@@ -85,6 +85,6 @@ def main(out: Path = HERE) -> None:
 
 
 if __name__ == "__main__":
-    import experiments  # noqa: F401  (splits the host into devices as the commands do)
+    import cdmjax.commands  # noqa: F401  (splits the host into devices as the commands do)
 
     main()
