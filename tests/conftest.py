@@ -40,6 +40,22 @@ def pytest_collection_modifyitems(config, items):
     items.sort(key=lambda item: item.get_closest_marker("heavy") is None)  # stable: file order otherwise
 
 
+CHROMIUM_FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                  "--disable-background-networking", "--disable-component-update", "--disable-sync")
+
+
+@pytest.fixture(scope="session")
+def chromium():
+    """The headless browser's command line (Debian's chromium): skips without one, except in
+    CI (CI=true), where a missing browser fails the test (.ci/run installs it)."""
+    path = next((shutil.which(n) for n in ("chromium", "chromium-browser", "google-chrome") if shutil.which(n)), None)
+    if path is None:
+        if os.environ.get("CI", "").lower() == "true":
+            pytest.fail("CI=true and no chromium found: .ci/run installs Debian's chromium")
+        pytest.skip("no chromium on this machine; .ci/run installs Debian's chromium")
+    return [path, *CHROMIUM_FLAGS]
+
+
 @pytest.fixture(scope="session")
 def preset():
     return get_preset("paper")

@@ -1,16 +1,15 @@
 """The replay: the benchmark's run, as a self-contained page that renders in a browser."""
 
 import re
-import shutil
 import subprocess
 
 import numpy as np
 import pytest
 
 from cdmjax import benchmark, mechanisms
-from experiments import replay
+from cdmjax.commands import replay
 
-ARGS = ["--mechanism", "hc2", "--rho", "0.52", "--dominant", "Black", "--seed", "3", "--setting", "2",
+ARGS = ["--mechanism", "hc2", "--difficulty", "0.52", "--dominant", "Black", "--seed", "3", "--setting", "2",
         "--duration", "120", "--stride", "20"]
 
 
@@ -26,25 +25,12 @@ def test_the_replayed_run_is_the_benchmarks_run():
     assert data["white_share"][-1] == pytest.approx(np.mean(data["opinion"][-1]))
 
 
-def _browser():
-    for name in ("chromium", "chromium-browser", "google-chrome"):
-        if shutil.which(name):
-            return shutil.which(name)
-    return None
-
-
-def test_the_page_renders_every_frame_in_a_headless_browser(tmp_path):
+def test_the_page_renders_every_frame_in_a_headless_browser(tmp_path, chromium):
     out = tmp_path / "run.html"
     assert replay.main(ARGS + ["--out", str(out)]) == 0
     page = out.read_text()
     assert "http://" not in page and "https://" not in page  # nothing to fetch: viewable offline
-    browser = _browser()
-    if browser is None:
-        print("SKIP reason: no chromium on this machine (.ci/run installs Debian's chromium where it can)")
-        pytest.skip("no chromium on this machine; .ci/run installs Debian's chromium where it can")
-    cmd = [browser, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-           "--disable-background-networking", "--disable-component-update", "--disable-sync",
-           f"--user-data-dir={tmp_path / 'profile'}", "--virtual-time-budget=15000", "--dump-dom",
+    cmd = [*chromium, f"--user-data-dir={tmp_path / 'profile'}", "--virtual-time-budget=15000", "--dump-dom",
            out.as_uri() + "#selftest"]
     dom = subprocess.run(cmd, capture_output=True, text=True, timeout=120).stdout
     m = re.search(r'data-selftest="frames=(\d+) rendered=(\d+) robots=(\d+) light_pixels=(\d+)"', dom)
@@ -56,7 +42,7 @@ def test_the_page_renders_every_frame_in_a_headless_browser(tmp_path):
 def test_bad_replay_input_is_a_one_line_error(tmp_path, capsys):
     assert replay.main(["--mechanism", "nope", "--out", str(tmp_path / "a.html")]) == 2
     assert "unknown mechanism" in capsys.readouterr().err
-    assert replay.main(["--rho", "1.5", "--out", str(tmp_path / "a.html")]) == 2
+    assert replay.main(["--difficulty", "1.5", "--out", str(tmp_path / "a.html")]) == 2
     assert "(0, 1]" in capsys.readouterr().err
     assert replay.main(["--mechanism", "ann", "--out", str(tmp_path / "a.html")]) == 2
     assert "genome" in capsys.readouterr().err
