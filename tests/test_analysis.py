@@ -21,13 +21,31 @@ def test_input_combinations_are_exactly_the_valid_set():
     assert got == expected and len(shap_analysis.input_combinations()) == len(expected) == 60
 
 
-def test_shap_values_add_up_to_prediction_minus_mean():
-    rng = np.random.default_rng(0)
-    genome = rng.uniform(-3, 3, 19)
+def test_shap_values_equal_shapley_values_worked_out_from_their_definition():
+    """Each feature's value at x: the weighted mean, over the coalitions S of the other
+    features, of v(S + i) - v(S), where v(S) is the network's mean output over the
+    background (the 60 valid inputs) with the features of S set to x's; 16 coalitions of 4
+    features, enumerated here without shap."""
+    from itertools import combinations
+    from math import factorial
+
+    genome = np.random.default_rng(0).uniform(-3, 3, 19)
     res = shap_analysis.explain_network(genome)
-    f = shap_analysis.network_model(genome)(res["data"])
-    np.testing.assert_allclose(res["values"].sum(1), f - f.mean(), atol=1e-9)
-    assert np.isclose(res["base_value"], f.mean())
+    model, data = shap_analysis.network_model(genome), res["data"]
+
+    def v(x, members):
+        z = data.copy()
+        z[:, list(members)] = x[list(members)]
+        return model(z).mean()
+
+    n = data.shape[1]
+    for row in (0, 7, 23, 41, 59):
+        x = data[row]
+        phi = [sum(factorial(k) * factorial(n - k - 1) / factorial(n) * (v(x, S + (i,)) - v(x, S))
+                   for k in range(n) for S in combinations([j for j in range(n) if j != i], k))
+               for i in range(n)]
+        np.testing.assert_allclose(res["values"][row], phi, atol=1e-9)
+    assert np.isclose(res["base_value"], model(data).mean())
 
 
 def test_ignored_input_gets_zero_importance():
@@ -70,6 +88,56 @@ def test_report_redraws_tables_and_figures_from_stored_results(tmp_path):
     assert "| White | EVO |" in md and "| Black | MR |" in md
     assert "\\begin{tabular}" in (tmp_path / "table1.tex").read_text()
     assert report.main(["--results", str(tmp_path / "nothing"), "--out", str(tmp_path / "x")]) == 2
+
+
+def _by_label(rows):
+    """{(tick label, dominant, rho): summary row}, the labels as the figures write them."""
+    return {(tables.LABEL.get(r["mechanism"], r["mechanism"]), r["dominant"], float(r["rho"])): r for r in rows}
+
+
+def _nan_or(v):
+    return None if v is None or np.isnan(v) else pytest.approx(v, rel=1e-9, abs=1e-9)
+
+
+def test_the_report_figures_show_the_numbers_of_the_results_they_come_from(tmp_path):
+    """Each figure's JSON (read back from what matplotlib drew) against summary.csv and shap.csv."""
+    import json
+
+    assert report.main(["--results", str(DATA), "--out", str(tmp_path)]) == 0
+    rows = read_csv(DATA / "summary.csv")
+    by = _by_label(rows)
+    rhos = sorted({float(r["rho"]) for r in rows})
+    fig6 = json.loads((tmp_path / "fig6.json").read_text())
+    for j, rho in enumerate(rhos):  # top row E_N in %, bottom row T_N in s
+        for panel, key, scale in ((fig6[j], "exit_probability", 100.0),
+                                  (fig6[len(rhos) + j], "mean_consensus_time", 1.0)):
+            for series in panel["bars"]:
+                dom = series["label"].split("-")[0]
+                expected = [_nan_or(scale * float(by[lab, dom, rho][key])) if (lab, dom, rho) in by else None
+                            for lab in panel["xticks"]]
+                assert series["values"] == expected, (rho, key, dom)
+            assert {s["label"] for s in panel["bars"]} == {"White-dominant", "Black-dominant"}
+    fig3 = json.loads((tmp_path / "fig3.json").read_text())
+    for i, rho in enumerate(rhos):
+        t_panel, e_panel = fig3[2 * i], fig3[2 * i + 1]
+        for panel, key, scale in ((t_panel, "mean_consensus_time", 1.0), (e_panel, "exit_probability", 100.0)):
+            for series in panel["bars"]:
+                dom = series["label"].split("-")[0]
+                assert series["values"] == [_nan_or(scale * float(by[f"evo{t.split()[1]}", dom, rho][key]))
+                                            for t in panel["xticks"]]
+        for panel, name, key, scale, best, label in ((t_panel, "MR", "mean_consensus_time", 1.0, min, "MR speed"),
+                                                     (e_panel, "VM", "exit_probability", 100.0, max, "VM accuracy")):
+            ref = [scale * float(by[name, d, rho][key]) for d in ("White", "Black") if (name, d, rho) in by]
+            drawn = [line["y"][0] for line in panel["lines"] if line["label"] == label]
+            assert drawn == ([pytest.approx(best(ref))] if ref else []), label
+    shap = {(r["network"], r["feature"]): float(r["mean_abs_shap"]) for r in read_csv(DATA / "shap.csv")}
+    fig4 = json.loads((tmp_path / "fig4.json").read_text())
+    nets = list(dict.fromkeys(n for n, _ in shap))
+    assert [p["title"] for p in fig4] == [n.replace("evo", "run ") for n in nets]
+    names = {"$w(t)+l(t)$": "w+l", "$g(t)$": "g", "$o(t-1)$": "o"}
+    for panel, net in zip(fig4, nets):
+        (bars,) = panel["bars"]
+        assert bars["values"] == [pytest.approx(shap[net, names[t]]) for t in panel["yticks"]]
 
 
 def test_table1_orders_rows_like_the_paper():

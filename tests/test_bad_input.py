@@ -117,8 +117,13 @@ def test_an_output_folder_that_is_a_file_is_refused(tmp_path, capsys):
         assert command(args + ["--out", str(f)]) == 2, command
         assert "is a file" in _one_line_error(capsys)
     assert f.read_text() == "x"
-    assert snapshots.main(["--evolved", str(tmp_path), "--out", str(f)]) == 2  # no snapshots there
-    _one_line_error(capsys)
+    evo = tmp_path / "evo"  # an evolution folder with a snapshot: only --out is wrong
+    save_individuals(evo / "snapshots" / "best_gen0050.json", [dict(run=0, fitness=1.0, genome=np.zeros(19))])
+    assert snapshots.main(["--evolved", str(evo), "--out", str(f)]) == 2
+    assert "is a file" in _one_line_error(capsys)
+    assert snapshots.main(["--evolved", str(tmp_path), "--out", str(tmp_path / "s")]) == 2
+    assert "no snapshots" in _one_line_error(capsys)
+    assert f.read_text() == "x" and not (tmp_path / "s").exists()
 
 
 def test_evolution_difficulty_outside_the_unit_interval_is_refused(tmp_path, capsys):

@@ -202,7 +202,7 @@ def test_evosax_strategy_runs_end_to_end(tmp_path, strat):
     assert log[0].startswith("run,generation,best_fitness,mean_fitness") and len(log) == 1 + 2 * 3
 
 
-def test_mean_fitness_and_the_half_empty_network():
+def test_mean_and_min_fitness_aggregate_the_simulated_fractions_and_bad_setups_are_refused():
     p = get_preset("paper")
     settings, keys = environments(jax.random.PRNGKey(1), TINY, p.config, p.params)
     genomes = paper_ga.initial_population(jax.random.PRNGKey(2), 4, N_GENES) * 8
@@ -254,6 +254,11 @@ def test_snapshots_follow_accuracy_and_bias_over_generations(tmp_path):
     bias = np.median([abs(by["4", n, "White"] - by["4", n, "Black"]) for n in ("evo0", "evo1")])
     assert float(summary[1]["median_colour_bias"]) == pytest.approx(bias)
     assert (out / "fig_snapshots.png").stat().st_size > 0
+    import json
+    counts, biases = json.loads((out / "fig_snapshots.json").read_text())  # one line per difficulty each
+    assert counts["lines"][0]["x"] == [2.0, 4.0] and biases["lines"][0]["x"] == [2.0, 4.0]
+    assert counts["lines"][0]["y"] == [float(r["more_accurate_both_colours"]) for r in summary]
+    assert biases["lines"][0]["y"] == [pytest.approx(100 * float(r["median_colour_bias"])) for r in summary]
     assert snapshots.main(["--evolved", str(tmp_path / "none"), "--out", str(tmp_path / "x")]) == 2
 
 

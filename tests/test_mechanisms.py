@@ -67,18 +67,26 @@ def test_voter_model_is_uniform_over_entries():
     assert abs(p - 2 / 3) < 4 * np.sqrt(2 / 9 / n)
 
 
-def test_ann_rounds_its_output():
+def test_ann_decides_white_iff_its_output_is_at_least_one_half():
+    """Closed forms: with every weight zero the network outputs sigmoid(output bias) on
+    every input, so it decides White everywhere for a bias of 0.1, Black for -0.1, and
+    White for 0 (sigmoid(0) = 0.5, which the paper's rounding sends up)."""
+    from jax.flatten_util import ravel_pytree
+
     from cdmjax.mechanisms import network as ann_mod
 
-    genome = jax.random.uniform(jax.random.PRNGKey(0), (ann_mod.N_GENES,), minval=-3, maxval=3)
-    rows, x = batch_inputs()
-    out = np.asarray(
-        jax.vmap(mechanisms.ann, in_axes=(None, 0, None))(jax.random.PRNGKey(0), x, genome))
-    y = np.asarray(ann_mod.network_output(genome, x.features()))
-    assert np.array_equal(out, (y >= 0.5).astype(int))
     assert ann_mod.N_GENES == 19
     params = ann_mod.NETWORK.init(jax.random.PRNGKey(0), jnp.zeros((ann_mod.N_INPUTS,)))
     assert sum(x.size for x in jax.tree_util.tree_leaves(params)) == ann_mod.N_GENES
+    zero = jax.tree_util.tree_map(jnp.zeros_like, params)
+    rows, x = batch_inputs()
+    for bias, expected in ((0.1, 1), (-0.1, 0), (0.0, 1)):
+        p = {"params": {**zero["params"], "output": {**zero["params"]["output"],
+                                                     "bias": jnp.full_like(zero["params"]["output"]["bias"], bias)}}}
+        genome = ravel_pytree(p)[0]
+        np.testing.assert_array_equal(ann_mod.unravel(genome)["params"]["output"]["bias"], np.float32([bias]))
+        out = np.asarray(jax.vmap(mechanisms.ann, in_axes=(None, 0, None))(jax.random.PRNGKey(0), x, genome))
+        assert np.all(out == expected), bias
 
 
 def test_ann_matches_hand_written_network():

@@ -36,8 +36,12 @@ assert by["hc2", 0.25][1] >= 0.75 and by["unanimous", 0.25][1] >= 0.5  # rho* = 
 assert all(0 <= e <= 1 for _, e in by.values())
 """,
     "03_evolve.ipynb": """
-assert best.shape == (setup.generations, setup.runs) and np.all(best >= mean)
-assert np.all((best >= 0) & (best <= 1)) and int(state.generation) == setup.generations
+assert best.shape == (setup.generations, setup.runs) and int(state.generation) == setup.generations
+assert np.allclose(best * 20, np.round(best * 20)) and np.allclose(mean * 20 * setup.population, np.round(mean * 20 * setup.population))  # F: a min of fractions of 20 robots
+from cdmjax.evolution.fitness import swarm_fitness
+inds = evo.best_individuals(state)
+runs = evo.evaluation_runs(np.stack([i["genome"] for i in inds]), int(state.generation))  # simulate(), not the batched fitness
+assert np.allclose(np.asarray(swarm_fitness(runs.late_correct_fraction, "min")), best[-1]), (runs.late_correct_fraction, best[-1])
 """,
     "04_shap.ipynb": """
 assert np.abs(values.sum(1) + res["base_value"] - model(data)).max() < 1e-9

@@ -209,9 +209,9 @@ def test_one_compiled_kernel_serves_every_duration_and_small_batch(preset):
         assert np.all(np.isnan(np.asarray(r.consensus_time)[~done]))
 
 
-def test_queue_is_filled_only_within_range_and_cleared(preset):
-    # Decisions happen with the queue the robot filled; check via a traced run that no
-    # robot ever decides with more than Q entries and that l, w are consistent.
+def test_decisions_see_valid_queue_fractions_and_mostly_full_queues(preset):
+    # In a traced run every decision's l is a multiple of 1/Q and w is 0 on an empty queue;
+    # the range and the clearing are checked on four placed robots below.
     s, keys = settings_and_keys(preset, 1)
     setting = jax.tree_util.tree_map(lambda x: x[0], s)
     trace, _ = simulator.trajectory(mechanisms.get("hc2"), setting, keys[0], preset.config, preset.params, 200.0)

@@ -6,6 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from cdmjax import io
 from cdmjax.analysis import strategies as strat
 from cdmjax.evolution.loop import Evolution, EvolutionSetup, make_strategy
 from cdmjax.commands import compare_strategies
@@ -72,6 +73,12 @@ def test_comparison_end_to_end_resumes_and_refuses_bad_input(tmp_path, capsys):
     md = (out / "strategies.md").read_text()
     assert "| paper_ga | " in md and "| Open_ES_Adam | " in md and "rho* 0.52" in md
     assert (out / "curves.png").exists() and (out / "paper_ga" / "benchmark" / "summary.csv").exists()
+    (panel,) = json.loads((out / "curves.json").read_text())
+    for line in panel["lines"][:2]:  # each strategy's median best F over its seeds, per generation
+        name = line["label"].split(" ")[0]
+        log = io.read_csv(out / name / "log.csv")
+        best = np.array([[float(r["best_fitness"]) for r in log if int(r["run"]) == k] for k in (0, 1)])
+        assert line["x"] == [6.0, 12.0] and line["y"] == [pytest.approx(v) for v in np.median(best, axis=0)]
     counts = json.loads((out / "benchmark_counts.json").read_text())
     assert counts["paper_ga"]["0.52"]["networks"] == 2
     before = (out / "strategies.csv").read_text()

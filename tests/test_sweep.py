@@ -97,8 +97,20 @@ def test_sweep_command_end_to_end_with_networks_and_cache(tmp_path, capsys):
     clustered = [float(r["same_colour_neighbours"]) for r in rows if r["cluster_scale"] == "1"]
     uniform = [float(r["same_colour_neighbours"]) for r in rows if r["varied"] == "centre"]
     assert min(clustered) > max(uniform)
-    for m in ("E", "T"):
+    names = list(dict.fromkeys(r["mechanism"] for r in rows))
+    for m, key, scale in (("E", "exit_probability", 100.0), ("T", "mean_consensus_time", 1.0)):
         assert (out / f"heatmap_{m}_rho0.52.png").stat().st_size > 0
+        panels = [p for p in json.loads((out / f"heatmap_{m}_rho0.52.json").read_text()) if p["images"]]
+        assert len(panels) == 2 * 4  # dominant colour x axis
+        for i, dom in enumerate(("White", "Black")):
+            centre = {r["mechanism"]: r for r in rows if r["varied"] == "centre" and r["dominant"] == dom}
+            for j, axis in enumerate(("comm_range", "n_robots", "queue_size", "cluster_scale")):
+                panel = panels[4 * i + j]
+                col = panel["xticks"].index(f"{float(centre[names[0]][axis]):g}")
+                drawn = [row[col] for row in panel["images"][0]]
+                expected = [scale * float(centre[n][key]) for n in names]
+                assert drawn == [None if np.isnan(v) else pytest.approx(v) for v in expected], (m, dom, axis)
+        assert m == "T" or any(v is not None for p in panels for row in p["images"][0] for v in row)
     setup = json.loads((out / "setup.json").read_text())
     assert setup["points"] == 5 and setup["kernel_shapes"] == 3
     capsys.readouterr()

@@ -54,16 +54,37 @@ def test_the_neighbourhood_search_end_to_end(tmp_path):
     out = tmp_path / "n"
     assert table_search.main(["--settings", "4", "--difficulties", "0.82", "--duration", "60", "--out", str(out)]) == 0
     rows = io.read_csv(out / "variants.csv")
-    assert len(rows) == 31 * 2
-    base = [r for r in rows if r["variant"] == "hc2"]
-    assert all(float(r["dE"]) == 0.0 for r in base)
+    assert len(rows) == 31 * 2  # HC2 and its 30 one-pair flips, in both colours
     assert {"p_exit", "p_time"} <= set(rows[0])  # paired tests against the base rule
     assert "hc2's one-flip neighbourhood" in (out / "neighbourhood.md").read_text()
-    assert (out / "fig_neighbourhood.png").stat().st_size > 0
     assert table_search.main(["--base", "vm", "--out", str(tmp_path / "x")]) == 2
     assert table_search.main(["--difficulties", "1.5", "--out", str(tmp_path / "y")]) == 2
     assert table_search.main(["--flips", "2,3,1,1", "--out", str(tmp_path / "z")]) == 2  # 3 White of 2
+
+
+def test_the_flip_from_hc2_to_hc3_matches_separate_benchmark_cells(tmp_path):
+    """HC3 is HC2 with one input pair flipped (a 3-to-1 queue against g = o = the minority:
+    (4, 1, 1, 1) and its mirror): the search's row for that flip, and its base row, equal
+    run_cell of hc3 and hc2 on the same protocol, and dE is their difference."""
+    from cdmjax import benchmark, io, mechanisms
+    from cdmjax.commands import table_search
+    from cdmjax.metrics import summarize
     one = tmp_path / "one"
-    assert table_search.main(["--flips", "4,1,1,1", "--dominants", "White", "--settings", "4", "--difficulties",
-                              "0.82", "--duration", "60", "--out", str(one)]) == 0
-    assert [r["variant"] for r in io.read_csv(one / "variants.csv")][1].startswith("Q=4 (")
+    assert table_search.main(["--flips", "4,1,1,1", "--dominants", "White", "--settings", "8", "--difficulties",
+                              "0.67", "--duration", "150", "--out", str(one)]) == 0
+    base, flip = io.read_csv(one / "variants.csv")
+    assert base["variant"] == "hc2" and flip["variant"].startswith("Q=4 (")
+    protocol = benchmark.Protocol(settings=8, duration=150.0)
+    cells = {name: summarize(*(lambda c: (c["consensus_time"], c["exit"]))(
+        benchmark.run_cell(mechanisms.get(name), 0.67, "White", protocol))) for name in ("hc2", "hc3")}
+    for row, name in ((base, "hc2"), (flip, "hc3")):
+        assert float(row["E_N"]) == pytest.approx(cells[name]["exit_probability"], abs=1e-12), name
+        assert float(row["T_N"]) == pytest.approx(cells[name]["mean_consensus_time"], rel=1e-6), name  # the CSV keeps 7 digits
+    assert float(flip["dE"]) == pytest.approx(cells["hc3"]["exit_probability"] - cells["hc2"]["exit_probability"],
+                                              abs=1e-12)
+    assert float(base["dE"]) == 0.0
+    import json
+    (panel,) = json.loads((one / "fig_neighbourhood.json").read_text())
+    flips, base_point = panel["points"]  # the neighbours, then the base rule at (1, 0)
+    assert flips["x"] == [pytest.approx(float(flip["T_ratio"]))] and flips["y"] == [pytest.approx(100 * float(flip["dE"]))]
+    assert base_point["x"] == [1.0] and base_point["y"] == [0.0]

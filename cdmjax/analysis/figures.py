@@ -6,6 +6,7 @@ import math
 from pathlib import Path
 
 import matplotlib
+import matplotlib.collections
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -18,23 +19,60 @@ from cdmjax.swarm.arena import BLACK, COLOURS, WHITE  # noqa: E402
 SHADES = {WHITE: "0.75", BLACK: "0.15"}  # bar colour per dominant colour
 
 
+def _numbers(values) -> list:
+    return [None if v is None or (isinstance(v, float) and math.isnan(v)) else v
+            for v in np.asarray(values, dtype=float).tolist()]
+
+
+def plotted(fig) -> list[dict]:
+    """What a figure shows, read back from its artists, one dict per panel: its title,
+    axis labels and tick labels; each bar series' heights (widths for horizontal bars) and
+    label; each line's x and y (reference lines included) and label; each scatter's
+    points and sizes; each image's values (NaN as None)."""
+    panels = []
+    for ax in fig.axes:
+        if not ax.get_visible() or not ax.axison and not ax.images:
+            continue
+        bars = []
+        for c in ax.containers:
+            if hasattr(c, "patches"):
+                horizontal = c.orientation == "horizontal" if hasattr(c, "orientation") else False
+                bars.append(dict(label=c.get_label(), values=_numbers(
+                    [r.get_width() if horizontal else r.get_height() for r in c.patches])))
+        lines = [dict(label=line.get_label(), x=_numbers(line.get_xdata()), y=_numbers(line.get_ydata()))
+                 for line in ax.lines]
+        points = [dict(x=_numbers(c.get_offsets()[:, 0]), y=_numbers(c.get_offsets()[:, 1]),
+                       sizes=_numbers(c.get_sizes())) for c in ax.collections
+                  if isinstance(c, matplotlib.collections.PathCollection) and len(c.get_offsets())]
+        images = [[_numbers(row) for row in np.ma.filled(np.ma.asarray(im.get_array(), float), np.nan)]
+                  for im in ax.images]
+        panels.append(dict(title=ax.get_title(), xlabel=ax.get_xlabel(), ylabel=ax.get_ylabel(),
+                           xticks=[t.get_text() for t in ax.get_xticklabels()],
+                           yticks=[t.get_text() for t in ax.get_yticklabels()],
+                           bars=bars, lines=lines, points=points, images=images))
+    return panels
+
+
 def save(fig, out_base) -> list[str]:
-    """Save a figure as <out_base>.png and <out_base>.pdf; returns the paths (a dot in the
-    base name, as in rho0.52, is kept)."""
+    """Save a figure as <out_base>.png and <out_base>.pdf, and the numbers it shows
+    (`plotted`) as <out_base>.json; returns the paths (a dot in the base name, as in
+    rho0.52, is kept)."""
+    from cdmjax import io
     from cdmjax.swarm.devices import is_writer
 
     out_base = Path(out_base)
-    paths = []
+    paths = [str(out_base.with_name(f"{out_base.name}.{ext}")) for ext in ("png", "pdf", "json")]
     if not is_writer():  # a multi-process run's other processes write nothing
         plt.close(fig)
-        return [str(out_base.with_name(f"{out_base.name}.{ext}")) for ext in ("png", "pdf")]
+        return paths
     out_base.parent.mkdir(parents=True, exist_ok=True)
-    for ext in ("png", "pdf"):
-        p = out_base.with_name(f"{out_base.name}.{ext}")
-        tmp = p.with_name("." + p.name + ".tmp." + ext)
+    fig.canvas.draw()  # tick labels are set at draw time
+    for path in paths[:2]:
+        p = Path(path)
+        tmp = p.with_name("." + p.name + ".tmp" + p.suffix)
         fig.savefig(tmp, dpi=150, bbox_inches="tight")
         tmp.replace(p)
-        paths.append(str(p))
+    io.atomic_write_json(Path(paths[2]), plotted(fig))
     plt.close(fig)
     return paths
 

@@ -204,10 +204,11 @@ def neighbourhood_markdown(rows, names, rhos, dominants, base, protocol, wall) -
     return lines
 
 
-def figure(rows, names, rhos, dominants, out_base) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
+def figure(rows, names, rhos, dominants, out_base) -> list[str]:
+    """Accuracy gained against time lost, per difficulty: fig_neighbourhood.png/pdf/json."""
     import matplotlib.pyplot as plt
+
+    from cdmjax.analysis.figures import save
     by = {(r["variant"], r["rho"], r["dominant"]): r for r in rows}
     fig, axes = plt.subplots(1, len(rhos), figsize=(3.2 * len(rhos), 3.2), squeeze=False)
     for ax, rho in zip(axes[0], rhos):
@@ -222,9 +223,7 @@ def figure(rows, names, rhos, dominants, out_base) -> None:
     axes[0][0].set_ylabel(f"E_N - {names[0]}'s (points)")
     axes[0][0].legend(fontsize=7)
     fig.tight_layout()
-    for ext in ("png", "pdf"):
-        fig.savefig(f"{out_base}.{ext}", dpi=150)
-    plt.close(fig)
+    return save(fig, out_base)
 
 
 if __name__ == "__main__":
