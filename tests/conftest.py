@@ -122,3 +122,18 @@ def crafted_near_ties(genomes, entries):
         p["params"]["output"]["bias"] = jnp.asarray([-(h @ q["output"]["kernel"][:, 0])], jnp.float32)
         out.append(np.asarray(ravel(p)))
     return np.stack(out)
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config):
+    """A loud banner when the bit-for-bit checks did not run (another JAX than the one the
+    goldens and fingerprints were made with): the suite then checks less than it says."""
+    skipped = terminalreporter.stats.get("skipped", [])
+    reasons = sorted({str(r.longrepr[2]) if isinstance(r.longrepr, tuple) else str(r.longrepr) for r in skipped})
+    unchecked = [r for r in reasons if "NOT CHECKED" in r]
+    if unchecked:
+        n = sum(1 for r in skipped if "NOT CHECKED" in str(r.longrepr))
+        terminalreporter.write_sep("!", f"NOT CHECKED: {n} bit-for-bit tests skipped", red=True, bold=True)
+        for reason in unchecked:
+            terminalreporter.write_line(f"  {reason.removeprefix('Skipped: ')}", red=True)
+        terminalreporter.write_line("  The goldens and fingerprints are tied to one JAX version (docs/testing.md).",
+                                    red=True)

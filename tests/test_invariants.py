@@ -63,10 +63,17 @@ def test_bodies_apart_only_for_the_contact_model():
 
 
 @pytest.mark.heavy
-def test_a_short_soak_of_every_preset_and_mechanism_passes():
+def test_a_4000_step_soak_of_every_mechanism_passes(capsys):
+    """Every mechanism for 4000 steps (200 s: each robot decides about ten times) in the
+    paper preset, every invariant at every step; the other presets soak with -m slow."""
+    import json
+
     from cdmjax.commands import soak
-    assert soak.main(["--robot-steps", "1e4", "--min-per-combination", "1e4", "--runs", "4",
-                      "--mechanisms", "vm,ann"]) == 0
+    assert soak.main(["--robot-steps", "1", "--min-per-combination", str(2 * 20 * 4000), "--runs", "2",
+                      "--presets", "paper"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert [r["mechanism"] for r in report["rows"]] == list(soak.MECHANISMS)
+    assert all(r["robot_steps"] == 2 * 20 * 4000 and r["violations"] == 0 for r in report["rows"])
 
 
 @pytest.mark.slow

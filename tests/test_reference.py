@@ -31,7 +31,8 @@ PAPER_OPTIONS = {k: v for k, v in OPTIONS.items() if k != "vector_avoidance"}  #
                                                       ("argos", "dc", {}),
                                                       ("argos", "hc2", dict(vector_avoidance=True, walk_timers_twice=True,
                                                                            contact_passes=4)),
-                                                      ("paper", "vm", dict(vector_avoidance=True))])
+                                                      ("paper", "vm", dict(vector_avoidance=True)),
+                                                      ("beeground", "hc1", {})])
 def test_each_step_matches_the_reference(preset_name, rule, options):
     p = get_preset(preset_name)
     # crowd the robots a little so that avoidance, unstuck and messages all happen
