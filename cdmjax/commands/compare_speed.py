@@ -20,7 +20,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-HERE = Path(__file__).resolve().parents[1]
+HERE = Path(__file__).resolve().parents[2]  # this checkout
 
 
 def run_throughput(tree: Path, args: list[str]) -> dict:

@@ -39,7 +39,7 @@ from cdmjax import io, mechanisms
 from cdmjax.config import get_preset, resized
 from cdmjax.swarm import arena, devices, simulator
 
-STORE = Path(__file__).resolve().parent.parent / "tests" / "data" / "fingerprints.json"
+STORE = Path(__file__).resolve().parents[2] / "tests" / "data" / "fingerprints.json"  # in the checkout
 PRESETS = ("paper", "beeground", "argos", "argos-code")
 RULES = ("vm", "mr", "hc1", "hc2", "hc3", "dc", "ann")
 DIFFICULTIES = (0.52, 0.82)

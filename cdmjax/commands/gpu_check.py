@@ -50,7 +50,7 @@ from cdmjax.evolution.fitness import FitnessTask, environments, evaluate
 from cdmjax.mechanisms.network import N_GENES
 from cdmjax.swarm.arena import WHITE
 
-REFERENCE = Path(__file__).resolve().parent.parent / "docs" / "results" / "gpu_check_reference.json"
+REFERENCE = Path(__file__).resolve().parents[2] / "docs" / "results" / "gpu_check_reference.json"  # in the checkout
 
 
 CHECK_SETTINGS, CHECK_GENOMES, SE_TOLERANCE = 1024, 32, 4.0

@@ -46,14 +46,14 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = parser().parse_args(argv)
-    here = Path(__file__).resolve().parent
+    from cdmjax import cli
+
+    known = sorted((set(cli.USER_COMMANDS) | set(cli.MAINTAINER_COMMANDS)) - {"launch"})
     if args.processes < 1:
         print("error: --processes must be >= 1", file=sys.stderr)
         return 2
-    if args.command in ("launch", "__init__") or not (here / f"{args.command}.py").exists():
-        print(f"error: unknown command {args.command!r}; known: "
-              f"{', '.join(sorted(p.stem for p in here.glob('*.py') if p.stem not in ('__init__', 'launch')))}",
-              file=sys.stderr)
+    if args.command not in known:
+        print(f"error: unknown command {args.command!r}; known: {', '.join(known)}", file=sys.stderr)
         return 2
     port = args.port or free_port()
     logs = Path(args.logs) if args.logs else None
