@@ -10,7 +10,7 @@ host into one XLA device per core.
 How a batch is run (block size, whether to spread it over the devices) is an explicit,
 static `Execution`, passed to `simulate` and everything above it; it never changes a
 result. The environment variables CDMJAX_BLOCK and CDMJAX_HOST_DEVICES are read once, at
-the command boundary (`experiments/__init__.py`), never while tracing.
+the command boundary (`cdmjax/commands/__init__.py`), never while tracing.
 
 Several hosts: start every process with `jax.distributed.initialize(coordinator,
 num_processes, process_id)` before any computation; `jax.devices()` then lists the
