@@ -166,3 +166,27 @@ def test_chosen_networks_and_the_target_table(tmp_path, capsys):
         assert benchmark.main(args[:-1] + [str(tmp_path / "bad")] + bad) == 2
         assert not (tmp_path / "bad").exists()
     assert "holds no run [5]" in capsys.readouterr().err
+
+
+def test_the_preset_flag_reaches_the_kernel(tmp_path):
+    """`--preset argos` runs the argos model: the command's cell equals run_cell under that
+    preset run for run, and differs from the paper preset's on the same seed."""
+    from cdmjax import benchmark as bench
+    from cdmjax import mechanisms
+
+    out = tmp_path / "argos"
+    args = ["--mechanisms", "hc2", "--difficulties", "0.52", "--settings", "4", "--duration", "80",
+            "--dominants", "White", "--preset", "argos", "--out", str(out)]
+    assert benchmark.main(args) == 0
+    (row,) = read(out / "summary.csv")
+    protocol = bench.Protocol(settings=4, duration=80.0, preset="argos")
+    cell = bench.run_cell(mechanisms.get("hc2"), 0.52, "White", protocol)
+    s = metrics.summarize(cell["consensus_time"], cell["exit"])
+    assert float(row["exit_probability"]) == pytest.approx(s["exit_probability"])
+    assert (np.isnan(s["mean_consensus_time"]) and row["mean_consensus_time"] in ("", "nan")) or \
+        float(row["mean_consensus_time"]) == pytest.approx(s["mean_consensus_time"], rel=1e-6)
+    runs = [r for r in io.read_csv(out / "runs.csv.gz") if r["mechanism"] == "hc2"]
+    times = np.array([float(r["consensus_time"]) if r["consensus_time"] not in ("", "nan") else np.nan for r in runs])
+    paper = bench.run_cell(mechanisms.get("hc2"), 0.52, "White", bench.Protocol(settings=4, duration=80.0))
+    np.testing.assert_allclose(times, cell["consensus_time"], rtol=1e-6)
+    assert not np.allclose(np.nan_to_num(times, nan=-1), np.nan_to_num(paper["consensus_time"], nan=-1))
