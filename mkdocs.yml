@@ -58,6 +58,7 @@ nav:
       - Your own rule: rules.md
       - Evolution: evolution.md
       - Commands, statistics and tests between cells: commands.md
+      - Sweeps and replays: sweeps-and-replays.md
       - Devices and clusters: devices.md
   - Notebooks:
       - Quick start: notebooks/01_quickstart.ipynb
