@@ -190,3 +190,27 @@ def test_the_preset_flag_reaches_the_kernel(tmp_path):
     paper = bench.run_cell(mechanisms.get("hc2"), 0.52, "White", bench.Protocol(settings=4, duration=80.0))
     np.testing.assert_allclose(times, cell["consensus_time"], rtol=1e-6)
     assert not np.allclose(np.nan_to_num(times, nan=-1), np.nan_to_num(paper["consensus_time"], nan=-1))
+
+
+def test_several_evolutions_are_benchmarked_together_with_rows_named_by_replicate(tmp_path):
+    from cdmjax.evolution.individuals import is_network, network_key, network_label, replicate_tags, save_individuals
+
+    rng = np.random.default_rng(0)
+    folders = []
+    for seed in (1, 2):
+        folder = tmp_path / f"evo_seed{seed}"
+        save_individuals(folder / "best_individuals.json",
+                         [dict(run=r, fitness=1.0, genome=rng.uniform(-3, 3, 19)) for r in (0, 1)],
+                         extra={"setup": {"seed": seed, "network": "ann"}})
+        folders.append(folder)
+    assert replicate_tags(folders) == ["s1", "s2"] and replicate_tags(folders[:1]) == [""]
+    assert replicate_tags([folders[0], folders[0]]) == ["e0", "e1"]  # the same seed twice
+    assert is_network("s1-evo3") and network_key("s1-evo3") == ("s1", 3) and network_label("s1-evo3") == "s1 run 3"
+    assert not is_network("EVO") and not is_network("s1evo3") and network_key("evo7") == ("", 7)
+    out = tmp_path / "b"
+    args = ["--mechanisms", "vm,mr", "--difficulties", "0.52", "--settings", "4", "--duration", "40",
+            "--dominants", "White", "--out", str(out), "--evolved", str(folders[0]), "--evolved", str(folders[1])]
+    assert benchmark.main(args) == 0
+    rows = {r["mechanism"] for r in read(out / "summary.csv")}
+    assert rows == {"vm", "mr", "s1-evo0", "s1-evo1", "s2-evo0", "s2-evo1", "EVO"}
+    assert "s2-evo1" in (out / "evolved_networks.csv").read_text()

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from cdmjax import metrics
-from cdmjax.evolution.individuals import is_network
+from cdmjax.evolution.individuals import is_network, network_key
 from cdmjax.swarm.arena import BLACK, COLOURS, WHITE
 
 # The paper's counts (Sec. 5, ten networks); None where the paper gives no number.
@@ -35,7 +35,7 @@ def _faster(a_times, b_times) -> tuple[bool, float]:
 def network_rows(cells: dict) -> list[dict]:
     """One row per (network, rho, dominant) of cells {(mechanism, dominant, rho): runs}."""
     rows = []
-    nets = sorted({k[0] for k in cells if is_network(k[0])}, key=lambda n: int(n[3:]))
+    nets = sorted({k[0] for k in cells if is_network(k[0])}, key=network_key)
     rhos = sorted({k[2] for k in cells})
     for net in nets:
         for rho in rhos:
@@ -170,7 +170,7 @@ def bias_vs_asymmetry(cells: dict, symmetry_rows: list[dict]) -> tuple[list[dict
     per = {(r["network"], r["rho"], r["dominant"]): r for r in network_rows(cells)}
     rhos = sorted({k[1] for k in per})
     rows, corr = [], []
-    for net in sorted(lean, key=lambda n: int(n[3:])):
+    for net in sorted(lean, key=network_key):
         row = dict(network=net, lean=lean[net])
         for rho in rhos:
             if (net, rho, WHITE) in per and (net, rho, BLACK) in per:

@@ -13,7 +13,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from cdmjax.analysis.tables import LABEL, _mech_order, index_rows  # noqa: E402
-from cdmjax.evolution.individuals import EVO, is_network  # noqa: E402
+from cdmjax.evolution.individuals import EVO, is_network, network_key, network_label  # noqa: E402
 from cdmjax.swarm.arena import BLACK, COLOURS, WHITE  # noqa: E402
 
 SHADES = {WHITE: "0.75", BLACK: "0.15"}  # bar colour per dominant colour
@@ -118,8 +118,7 @@ def fig3(rows: list[dict], out_base, rhos=None) -> list[str]:
     """Per evolved individual: mean T_N and E_N, White and Black bars, with the majority
     rule's speed and the voter model's accuracy as dashed reference lines (Fig. 3)."""
     idx = index_rows(rows)
-    individuals = sorted({r["mechanism"] for r in rows if is_network(r["mechanism"])},
-                         key=lambda m: int(m[3:]))
+    individuals = sorted({r["mechanism"] for r in rows if is_network(r["mechanism"])}, key=network_key)
     rhos = rhos or sorted({float(r["rho"]) for r in rows})
     fig, axes = plt.subplots(len(rhos), 2, figsize=(10, 2.6 * len(rhos)), squeeze=False)
     x = np.arange(len(individuals))
@@ -140,7 +139,7 @@ def fig3(rows: list[dict], out_base, rhos=None) -> list[str]:
             if refs:
                 ax.axhline(ref[1](refs), color="r", ls="--", lw=1,
                            label=("MR speed" if ref[0] == "mr" else "VM accuracy"))
-            ax.set_xticks(x, [f"run {m[3:]}" for m in individuals], fontsize=7, rotation=45)
+            ax.set_xticks(x, [network_label(m) for m in individuals], fontsize=7, rotation=45)
             ax.set_ylabel(label)
             ax.set_title(rf"{label.split(' ')[0]} for $\rho^* = {rho:g}$", fontsize=9)
             ax.legend(fontsize=6)

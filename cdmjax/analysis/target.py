@@ -12,7 +12,7 @@ from __future__ import annotations
 
 
 from cdmjax import metrics
-from cdmjax.evolution.individuals import is_network
+from cdmjax.evolution.individuals import is_network, network_key
 from cdmjax.swarm.arena import BLACK, COLOURS, WHITE
 
 E_MARGIN, T_RATIO, BIAS_MAX = 0.01, 1.10, 0.03
@@ -23,7 +23,7 @@ def rows(cells: dict, reference: str = REFERENCE) -> list[dict]:
     """One row per (network, rho, dominant) of cells {(mechanism, dominant, rho): runs}
     that has a `reference` cell beside it."""
     out = []
-    nets = sorted({k[0] for k in cells if is_network(k[0])}, key=lambda n: int(n[3:]))
+    nets = sorted({k[0] for k in cells if is_network(k[0])}, key=network_key)
     for net in nets:
         for rho in sorted({k[2] for k in cells if k[0] == net}):
             for dom in COLOURS:

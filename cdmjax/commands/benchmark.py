@@ -24,7 +24,7 @@ import numpy as np
 from cdmjax.commands._flags import renamed
 from cdmjax import benchmark, io, mechanisms, metrics
 from cdmjax.config import PRESETS, validate_difficulty
-from cdmjax.evolution.individuals import is_network, load_individuals, network_name, network_of
+from cdmjax.evolution.individuals import is_network, load_individuals, network_name, network_of, replicate_tags
 
 DEFAULT_MECHANISMS = ",".join(benchmark.PAPER_MECHANISMS)
 
@@ -45,8 +45,10 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--preset", default=d.preset, choices=sorted(PRESETS), help=f"model preset (default {d.preset})")
     p.add_argument("--evolved-runs", default="",
                    help="with --evolved: only these runs' networks, e.g. 2,4 (default: all)")
-    p.add_argument("--evolved", default=None,
-                   help="best_individuals.json of python -m experiments.evolve (or its folder): adds evo0..evoK and EVO rows")
+    p.add_argument("--evolved", action="append", default=None,
+                   help="an evolution's folder (or its best_individuals.json): adds evo0..evoK and EVO rows; "
+                        "repeat it for several evolutions, whose rows are then named by replicate (s1-evo3: the "
+                        "seed of its setup) and EVO is the median over all of them")
     p.add_argument("--dominants", default="White,Black", help="comma-separated dominant colours (default White,Black)")
     renamed(p, "--dominant", "--dominants")
     p.add_argument("--independent-colours", action="store_true",
@@ -82,9 +84,9 @@ def resolve(args):
         entries.append((name, mech, None))
     if args.evolved_runs and not args.evolved:
         raise ValueError("--evolved-runs needs --evolved")
-    if args.evolved:
-        individuals = load_individuals(args.evolved)
-        network = mechanisms.get(network_of(args.evolved))
+    for path, tag in zip(args.evolved or [], replicate_tags(args.evolved or [])):
+        individuals = load_individuals(path)
+        network = mechanisms.get(network_of(path))
         if args.evolved_runs:
             try:
                 wanted = [int(x) for x in args.evolved_runs.split(",") if x.strip()]
@@ -93,10 +95,10 @@ def resolve(args):
             have = {int(i["run"]) for i in individuals}
             missing = sorted(set(wanted) - have)
             if missing:
-                raise ValueError(f"{args.evolved} holds no run {missing}; it holds runs {sorted(have)}")
+                raise ValueError(f"{path} holds no run {missing}; it holds runs {sorted(have)}")
             individuals = [i for i in individuals if int(i["run"]) in wanted]
         for ind in individuals:
-            entries.append((network_name(ind["run"]), network, np.asarray(ind["genome"], np.float32)))
+            entries.append((network_name(ind["run"], tag), network, np.asarray(ind["genome"], np.float32)))
     if not entries:
         raise ValueError("no mechanism to benchmark")
     return entries, rhos, dominants, protocol

@@ -33,7 +33,7 @@ import numpy as np
 from cdmjax import io
 from cdmjax.analysis import strategies as strat
 from cdmjax.config import validate_difficulty, validate_duration
-from cdmjax.evolution.individuals import FILENAME
+from cdmjax.evolution.individuals import FILENAME, is_network, network_key
 
 DEFAULT_STRATEGIES = "paper_ga,SimpleGA,CMA_ES,Open_ES_Adam"
 
@@ -118,7 +118,7 @@ def benchmark_counts(folder: Path) -> dict:
     per_rho = {float(r["rho"]): r for r in io.read_csv(folder / "evolved_vs_rules.csv")}
     summary = {(r["mechanism"], r["dominant"], float(r["rho"])): float(r["exit_probability"])
                for r in io.read_csv(folder / "summary.csv")}
-    nets = sorted({m for m, _, _ in summary if m.startswith("evo") and m[3:].isdigit()})
+    nets = sorted({m for m, _, _ in summary if is_network(m)}, key=network_key)
     out = {}
     for rho, r in per_rho.items():
         hc2_ok = sum(all(summary[(n, d, rho)] >= summary[("hc2", d, rho)] - 0.01 for d in ("White", "Black"))

@@ -26,7 +26,7 @@ from cdmjax.commands._flags import renamed
 from cdmjax import benchmark as bench
 from cdmjax import io, mechanisms, metrics
 from cdmjax.config import validate_difficulty
-from cdmjax.evolution.individuals import load_individuals, network_name, network_of
+from cdmjax.evolution.individuals import load_individuals, network_key, network_name, network_of
 from cdmjax.swarm.arena import BLACK, COLOURS, WHITE
 
 
@@ -43,7 +43,7 @@ def summarize(rows: list[dict], baselines: dict) -> list[dict]:
     for gen in sorted({r["generation"] for r in rows}):
         for rho in sorted({r["rho"] for r in rows}):
             by = {(r["network"], r["dominant"]): r for r in rows if r["generation"] == gen and r["rho"] == rho}
-            nets = sorted({n for n, _ in by}, key=lambda n: int(n[3:]))
+            nets = sorted({n for n, _ in by}, key=network_key)
             bias = [abs(by[n, WHITE]["E_N"] - by[n, BLACK]["E_N"]) for n in nets]
             better = sum(all(by[n, d]["E_N"] > baselines[rho, d] for d in COLOURS) for n in nets)
             out.append(dict(generation=gen, rho=rho, networks=len(nets), more_accurate_both_colours=better,

@@ -14,6 +14,7 @@ w, l, g, o), output bias (1), output kernel (3x1).
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -26,14 +27,50 @@ FILENAME = "best_individuals.json"
 EVO = "EVO"  # the benchmark row of the median over a set of evolved networks
 
 
-def network_name(run: int) -> str:
-    """The benchmark row name of evolutionary run `run`'s network: evo<run>."""
-    return f"evo{int(run)}"
+_NAME = re.compile(r"(?:([a-z][a-z0-9_]*)-)?evo(\d+)")
+
+
+def network_name(run: int, replicate: str = "") -> str:
+    """The benchmark row name of evolutionary run `run`'s network: evo<run>, or
+    <replicate>-evo<run> (s1-evo3) when several evolutions are benchmarked together."""
+    if replicate and not _NAME.fullmatch(f"{replicate}-evo0"):
+        raise ValueError(f"a replicate tag is lower-case letters, digits and _, starting with a letter: {replicate!r}")
+    return f"{replicate}-evo{int(run)}" if replicate else f"evo{int(run)}"
 
 
 def is_network(name: str) -> bool:
-    """Whether a row name names one evolved network (evo<run>)."""
-    return name.startswith("evo") and name[3:].isdigit()
+    """Whether a row name names one evolved network (evo<run> or <replicate>-evo<run>)."""
+    return bool(_NAME.fullmatch(name))
+
+
+def network_key(name: str) -> tuple[str, int]:
+    """(replicate tag, run) of a network's row name: the order networks are listed in."""
+    m = _NAME.fullmatch(name)
+    if not m:
+        raise ValueError(f"{name!r} is not an evolved network's row name (evo<run> or <replicate>-evo<run>)")
+    return m.group(1) or "", int(m.group(2))
+
+
+def network_label(name: str) -> str:
+    """'run 3', or 's1 run 3' for a replicate's network (the figures' tick labels)."""
+    replicate, run = network_key(name)
+    return f"{replicate} run {run}" if replicate else f"run {run}"
+
+
+def replicate_tags(paths) -> list[str]:
+    """One row-name tag per evolution: "" for a single one; s<seed> (the seed of its
+    setup) for several, or e<k> (its position) where two share a seed."""
+    paths = list(paths)
+    if len(paths) < 2:
+        return [""] * len(paths)
+    seeds = []
+    for path in paths:
+        path = Path(path)
+        doc = json.loads((path / FILENAME if path.is_dir() else path).read_text())
+        seeds.append(doc.get("setup", {}).get("seed"))
+    if None in seeds or len(set(seeds)) < len(seeds):
+        return [f"e{k}" for k in range(len(paths))]
+    return [f"s{seed}" for seed in seeds]
 
 
 def save_individuals(path, individuals: list[dict], extra: dict | None = None) -> None:
