@@ -345,3 +345,30 @@ def test_target_rows_on_hand_made_cells():
     assert summary["evo0"]["worst_T_N_ratio"] == pytest.approx(1.12) and summary["evo0"]["accurate_cells"] == 1
     assert summary["evo1"]["met"] and summary["evo1"]["worst_colour_bias"] == 0
     assert "| evo1 | 2 / 2 | 2 / 2 | 1 / 1 |" in target.markdown(rows)
+
+
+def _exit_cells(exits: dict, rho=0.52):
+    """cells of hand-made exits {mechanism: array}, the same in both colours."""
+    return {(m, d, rho): dict(exit=np.asarray(e, bool), consensus_time=np.full(len(e), 50.0))
+            for m, e in exits.items() for d in ("White", "Black")}
+
+
+def test_the_two_level_bootstrap_on_closed_forms():
+    from cdmjax.analysis.evolved import more_accurate_two_level
+
+    n = 100
+    every, never = np.ones(n), np.zeros(n)
+    half = np.arange(n) % 2
+    # every network always right, the baselines never: the share is 1 in every draw
+    r = more_accurate_two_level(_exit_cells({"evo0": every, "evo1": every, "vm": never, "mr": never}), 0.52)
+    assert (r["rate"], r["rate_lo"], r["rate_hi"], r["networks"]) == (1.0, 1.0, 1.0, 2)
+    # one network always right, one never, baselines at 50 %: the settings' draws cannot change who
+    # beats the baselines (P = 2^-100), so the share's draws are Binomial(2, 1/2) / 2 over the networks
+    cells = _exit_cells({"evo0": every, "evo1": never, "vm": half, "mr": half})
+    r = more_accurate_two_level(cells, 0.52, draws=4000)
+    assert r["rate"] == 0.5 and (r["rate_lo"], r["rate_hi"]) == (0.0, 1.0)
+    # only the settings are noisy: one network a little above the baselines on 100 settings
+    # (55 % against 50 %) is above them in some draws and not in others
+    edge = (np.arange(n) % 20) < 11
+    r = more_accurate_two_level(_exit_cells({"evo0": edge, "vm": half, "mr": half}), 0.52, draws=2000)
+    assert r["rate"] == 1.0 and r["rate_lo"] == 0.0 and r["rate_hi"] == 1.0

@@ -104,6 +104,30 @@ def count_spread(hits: np.ndarray, paper: int | None, draws: int = 20000, seed: 
     return out
 
 
+def more_accurate_two_level(cells: dict, rho: float, nets=None, draws: int = 2000, seed: int = 0) -> dict:
+    """The share of networks more accurate than VM and MR in both colours at `rho`, with
+    a 95 % interval that holds both sources of noise: each bootstrap draw resamples the
+    networks (with replacement) and the settings (with replacement, one index set shared
+    by every mechanism and both colours, since a cell's runs are paired by setting and
+    the Black cells mirror the White ones), then counts again. `nets`: the networks
+    (default every one in `cells`). Returns rate, rate_lo, rate_hi and networks."""
+    nets = list(nets) if nets is not None else sorted({k[0] for k in cells if is_network(k[0])}, key=network_key)
+    names = nets + ["vm", "mr"]
+    exits = np.stack([[np.asarray(cells[(m, d, rho)]["exit"], float) for m in names] for d in COLOURS])  # (2, M, n)
+    n_nets, n = len(nets), exits.shape[-1]
+
+    def share(idx, chosen):
+        e = exits[:, :, idx].mean(axis=-1)  # (2, M)
+        best = np.maximum(e[:, n_nets], e[:, n_nets + 1])  # per colour
+        hits = np.all(e[:, :n_nets] > best[:, None], axis=0)  # (networks,)
+        return float(hits[chosen].mean())
+
+    rng = np.random.default_rng(seed)
+    boot = np.array([share(rng.integers(0, n, n), rng.integers(0, n_nets, n_nets)) for _ in range(draws)])
+    lo, hi = np.percentile(boot, [2.5, 97.5])
+    return dict(rate=share(np.arange(n), np.arange(n_nets)), rate_lo=float(lo), rate_hi=float(hi), networks=n_nets)
+
+
 def _n(v) -> str:
     return "--" if v is None else str(v)
 
