@@ -209,8 +209,16 @@ def test_several_evolutions_are_benchmarked_together_with_rows_named_by_replicat
     assert not is_network("EVO") and not is_network("s1evo3") and network_key("evo7") == ("", 7)
     out = tmp_path / "b"
     args = ["--mechanisms", "vm,mr", "--difficulties", "0.52", "--settings", "4", "--duration", "40",
-            "--dominants", "White", "--out", str(out), "--evolved", str(folders[0]), "--evolved", str(folders[1])]
+            "--out", str(out), "--evolved", str(folders[0]), "--evolved", str(folders[1])]
     assert benchmark.main(args) == 0
     rows = {r["mechanism"] for r in read(out / "summary.csv")}
     assert rows == {"vm", "mr", "s1-evo0", "s1-evo1", "s2-evo0", "s2-evo1", "EVO"}
     assert "s2-evo1" in (out / "evolved_networks.csv").read_text()
+    reps = read(out / "evolved_replicates.csv")
+    assert [(r["replicate"], r["networks"]) for r in reps] == [("s1", "2"), ("s2", "2"), ("pooled", "4")]
+    pooled = reps[2]
+    assert float(pooled["rate"]) == pytest.approx((int(reps[0]["more_accurate"]) + int(reps[1]["more_accurate"])) / 4)
+    assert float(pooled["rate_lo"]) <= float(pooled["rate"]) <= float(pooled["rate_hi"])
+    from scipy import stats
+    assert float(pooled["p_paper_count"]) == pytest.approx(stats.binom.pmf(7, 10, float(pooled["rate"])))
+    assert "Per replicate and pooled" in (out / "evolved_vs_rules.md").read_text()

@@ -128,6 +128,52 @@ def more_accurate_two_level(cells: dict, rho: float, nets=None, draws: int = 200
     return dict(rate=share(np.arange(n), np.arange(n_nets)), rate_lo=float(lo), rate_hi=float(hi), networks=n_nets)
 
 
+def replicate_rows(cells: dict, draws: int = 2000, seed: int = 0) -> list[dict]:
+    """Per difficulty, per replicate (the tag of its networks' row names: s1 of s1-evo3)
+    and pooled over all networks: the count and share of networks more accurate than VM
+    and MR in both colours, with the two-level interval (`more_accurate_two_level`), and,
+    under the pooled share, the probability that ten networks give the paper's count
+    exactly and at least (binomial)."""
+    from scipy import stats
+
+    nets = sorted({k[0] for k in cells if is_network(k[0])}, key=network_key)
+    groups: dict[str, list] = {}
+    for net in nets:
+        groups.setdefault(network_key(net)[0] or "all", []).append(net)
+    if len(groups) > 1:
+        groups["pooled"] = nets
+    rows = []
+    for rho in sorted({k[2] for k in cells}):
+        if not all((m, d, rho) in cells for m in nets + ["vm", "mr"] for d in COLOURS):
+            continue
+        for tag, members in groups.items():
+            r = more_accurate_two_level(cells, rho, members, draws, seed)
+            row = dict(rho=rho, replicate=tag, networks=len(members), more_accurate=round(r["rate"] * len(members)),
+                       rate=r["rate"], rate_lo=r["rate_lo"], rate_hi=r["rate_hi"],
+                       p_paper_count=None, p_paper_count_or_more=None)  # every row has every column
+            paper = PAPER_MORE_ACCURATE.get(rho)
+            if tag in ("pooled", "all") and paper is not None:
+                row["p_paper_count"] = float(stats.binom.pmf(paper, 10, r["rate"]))
+                row["p_paper_count_or_more"] = float(stats.binom.sf(paper - 1, 10, r["rate"]))
+            rows.append(row)
+    return rows
+
+
+def replicate_markdown(rows: list[dict]) -> list[str]:
+    """The per-replicate table of evolved_vs_rules.md."""
+    lines = ["", "Per replicate and pooled: networks more accurate than VM and MR in both colours, their "
+             "share with a 95 % two-level bootstrap interval (networks and settings resampled), and under "
+             "the pooled share the probability that ten networks give the paper's count (exactly; or more).", "",
+             "| rho* | replicate | networks | more accurate | share [95 %] | P(paper's count) | P(paper's or more) |",
+             "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        p1, p2 = r.get("p_paper_count"), r.get("p_paper_count_or_more")
+        lines.append(f"| {r['rho']:g} | {r['replicate']} | {r['networks']} | {r['more_accurate']} | "
+                     f"{r['rate']:.2f} [{r['rate_lo']:.2f}, {r['rate_hi']:.2f}] | "
+                     f"{'--' if p1 is None else f'{p1:.3g}'} | {'--' if p2 is None else f'{p2:.3g}'} |")
+    return lines
+
+
 def _n(v) -> str:
     return "--" if v is None else str(v)
 
@@ -160,6 +206,7 @@ def markdown(cells: dict) -> str:
             p = r.get("p_at_most_ours_at_paper_rate")
             lines.append(f"| {r['rho']:g} | {r['more_accurate_both_colours']} | [{r['more_accurate_boot_lo']}, "
                          f"{r['more_accurate_boot_hi']}] | {'--' if p is None else f'{p:.3g}'} |")
+    lines += replicate_markdown(replicate_rows(cells))
     lines += ["", "## Every network", "",
               "| network | rho* | dominant | T_N | E_N | C_N | p vs MR | faster than MR | p vs VM | faster than VM |",
               "|---|---|---|---|---|---|---|---|---|---|"]

@@ -201,12 +201,14 @@ def write_outputs(out: Path, results, names, protocol) -> None:
 
 
 def write_evolved_vs_rules(out: Path, cells) -> None:
-    """evolved_vs_rules.md and .csv (per difficulty) and evolved_networks.csv (per network)."""
+    """evolved_vs_rules.md and .csv (per difficulty), evolved_networks.csv (per network) and
+    evolved_replicates.csv (per replicate and pooled, with two-level intervals)."""
     from cdmjax.analysis import evolved
 
     io.atomic_write_text(out / "evolved_vs_rules.md", evolved.markdown(cells))
     io.atomic_write_csv(out / "evolved_vs_rules.csv", evolved.difficulty_rows(cells))
     io.atomic_write_csv(out / "evolved_networks.csv", evolved.network_rows(cells))
+    io.atomic_write_csv(out / "evolved_replicates.csv", evolved.replicate_rows(cells))
 
 
 

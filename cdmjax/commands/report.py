@@ -67,7 +67,8 @@ def main(argv=None) -> int:
 
         cells = evolved.cells_from_runs(io.read_csv(runs))
         write_evolved_vs_rules(out, cells)
-        written += [str(out / n) for n in ("evolved_vs_rules.md", "evolved_vs_rules.csv", "evolved_networks.csv")]
+        written += [str(out / n) for n in ("evolved_vs_rules.md", "evolved_vs_rules.csv", "evolved_networks.csv",
+                                               "evolved_replicates.csv")]
         written += write_target(out, cells)
         symmetry = find(root, "symmetry.csv")
         if symmetry is not None:
