@@ -125,6 +125,20 @@ def ground(pos, pattern, p: ModelParams):
 
 # --- one step -----------------------------------------------------------------------------
 
+def timers(s: dict, t: int, g, c: SimConfig, p: ModelParams):
+    """The exploration and dissemination timers of one step, in place on `s` (any leading
+    shape: one swarm's robots, or runs x robots): ground samples, the phase countdown,
+    who has heard once. Returns (exploring, receiving, listening) masks."""
+    exploring = ~s["disseminating"].astype(bool)
+    if t % c.every(c.ground_period) == 0:
+        s["samples"] += exploring
+        s["matches"] += exploring & (g == s["opinion"])
+    s["phase_left"] -= c.dt
+    receiving = s["disseminating"].astype(bool) & (s["phase_left"] <= p.receive_time)
+    s["heard_once"] = s["heard_once"].astype(bool) | receiving
+    return exploring, receiving, (s["heard_once"] if c.listen_during_exploration else receiving)
+
+
 def step(s: dict, t: int, pattern, rule, u_motion, u_decision, u_rule, c: SimConfig, p: ModelParams,
          modulated: bool = True) -> dict:
     """One step of one swarm; `s` maps FIELDS to numpy arrays (copied, not modified)."""
@@ -189,16 +203,8 @@ def step(s: dict, t: int, pattern, rule, u_motion, u_decision, u_rule, c: SimCon
         for _ in range(c.contact_passes):
             s["position"] = resolve_contacts(s["position"], p)
 
-    # exploration and dissemination timers
     g = ground(s["position"], pattern, p)
-    exploring = ~s["disseminating"].astype(bool)
-    if t % c.every(c.ground_period) == 0:
-        s["samples"] += exploring
-        s["matches"] += exploring & (g == s["opinion"])
-    s["phase_left"] -= dt
-    receiving = s["disseminating"].astype(bool) & (s["phase_left"] <= p.receive_time)
-    s["heard_once"] = s["heard_once"].astype(bool) | receiving
-    listening = s["heard_once"] if c.listen_during_exploration else receiving
+    exploring, receiving, listening = timers(s, t, g, c, p)
 
     # broadcast round: new senders in index order into each listener's ring buffer; a sender
     # that was in the queue when the round began is ignored (even if evicted during it), or

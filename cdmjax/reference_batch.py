@@ -18,7 +18,7 @@ import math
 import numpy as np
 
 from cdmjax.config import ModelParams, SimConfig
-from cdmjax.reference import AVOID, MODULATED, ROTATE, STRAIGHT, UNSTUCK
+from cdmjax.reference import AVOID, MODULATED, ROTATE, STRAIGHT, UNSTUCK, timers
 
 FLOATS = ("position", "heading", "straight_left", "rotate_left", "turn_dir", "target", "zeta", "phase_left",
           "samples", "matches", "quality", "queue_quals")
@@ -180,16 +180,8 @@ def step(s: dict, t: int, pattern, rule: str, u_motion, u_decision, u_rule, c: S
     inside = np.all((new >= p.robot_radius) & (new <= p.arena_size - p.robot_radius), axis=-1)
     s["position"] = np.where((straight & inside)[..., None], new, s["position"])
 
-    # exploration and dissemination timers
     g = ground(s["position"], pattern, p)
-    exploring = ~s["disseminating"].astype(bool)
-    if t % c.every(c.ground_period) == 0:
-        s["samples"] += exploring
-        s["matches"] += exploring & (g == s["opinion"])
-    s["phase_left"] -= dt
-    receiving = s["disseminating"].astype(bool) & (s["phase_left"] <= p.receive_time)
-    s["heard_once"] = s["heard_once"].astype(bool) | receiving
-    listening = s["heard_once"] if c.listen_during_exploration else receiving
+    exploring, receiving, listening = timers(s, t, g, c, p)  # the same arithmetic as robot by robot
 
     # broadcast round: senders in index order into each listener's ring buffer
     sending = s["disseminating"].astype(bool)

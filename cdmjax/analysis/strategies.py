@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-THRESHOLD = 0.95  # "reaches F >= 0.95" (issue 14)
+THRESHOLD = 0.95  # "reaches F >= 0.95": the budget comparison's criterion
 
 
 def best_matrix(log_rows: list[dict]) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""Issue 14's target for an evolved network, measured against HC2 on benchmark cells.
+"""The speed-accuracy target for an evolved network, measured against HC2 on benchmark cells.
 
 The target: in both colours at every difficulty, E_N at least HC2's (point estimates;
 within 1 point counts), mean T_N at most 10 % above HC2's, and a colour bias |E_N White

@@ -7,7 +7,7 @@ Writes into --out: raw/<cell>.npz (one per mechanism x rho x dominant, written
 atomically; a re-run with the same protocol skips finished cells), runs.csv.gz (every
 run), summary.csv, table1.md, table1.tex, mannwhitney.csv and fig6.png/pdf
 (fig3.png/pdf too when evolved networks are given with --evolved, and, with HC2 among the
-mechanisms, target.md/.csv: each network against issue 14's target, HC2's E_N and T_N
+mechanisms, target.md/.csv: each network against the speed-accuracy target, HC2's E_N and T_N
 with paired tests, and its colour bias).
 """
 
@@ -213,7 +213,7 @@ def write_evolved_vs_rules(out: Path, cells) -> None:
 
 
 def write_target(out: Path, cells) -> list[str]:
-    """target.md and .csv (each network against issue 14's target), when the cells hold
+    """target.md and .csv (each network against the speed-accuracy target), when the cells hold
     HC2 and evolved networks; returns the paths written."""
     from cdmjax.analysis import target
 

@@ -1,4 +1,4 @@
-"""Compare evolution strategies on one budget (issue 14, item 2).
+"""Compare evolution strategies on one budget.
 
     python -m experiments.compare_strategies                     # 4 strategies x 5 seeds x 100 generations
     python -m experiments.compare_strategies --seeds 2 --generations 5 --benchmark-settings 20 --out results/tiny

@@ -9,7 +9,7 @@ its data is there) and, when runs.csv.gz holds evolved networks and VM/MR, the p
 claims about the networks: evolved_vs_rules.md/.csv and evolved_networks.csv (with the
 analysis' symmetry.csv also bias_vs_asymmetry.md: does a network's colour asymmetry on
 the valid inputs predict its measured colour bias?), and with HC2 among them target.md/.csv
-(each network against issue 14's target).
+(each network against the speed-accuracy target).
 """
 
 from __future__ import annotations

@@ -11,7 +11,7 @@ batch), so that its difference to the base rule is paired. Writes variants.csv (
 per variant and cell: E_N, T_N, their differences to the base rule's, the exact McNemar
 p of the paired exits and the Wilcoxon p of the paired consensus times), neighbourhood.md
 (per variant: the worst accuracy difference over the cells, the largest T_N ratio, the
-largest colour bias, and whether it meets issue 14's target against the base rule: E_N
+largest colour bias, and whether it meets the speed-accuracy target against the base rule: E_N
 within 1 point or more, T_N at most 10 % above, colour bias at most 3 points in every
 cell) and fig_neighbourhood.png/pdf (accuracy gained against time lost per difficulty).
 """
@@ -37,7 +37,7 @@ from cdmjax.mechanisms import table
 from cdmjax.metrics import mcnemar_exact, summarize, wilcoxon_paired
 from cdmjax.swarm.simulator import simulate
 
-# issue 14's target, against the base rule
+# the speed-accuracy target, against the base rule
 E_TOLERANCE, T_RATIO, BIAS = 0.01, 1.10, 0.03
 
 
