@@ -100,9 +100,12 @@ class Evolution:
         self._source_population = source_population(setup) if setup.init_from else None
         root = jax.random.PRNGKey(setup.seed)
         self.run_keys = jax.vmap(lambda r: jax.random.fold_in(root, r))(jnp.arange(setup.runs))
-        # across processes (jax.distributed) every process holds the whole state
-        self._init = jax.jit(lambda: devices.gather_results(self._init_impl()))
-        self._step = jax.jit(lambda state: devices.gather_results(self._step_impl(state)))
+        # across processes (jax.distributed) every process holds the whole state; the state
+        # comes out replicated over the batch mesh, as a checkpoint is restored, so that a
+        # resumed run's step is the same compiled kernel as a fresh run's
+        self._init = jax.jit(lambda: devices.gather_results(self._init_impl()), out_shardings=devices.replicated())
+        self._step = jax.jit(lambda state: devices.gather_results(self._step_impl(state)),
+                             out_shardings=devices.replicated())
         mech, q = mechanisms.get(setup.network), self.config.queue_size
         self._unsure = None if mech.fallback is None else jax.jit(
             lambda pop: jnp.sum(jax.vmap(lambda p: mech.unsure_params(p, q))(pop), axis=1))
@@ -288,6 +291,6 @@ def load_checkpoint(path, evolution: Evolution) -> tuple[EvolutionState, list[di
             if name not in files or z[name].shape != t.shape:
                 raise ValueError(f"{path} does not hold this setup's state ({name}: "
                                  f"{z[name].shape if name in files else 'missing'}, expected {t.shape})")
-            restored.append(jnp.asarray(z[name], dtype=t.dtype))
+            restored.append(devices.put_replicated(np.asarray(z[name], dtype=t.dtype)))
         log_rows = json.loads(str(z["log"]))
     return jax.tree_util.tree_unflatten(treedef, restored), log_rows

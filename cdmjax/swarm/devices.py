@@ -184,6 +184,19 @@ def mesh() -> Mesh:
     return Mesh(np.array(jax.devices()), (BATCH,))
 
 
+def replicated() -> NamedSharding:
+    """Every array whole on every device of the batch mesh."""
+    return NamedSharding(mesh(), PartitionSpec())
+
+
+def put_replicated(x: np.ndarray) -> jax.Array:
+    """A host array placed as `replicated()` (in several processes, each passes the same
+    value and holds its own devices' copies)."""
+    if jax.process_count() == 1:
+        return jax.device_put(x, replicated())
+    return jax.make_array_from_callback(x.shape, replicated(), lambda index: x[index])
+
+
 def gather_results(tree):
     """Inside jit: with several processes (jax.distributed), make every array of `tree`
     replicated on all devices, so that each process can read the whole result (a
