@@ -3,6 +3,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy import stats
 
 from cdmjax.analysis import shap_analysis, tables
 from cdmjax.commands import report
@@ -201,6 +202,21 @@ def test_approach_counts_mark_close_calls_undecided():
     assert decided == {"w+l": [], "g": ["evo1"], "o": [], "undecided": ["evo0"]}
 
 
+def test_the_papers_approach_counts_under_given_shares():
+    # shares 0.8 / 0.1 / 0.1: P(7, 2, 1) = 10! / (7! 2! 1!) 0.8^7 0.1^2 0.1 = 360 * 0.8^7 / 1000
+    imp = {f"evo{i}": {"w+l": 1.0, "g": 0.5, "o": 0.1} for i in range(8)}
+    imp["evo8"], imp["evo9"] = {"w+l": 0.1, "g": 0.5, "o": 0.1}, {"w+l": 0.1, "g": 0.2, "o": 0.5}
+    r = shap_analysis.paper_approaches_probability(imp)
+    assert r["shares"] == {"w+l": 0.8, "g": 0.1, "o": 0.1}
+    assert r["pmf"] == pytest.approx(360 * 0.8 ** 7 / 1000)
+    # the test's p: (8, 1, 1) is the only count more likely than (7, 2, 1) among those with w+l >= 7, ...
+    from scipy import stats
+    every = [(a, b, 10 - a - b) for a in range(11) for b in range(11 - a)]
+    probs = np.array([stats.multinomial.pmf(c, 10, [0.8, 0.1, 0.1]) for c in every])
+    assert r["p"] == pytest.approx(probs[probs <= r["pmf"] * (1 + 1e-9)].sum())
+    assert 0 < r["pmf"] < r["p"] < 1
+
+
 def test_analyze_writes_both_shap_reports(tmp_path):
     from cdmjax.evolution.individuals import save_individuals
     from cdmjax.commands import analyze
@@ -225,6 +241,14 @@ def test_analyze_writes_both_shap_reports(tmp_path):
     sym = read_csv(out / "symmetry.csv")[0]  # the ground-only network answers White to every input
     assert (sym["inputs"], sym["lean_white"], sym["lean_black"]) == ("56", "56", "0")
     assert analyze.main(["--evolved", str(tmp_path / "none.json"), "--out", str(tmp_path / "b")]) == 2
+    # two evolutions (no stored setups, so tagged by position): named by replicate, counted per replicate
+    save_individuals(tmp_path / "two.json", [dict(run=0, fitness=1.0, genome=g_only)])
+    assert analyze.main(["--evolved", str(tmp_path / "best.json"), "--evolved", str(tmp_path / "two.json"),
+                         "--duration", "20", "--out", str(tmp_path / "c")]) == 0
+    md = (tmp_path / "c" / "approaches.md").read_text()
+    assert "| e0-evo0 | g |" in md and "| e1-evo0 | g |" in md
+    assert "| e1 | 1 | 0 | 1 | 0 | 0 |" in md and "| all | 3 |" in md
+    assert {r["network"] for r in read_csv(tmp_path / "c" / "shap.csv")} == {"e0-evo0", "e0-evo1", "e1-evo0"}
 
 
 def read_csv(path):
@@ -270,7 +294,7 @@ def test_evolved_vs_rules_counts_the_papers_claims():
     assert evolved.difficulty_rows(cells)[0]["more_accurate_both_colours"] == 0
 
 
-def test_report_writes_the_evolved_table_from_saved_runs(tmp_path):
+def test_report_writes_the_evolved_table_from_saved_runs(tmp_path, capsys):
     import shutil
 
     from cdmjax import io
@@ -289,6 +313,15 @@ def test_report_writes_the_evolved_table_from_saved_runs(tmp_path):
     md = (tmp_path / "out" / "evolved_vs_rules.md").read_text()
     assert "| 0.52 | 2 | 1 (7) | 0 (--) | 1 / 1; 1 (2) | 2 / 2; 2 (--) |" in md
     assert len(io.read_csv(tmp_path / "out" / "evolved_networks.csv")) == 4
+    # the claims are printed too, the counts those of the table above
+    printed = capsys.readouterr().out
+    assert "| 0.52 | all | 2 | 1 (0.50 [" in printed and "| 0.52 | more accurate than VM and MR | 0.50 | 7 |" in printed
+    # with an analysis' approaches.md among the results: copied and its counts printed
+    (res / "analysis").mkdir()
+    (res / "analysis" / "approaches.md").write_text("# x\n\n## Paper grouping (w and l)\n\n- w+l first: 2 of 2\n")
+    assert report.main(["--results", str(res), "--out", str(tmp_path / "out2")]) == 0
+    assert "- w+l first: 2 of 2" in capsys.readouterr().out
+    assert (tmp_path / "out2" / "approaches.md").exists()
 
 
 def test_colour_asymmetry_of_rules_written_as_models():
@@ -354,21 +387,80 @@ def _exit_cells(exits: dict, rho=0.52):
 
 
 def test_the_two_level_bootstrap_on_closed_forms():
-    from cdmjax.analysis.evolved import more_accurate_two_level
+    from cdmjax.analysis.evolved import claims_two_level
 
     n = 100
     every, never = np.ones(n), np.zeros(n)
     half = np.arange(n) % 2
     # every network always right, the baselines never: the share is 1 in every draw
-    r = more_accurate_two_level(_exit_cells({"evo0": every, "evo1": every, "vm": never, "mr": never}), 0.52)
-    assert (r["rate"], r["rate_lo"], r["rate_hi"], r["networks"]) == (1.0, 1.0, 1.0, 2)
+    r = claims_two_level(_exit_cells({"evo0": every, "evo1": every, "vm": never, "mr": never}), 0.52)
+    assert r["networks"] == 2
+    assert (r["more_accurate"]["rate"], r["more_accurate"]["rate_lo"], r["more_accurate"]["rate_hi"]) == (1.0, 1.0, 1.0)
+    assert r["at_100"]["count"] == 2 and r["at_100"]["rate_lo"] == 1.0
+    # all times tied at 50 s: no Mann-Whitney test can say faster, in the point estimate or any draw
+    assert r["faster_than_mr"]["count"] == 0 and r["faster_than_mr"]["rate_hi"] == 0.0
     # one network always right, one never, baselines at 50 %: the settings' draws cannot change who
     # beats the baselines (P = 2^-100), so the share's draws are Binomial(2, 1/2) / 2 over the networks
     cells = _exit_cells({"evo0": every, "evo1": never, "vm": half, "mr": half})
-    r = more_accurate_two_level(cells, 0.52, draws=4000)
+    r = claims_two_level(cells, 0.52, draws=4000)["more_accurate"]
     assert r["rate"] == 0.5 and (r["rate_lo"], r["rate_hi"]) == (0.0, 1.0)
     # only the settings are noisy: one network a little above the baselines on 100 settings
     # (55 % against 50 %) is above them in some draws and not in others
     edge = (np.arange(n) % 20) < 11
-    r = more_accurate_two_level(_exit_cells({"evo0": edge, "vm": half, "mr": half}), 0.52, draws=2000)
+    r = claims_two_level(_exit_cells({"evo0": edge, "vm": half, "mr": half}), 0.52, draws=2000)["more_accurate"]
     assert r["rate"] == 1.0 and r["rate_lo"] == 0.0 and r["rate_hi"] == 1.0
+
+
+def test_the_speed_claims_in_the_two_level_bootstrap():
+    from cdmjax.analysis.evolved import claims_two_level
+
+    n = 200
+    rng = np.random.default_rng(0)
+    cells = _exit_cells({"evo0": np.ones(n), "evo1": np.ones(n), "vm": np.ones(n), "mr": np.ones(n)})
+    for d in ("White", "Black"):
+        cells["evo0", d, 0.52]["consensus_time"] = 20 + rng.uniform(0, 5, n)   # far faster than both
+        cells["evo1", d, 0.52]["consensus_time"] = 80 + rng.uniform(0, 5, n)   # far slower than both
+        cells["vm", d, 0.52]["consensus_time"] = 60 + rng.uniform(0, 5, n)
+        cells["mr", d, 0.52]["consensus_time"] = 50 + rng.uniform(0, 5, n)
+    cells["evo1", "Black", 0.52]["consensus_time"][:] = np.nan  # never a consensus: no test, not faster
+    r = claims_two_level(cells, 0.52, draws=2000)
+    for claim in ("faster_than_mr", "faster_than_vm"):
+        # one of two networks is faster in every settings draw: the share's draws are Binomial(2, 1/2) / 2
+        assert r[claim]["count"] == 1 and r[claim]["rate"] == 0.5
+        assert (r[claim]["rate_lo"], r[claim]["rate_hi"]) == (0.0, 1.0)
+
+
+def test_the_vectorised_mann_whitney_is_scipys_asymptotic_test():
+    from cdmjax.analysis.evolved import mann_whitney_p
+
+    rng = np.random.default_rng(1)
+    a = np.round(rng.exponential(50, (5, 300)), 0)  # rounded: many ties, as consensus times at dt
+    b = np.round(rng.exponential(55, (5, 280)), 0)
+    a[0, :40] = np.nan
+    b[1, :] = np.nan  # an empty side
+    got = mann_whitney_p(a, b)
+    for i in range(5):
+        x, y = a[i][~np.isnan(a[i])], b[i][~np.isnan(b[i])]
+        if y.size == 0:
+            assert np.isnan(got[i])
+            continue
+        want = stats.mannwhitneyu(x, y, alternative="two-sided", method="asymptotic").pvalue
+        assert got[i] == pytest.approx(want, rel=1e-9)
+    assert np.isnan(mann_whitney_p(np.full((1, 5), 3.0), np.full((1, 4), 3.0))[0])  # every value tied
+
+
+def test_networks_needed_is_the_smallest_count_with_the_power():
+    from cdmjax.analysis.evolved import networks_needed
+
+    def power(n, rate, paper):  # the exact one-sided test's power, by enumerating its rejection region
+        if rate < paper:
+            region = [k for k in range(n + 1) if stats.binom.cdf(k, n, paper) <= 0.05]
+            return stats.binom.cdf(max(region), n, rate) if region else 0.0
+        region = [k for k in range(n + 1) if stats.binom.sf(k - 1, n, paper) <= 0.05]
+        return stats.binom.sf(min(region) - 1, n, rate) if region else 0.0
+
+    for rate, paper in ((0.3, 0.7), (0.45, 0.6), (0.9, 0.7), (0.0, 0.7)):
+        n = networks_needed(rate, paper)
+        assert power(n, rate, paper) >= 0.8 > power(n - 1, rate, paper), (rate, paper)
+    assert networks_needed(0.0, 0.7) == 3  # 0.3^3 = 0.027 <= 0.05: three failures reject 0.7
+    assert networks_needed(0.5, 0.5) is None

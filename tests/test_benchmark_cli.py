@@ -215,10 +215,25 @@ def test_several_evolutions_are_benchmarked_together_with_rows_named_by_replicat
     assert rows == {"vm", "mr", "s1-evo0", "s1-evo1", "s2-evo0", "s2-evo1", "EVO"}
     assert "s2-evo1" in (out / "evolved_networks.csv").read_text()
     reps = read(out / "evolved_replicates.csv")
-    assert [(r["replicate"], r["networks"]) for r in reps] == [("s1", "2"), ("s2", "2"), ("pooled", "4")]
-    pooled = reps[2]
-    assert float(pooled["rate"]) == pytest.approx((int(reps[0]["more_accurate"]) + int(reps[1]["more_accurate"])) / 4)
+    assert {r["claim"] for r in reps} == {"more_accurate", "at_100", "faster_than_mr", "faster_than_vm"}
+    acc = [r for r in reps if r["claim"] == "more_accurate"]
+    assert [(r["replicate"], r["networks"]) for r in acc] == [("s1", "2"), ("s2", "2"), ("pooled", "4")]
+    nets = read(out / "evolved_networks.csv")
+    for r in reps:  # each replicate's count is the networks' own rows: both colours meet the claim
+        if r["claim"].startswith("faster"):
+            members = {n["network"] for n in nets if r["replicate"] == "pooled" or n["network"].startswith(r["replicate"])}
+            hit = {m for m in members if all(n[r["claim"]] == "True" for n in nets if n["network"] == m)}
+            assert int(r["count"]) == len(hit), r
+    pooled = acc[2]
+    assert float(pooled["rate"]) == pytest.approx((int(acc[0]["count"]) + int(acc[1]["count"])) / 4)
     assert float(pooled["rate_lo"]) <= float(pooled["rate"]) <= float(pooled["rate_hi"])
     from scipy import stats
     assert float(pooled["p_paper_count"]) == pytest.approx(stats.binom.pmf(7, 10, float(pooled["rate"])))
+    md = (out / "evolved_vs_rules.md").read_text()
+    assert "| EVO s1 |" in md and "| EVO s2 |" in md
+    # EVO s1 is the median of s1's two networks
+    summary = {(r["mechanism"], r["dominant"]): r for r in read(out / "summary.csv")}
+    e = [float(summary[f"s1-evo{k}", "White"]["exit_probability"]) for k in (0, 1)]
+    line = next(x for x in md.splitlines() if x.startswith("| White | EVO s1 |"))
+    assert f"{100 * np.median(e):.1f} %" in line
     assert "Per replicate and pooled" in (out / "evolved_vs_rules.md").read_text()

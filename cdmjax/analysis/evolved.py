@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from cdmjax import metrics
+from cdmjax.analysis import tables
 from cdmjax.evolution.individuals import is_network, network_key
 from cdmjax.swarm.arena import BLACK, COLOURS, WHITE
 
@@ -104,36 +105,96 @@ def count_spread(hits: np.ndarray, paper: int | None, draws: int = 20000, seed: 
     return out
 
 
-def more_accurate_two_level(cells: dict, rho: float, nets=None, draws: int = 2000, seed: int = 0) -> dict:
-    """The share of networks more accurate than VM and MR in both colours at `rho`, with
-    a 95 % interval that holds both sources of noise: each bootstrap draw resamples the
-    networks (with replacement) and the settings (with replacement, one index set shared
-    by every mechanism and both colours, since a cell's runs are paired by setting and
-    the Black cells mirror the White ones), then counts again. `nets`: the networks
-    (default every one in `cells`). Returns rate, rate_lo, rate_hi and networks."""
+def mann_whitney_p(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Two-sided Mann-Whitney p of each row pair of a (D, n) and b (D, m), NaN entries
+    dropped: scipy's asymptotic method (normal approximation with tie and continuity
+    corrections), vectorised over rows, for bootstraps where scipy's row-by-row call
+    dominates. NaN where a side is empty or every value is tied (no spread)."""
+    from scipy import stats
+
+    x = np.concatenate([a, b], axis=1)
+    n1, n2 = (~np.isnan(a)).sum(axis=1), (~np.isnan(b)).sum(axis=1)
+    n = n1 + n2
+    avg = stats.rankdata(x, axis=1, nan_policy="omit")
+    low = stats.rankdata(x, method="min", axis=1, nan_policy="omit")
+    ties = np.nansum((2 * (avg - low) + 1) ** 2 - 1, axis=1)  # each tie group of t adds t^3 - t
+    u1 = np.nansum(avg[:, :a.shape[1]], axis=1) - n1 * (n1 + 1) / 2
+    u = np.maximum(u1, n1 * n2 - u1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = np.sqrt(n1 * n2 / 12 * ((n + 1) - ties / (n * (n - 1))))
+        p = np.clip(2 * stats.norm.sf((u - n1 * n2 / 2 - 0.5) / s), 0, 1)
+    return np.where((n1 > 0) & (n2 > 0) & (s > 0), p, np.nan)
+
+
+# The claims counted per network, each in both colours, and the paper's count of each.
+CLAIMS = {"more_accurate": PAPER_MORE_ACCURATE, "at_100": PAPER_ALL_AT_100,
+          "faster_than_mr": PAPER_FASTER_THAN_MR, "faster_than_vm": PAPER_FASTER_THAN_VM}
+
+
+def claim_hits(cells: dict, rho: float, nets: list, idx: np.ndarray) -> dict:
+    """Per claim of CLAIMS, a (D, networks) bool: does each network meet it, in both
+    colours, on the settings idx (D, n) (indices into every cell's runs, shared by the
+    mechanisms, since a cell's runs are paired by setting)? The claims' definitions are
+    those of `difficulty_rows`."""
+    def exits(m, d):
+        return np.asarray(cells[(m, d, rho)]["exit"], float)[idx].mean(axis=-1)
+
+    def times(m, d):
+        return np.asarray(cells[(m, d, rho)]["consensus_time"], float)[idx]
+
+    def mean_time(t):
+        n = (~np.isnan(t)).sum(axis=1)
+        return np.where(n > 0, np.nansum(t, axis=1) / np.maximum(n, 1), np.nan)
+
+    base = {(m, d): (exits(m, d), times(m, d)) for m in ("vm", "mr") for d in COLOURS}
+    base_mean = {k: mean_time(v[1]) for k, v in base.items()}
+    out = {c: np.ones((idx.shape[0], len(nets)), bool) for c in CLAIMS}
+    for j, net in enumerate(nets):
+        for d in COLOURS:
+            e, t = exits(net, d), times(net, d)
+            out["more_accurate"][:, j] &= e > np.maximum(base["vm", d][0], base["mr", d][0])
+            out["at_100"][:, j] &= e == 1.0
+            for m in ("mr", "vm"):
+                p = mann_whitney_p(t, base[m, d][1])
+                with np.errstate(invalid="ignore"):
+                    out[f"faster_than_{m}"][:, j] &= (p < ALPHA) & (mean_time(t) < base_mean[m, d])
+    return out
+
+
+def claims_two_level(cells: dict, rho: float, nets=None, draws: int = 1000, seed: int = 0) -> dict:
+    """Per claim of CLAIMS, the share of networks that meet it at `rho`, with a 95 %
+    interval that holds both sources of noise: each bootstrap draw resamples the
+    settings (with replacement, one index set shared by every mechanism and both
+    colours: a cell's runs are paired by setting, the Black cells mirror the White ones)
+    and the networks (with replacement), then counts again. The Mann-Whitney tests of the
+    speed claims are taken by `mann_whitney_p` in the draws and by scipy in the point
+    estimate. `nets`: default every network in `cells`.
+    Returns {claim: dict(rate, rate_lo, rate_hi)} and networks."""
     nets = list(nets) if nets is not None else sorted({k[0] for k in cells if is_network(k[0])}, key=network_key)
-    names = nets + ["vm", "mr"]
-    exits = np.stack([[np.asarray(cells[(m, d, rho)]["exit"], float) for m in names] for d in COLOURS])  # (2, M, n)
-    n_nets, n = len(nets), exits.shape[-1]
-
-    def share(idx, chosen):
-        e = exits[:, :, idx].mean(axis=-1)  # (2, M)
-        best = np.maximum(e[:, n_nets], e[:, n_nets + 1])  # per colour
-        hits = np.all(e[:, :n_nets] > best[:, None], axis=0)  # (networks,)
-        return float(hits[chosen].mean())
-
+    n = len(cells[("vm", WHITE, rho)]["exit"])
     rng = np.random.default_rng(seed)
-    boot = np.array([share(rng.integers(0, n, n), rng.integers(0, n_nets, n_nets)) for _ in range(draws)])
-    lo, hi = np.percentile(boot, [2.5, 97.5])
-    return dict(rate=share(np.arange(n), np.arange(n_nets)), rate_lo=float(lo), rate_hi=float(hi), networks=n_nets)
+    idx = rng.integers(0, n, (draws, n))
+    chosen = rng.integers(0, len(nets), (draws, len(nets)))
+    boot = claim_hits(cells, rho, nets, idx)
+    point = difficulty_rows({k: v for k, v in cells.items() if k[2] == rho and k[0] in nets + ["vm", "mr"]})[0]
+    out: dict = {"networks": len(nets)}
+    for claim in CLAIMS:
+        shares = np.take_along_axis(boot[claim], chosen, axis=1).mean(axis=1)
+        lo, hi = np.percentile(shares, [2.5, 97.5])
+        count = point["more_accurate_both_colours" if claim == "more_accurate" else
+                      "at_100_both_colours" if claim == "at_100" else f"{claim}_both"]
+        out[claim] = dict(count=int(count), rate=count / len(nets), rate_lo=float(lo), rate_hi=float(hi))
+    return out
 
 
-def replicate_rows(cells: dict, draws: int = 2000, seed: int = 0) -> list[dict]:
-    """Per difficulty, per replicate (the tag of its networks' row names: s1 of s1-evo3)
-    and pooled over all networks: the count and share of networks more accurate than VM
-    and MR in both colours, with the two-level interval (`more_accurate_two_level`), and,
-    under the pooled share, the probability that ten networks give the paper's count
-    exactly and at least (binomial)."""
+def replicate_rows(cells: dict, draws: int = 1000, seed: int = 0) -> list[dict]:
+    """Per difficulty and claim (CLAIMS), per replicate (the tag of its networks' row
+    names: s1 of s1-evo3) and pooled over all networks: the count and share of networks
+    that meet the claim in both colours, with the two-level interval (`claims_two_level`),
+    and, under the pooled share, the probability that ten networks give the paper's count
+    exactly, and one as far from the expected count or further on the paper's side (at
+    least the paper's where it lies above, at most where below; binomial), and how many
+    networks would tell the pooled share from the paper's (`networks_needed`)."""
     from scipy import stats
 
     nets = sorted({k[0] for k in cells if is_network(k[0])}, key=network_key)
@@ -147,30 +208,81 @@ def replicate_rows(cells: dict, draws: int = 2000, seed: int = 0) -> list[dict]:
         if not all((m, d, rho) in cells for m in nets + ["vm", "mr"] for d in COLOURS):
             continue
         for tag, members in groups.items():
-            r = more_accurate_two_level(cells, rho, members, draws, seed)
-            row = dict(rho=rho, replicate=tag, networks=len(members), more_accurate=round(r["rate"] * len(members)),
-                       rate=r["rate"], rate_lo=r["rate_lo"], rate_hi=r["rate_hi"],
-                       p_paper_count=None, p_paper_count_or_more=None)  # every row has every column
-            paper = PAPER_MORE_ACCURATE.get(rho)
-            if tag in ("pooled", "all") and paper is not None:
-                row["p_paper_count"] = float(stats.binom.pmf(paper, 10, r["rate"]))
-                row["p_paper_count_or_more"] = float(stats.binom.sf(paper - 1, 10, r["rate"]))
-            rows.append(row)
+            r = claims_two_level(cells, rho, members, draws, seed)
+            for claim, paper_counts in CLAIMS.items():
+                c = r[claim]
+                row = dict(rho=rho, claim=claim, replicate=tag, networks=len(members), count=c["count"],
+                           rate=c["rate"], rate_lo=c["rate_lo"], rate_hi=c["rate_hi"], paper_count=paper_counts.get(rho),
+                           p_paper_count=None, paper_tail=None, p_paper_tail=None,
+                           networks_needed=None)  # every row has every column
+                paper = paper_counts.get(rho)
+                if tag in ("pooled", "all") and paper is not None:
+                    row["p_paper_count"] = float(stats.binom.pmf(paper, 10, c["rate"]))
+                    above = paper >= 10 * c["rate"]
+                    row["paper_tail"] = ">=" if above else "<="
+                    row["p_paper_tail"] = float(stats.binom.sf(paper - 1, 10, c["rate"]) if above
+                                                else stats.binom.cdf(paper, 10, c["rate"]))
+                    row["networks_needed"] = networks_needed(c["rate"], paper / 10)
+                rows.append(row)
     return rows
 
 
+def networks_needed(rate: float, paper_rate: float, alpha: float = 0.05, power: float = 0.8,
+                    most: int = 2000) -> int | None:
+    """The fewest networks n at which a one-sided exact binomial test at level `alpha`
+    rejects the paper's rate, when each network meets the claim at `rate`, with
+    probability at least `power`; None if more than `most` are needed or the rates are
+    equal."""
+    from scipy import stats
+
+    if rate == paper_rate:
+        return None
+    for n in range(1, most + 1):
+        if rate < paper_rate:  # reject for counts at most k: the largest k with P(X <= k | paper) <= alpha
+            k = int(stats.binom.ppf(alpha, n, paper_rate))
+            k -= stats.binom.cdf(k, n, paper_rate) > alpha
+            got = stats.binom.cdf(k, n, rate) if k >= 0 else 0.0
+        else:  # reject for counts at least k
+            k = int(stats.binom.isf(alpha, n, paper_rate)) + 1
+            k -= stats.binom.sf(k - 2, n, paper_rate) <= alpha
+            got = stats.binom.sf(k - 1, n, rate)
+        if got >= power:
+            return n
+    return None
+
+
+CLAIM_LABEL = {"more_accurate": "more accurate than VM and MR", "at_100": "at 100 %",
+               "faster_than_mr": "faster than MR", "faster_than_vm": "faster than VM"}
+
+
 def replicate_markdown(rows: list[dict]) -> list[str]:
-    """The per-replicate table of evolved_vs_rules.md."""
-    lines = ["", "Per replicate and pooled: networks more accurate than VM and MR in both colours, their "
-             "share with a 95 % two-level bootstrap interval (networks and settings resampled), and under "
-             "the pooled share the probability that ten networks give the paper's count (exactly; or more).", "",
-             "| rho* | replicate | networks | more accurate | share [95 %] | P(paper's count) | P(paper's or more) |",
-             "|---|---|---|---|---|---|---|"]
-    for r in rows:
-        p1, p2 = r.get("p_paper_count"), r.get("p_paper_count_or_more")
-        lines.append(f"| {r['rho']:g} | {r['replicate']} | {r['networks']} | {r['more_accurate']} | "
-                     f"{r['rate']:.2f} [{r['rate_lo']:.2f}, {r['rate_hi']:.2f}] | "
-                     f"{'--' if p1 is None else f'{p1:.3g}'} | {'--' if p2 is None else f'{p2:.3g}'} |")
+    """The per-replicate tables of evolved_vs_rules.md (rows of `replicate_rows`)."""
+    if not rows:
+        return []
+    claims = list(dict.fromkeys(r["claim"] for r in rows))
+    lines = ["", "## Per replicate and pooled", "",
+             "Each claim in both colours: the count of networks, their share and its 95 % two-level bootstrap "
+             "interval (settings and networks resampled together; `claims_two_level`).", "",
+             "| rho* | replicate | networks | " + " | ".join(CLAIM_LABEL[c] for c in claims) + " |",
+             "|---|---|---|" + "---|" * len(claims)]
+    by = {(r["rho"], r["replicate"], r["claim"]): r for r in rows}
+    for rho, tag in dict.fromkeys((r["rho"], r["replicate"]) for r in rows):
+        cells = [by[rho, tag, c] for c in claims]
+        lines.append(f"| {rho:g} | {tag} | {cells[0]['networks']} | " + " | ".join(
+            f"{c['count']} ({c['rate']:.2f} [{c['rate_lo']:.2f}, {c['rate_hi']:.2f}])" for c in cells) + " |")
+    paper = [r for r in rows if r["p_paper_count"] is not None]
+    if paper:
+        lines += ["", "Under the pooled share, the probability that ten networks give the paper's count: exactly, "
+                  "and as far from the expected count or further on the paper's side (binomial).", "",
+                  "Networks needed: the fewest at which a one-sided exact binomial test at level 0.05 rejects "
+                  "the paper's rate with power 0.8 if the pooled share is the true one.", "",
+                  "| rho* | claim | pooled share | paper (of ten) | P(exactly) | P(tail) | networks needed |",
+                  "|---|---|---|---|---|---|---|"]
+        for r in paper:
+            need = r.get("networks_needed")
+            lines.append(f"| {r['rho']:g} | {CLAIM_LABEL[r['claim']]} | {r['rate']:.2f} | {r['paper_count']} | "
+                         f"{r['p_paper_count']:.3g} | {r['paper_tail']} {r['paper_count']}: {r['p_paper_tail']:.3g} | "
+                         f"{'--' if need is None else need} |")
     return lines
 
 
@@ -207,6 +319,11 @@ def markdown(cells: dict) -> str:
             lines.append(f"| {r['rho']:g} | {r['more_accurate_both_colours']} | [{r['more_accurate_boot_lo']}, "
                          f"{r['more_accurate_boot_hi']}] | {'--' if p is None else f'{p:.3g}'} |")
     lines += replicate_markdown(replicate_rows(cells))
+    evo = tables.evo_replicate_rows(tables.summary_rows(cells))
+    if evo:
+        lines += ["", "## EVO per replicate", "",
+                  "Table 1's EVO row (the median over the networks, per cell) for each replicate's networks "
+                  "and for all of them.", "", tables.table1_markdown(evo).rstrip()]
     lines += ["", "## Every network", "",
               "| network | rho* | dominant | T_N | E_N | C_N | p vs MR | faster than MR | p vs VM | faster than VM |",
               "|---|---|---|---|---|---|---|---|---|---|"]

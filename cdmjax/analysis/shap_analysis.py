@@ -146,6 +146,28 @@ def margin(importance: dict[str, float]) -> float:
     return float((top - second) / top) if top > 0 else 0.0
 
 
+# The paper's count of its ten networks by their highest-impact group (Sec. 5).
+PAPER_APPROACHES = {"w+l": 7, "g": 2, "o": 1}
+
+
+def paper_approaches_probability(importances: dict[str, dict[str, float]]) -> dict:
+    """Under the shares of the groups first over these networks (argmax), the multinomial
+    probability that ten networks give the paper's counts exactly (pmf), and the chance
+    of counts no more likely than the paper's (the exact multinomial test's p)."""
+    from itertools import product
+
+    from scipy import stats
+
+    by_argmax = approaches(importances)
+    shares = np.array([len(by_argmax[g]) for g in GROUPS], float) / len(importances)
+    paper = [PAPER_APPROACHES[g] for g in GROUPS]
+    pmf = float(stats.multinomial.pmf(paper, 10, shares))
+    every = [c for c in product(range(11), repeat=len(GROUPS) - 1) if sum(c) <= 10]
+    probs = np.array([stats.multinomial.pmf([*c, 10 - sum(c)], 10, shares) for c in every])
+    return dict(shares=dict(zip(GROUPS, shares.tolist())), pmf=pmf,
+                p=float(probs[probs <= pmf * (1 + 1e-9)].sum()))
+
+
 def approach_counts(importances: dict[str, dict[str, float]], undecided_margin: float = UNDECIDED_MARGIN):
     """{group: networks} by argmax (the paper's count) and the same with networks whose
     top two groups are within `undecided_margin` moved to "undecided"."""

@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from cdmjax import metrics
-from cdmjax.evolution.individuals import EVO, is_network
+from cdmjax.evolution.individuals import EVO, is_network, network_key
 from cdmjax.swarm.arena import COLOURS
 
 ORDER = ["vm", "mr", EVO, "hc1", "hc2", "hc3", "hc3_evo2", "dc"]
@@ -25,24 +25,43 @@ def index_rows(rows) -> dict:
     return {(r["mechanism"], r["dominant"], float(r["rho"])): r for r in rows}
 
 
+def _median_rows(rows: list[dict], name: str) -> list[dict]:
+    """Rows `name` per (dominant, rho): the median over the networks' rows among `rows`."""
+    out = []
+    for rho in sorted({r["rho"] for r in rows}):
+        for dom in COLOURS:
+            ind = [r for r in rows if is_network(r["mechanism"]) and r["dominant"] == dom and r["rho"] == rho]
+            if ind:
+                med = lambda f, agg=np.nanmedian: float(agg([float(r[f]) for r in ind]))  # noqa: E731
+                out.append(dict(mechanism=name, dominant=dom, rho=rho, settings=ind[0]["settings"],
+                                mean_consensus_time=med("mean_consensus_time"),
+                                exit_probability=med("exit_probability", np.median),
+                                consensus_fraction=med("consensus_fraction", np.median),
+                                median_consensus_time=med("median_consensus_time"),
+                                std_consensus_time=float("nan")))
+    return out
+
+
 def summary_rows(results: dict) -> list[dict]:
     """summary.csv rows of cells {(mechanism, dominant, rho): runs}, plus EVO rows (the
     median over the evolved networks' rows, as the paper reports EVO) when present."""
     rows = [dict(mechanism=name, dominant=dom, rho=rho, **metrics.summarize(res["consensus_time"], res["exit"]))
             for (name, dom, rho), res in results.items()]
-    if any(is_network(r["mechanism"]) for r in rows):
-        for rho in sorted({r["rho"] for r in rows}):
-            for dom in COLOURS:
-                ind = [r for r in rows if is_network(r["mechanism"]) and r["dominant"] == dom and r["rho"] == rho]
-                if ind:
-                    med = lambda f, agg=np.nanmedian: float(agg([r[f] for r in ind]))  # noqa: E731
-                    rows.append(dict(mechanism=EVO, dominant=dom, rho=rho, settings=ind[0]["settings"],
-                                     mean_consensus_time=med("mean_consensus_time"),
-                                     exit_probability=med("exit_probability", np.median),
-                                     consensus_fraction=med("consensus_fraction", np.median),
-                                     median_consensus_time=med("median_consensus_time"),
-                                     std_consensus_time=float("nan")))
-    return rows
+    return rows + _median_rows(rows, EVO)
+
+
+def evo_replicate_rows(rows: list[dict]) -> list[dict]:
+    """EVO's rows per replicate (`EVO s1`: the median over the networks named s1-evo*) and
+    over all networks, from summary rows; [] unless the networks come from several
+    replicates."""
+    nets = [r for r in rows if is_network(r["mechanism"])]
+    tags = sorted({network_key(r["mechanism"])[0] for r in nets})
+    if len(tags) < 2:
+        return []
+    out = []
+    for tag in tags:
+        out += _median_rows([r for r in nets if network_key(r["mechanism"])[0] == tag], f"{EVO} {tag}")
+    return out + _median_rows(nets, EVO)
 
 
 def _cell(r, latex=False):

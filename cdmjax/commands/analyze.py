@@ -2,6 +2,10 @@
 
     python -m experiments.analyze --evolved results/evolution --out results/analysis
 
+--evolved may be given several times (replicates of an evolution): the networks are
+then named by replicate (s1-evo3, as the benchmark names them) and approaches.md counts
+them per replicate and over all.
+
 Writes shap.csv (network, feature, mean_abs_shap; features w+l, g, o: the paper's
 grouping, shap's exact values of w and l summed), shap_values.csv (every input
 combination), shap3.csv and shap3_values.csv (the same with (w, l) as one player: exact
@@ -28,7 +32,7 @@ from cdmjax import io, mechanisms
 from cdmjax.swarm import arena, simulator
 from cdmjax.analysis import figures, shap_analysis
 from cdmjax.config import PRESETS, get_preset
-from cdmjax.evolution.individuals import load_individuals, network_name, network_of
+from cdmjax.evolution.individuals import load_individuals, network_key, network_name, network_of, replicate_tags
 from cdmjax.swarm.arena import COLOURS
 
 
@@ -48,7 +52,7 @@ def decision_inputs(genome, rho: float, duration: float, seed: int, preset: str,
     return rows
 
 
-def evaluation_rows(path) -> list[dict]:
+def evaluation_rows(path, replicate: str = "") -> list[dict]:
     """Each best network in the environments of its last evaluation (the paper's "six
     evaluations"), re-simulated from the evolution setup stored with the individuals;
     [] when the file has no setup. ValueError if a re-simulated fitness differs."""
@@ -75,7 +79,7 @@ def evaluation_rows(path) -> list[dict]:
             if not np.isclose(f, i["fitness"], atol=1e-6):
                 raise ValueError(f"run {r}: re-simulated fitness {f} differs from the stored {i['fitness']}")
             t = res.consensus_time[r]
-            rows.append(dict(network=network_name(r), generation=gen, fitness=f, evaluations=len(t),
+            rows.append(dict(network=network_name(r, replicate), generation=gen, fitness=f, evaluations=len(t),
                              T_N=float(np.nanmean(t)) if np.any(~np.isnan(t)) else float("nan"),
                              E_N=float(np.mean(res.exit[r])), C_N=float(np.mean(~np.isnan(t)))))
     return rows
@@ -117,6 +121,21 @@ def approaches_markdown(importances: dict, importances3: dict) -> list[str]:
                      + ", ".join(f"{g} {len(decided[g])}" for g in shap_analysis.GROUPS)
                      + f", undecided {len(decided['undecided'])}"
                      + (f" ({', '.join(decided['undecided'])})" if decided["undecided"] else ""))
+    tags = sorted({network_key(n)[0] for n in importances})
+    if len(tags) > 1:
+        lines += ["", "## Per replicate and over all (paper grouping)", "",
+                  "| replicate | networks | w+l first | g first | o first | undecided (margin) |", "|---|---|---|---|---|---|"]
+        for tag in tags + [None]:
+            imp = {n: v for n, v in importances.items() if tag is None or network_key(n)[0] == tag}
+            by_argmax, decided = shap_analysis.approach_counts(imp)
+            lines.append(f"| {tag or 'all'} | {len(imp)} | " + " | ".join(str(len(by_argmax[g])) for g in shap_analysis.GROUPS)
+                         + f" | {len(decided['undecided'])} |")
+    pr = shap_analysis.paper_approaches_probability(importances)
+    paper = " / ".join(str(shap_analysis.PAPER_APPROACHES[g]) for g in shap_analysis.GROUPS)
+    lines += ["", f"The paper's ten networks: {paper} (w+l / g / o first). Under the shares first here "
+              + "(" + ", ".join(f"{g} {v:.2f}" for g, v in pr["shares"].items()) + "), ten networks give "
+              f"exactly the paper's counts with probability {pr['pmf']:.3g}; counts no more likely than the "
+              f"paper's have probability {pr['p']:.3g} (exact multinomial test)."]
     return lines
 
 
@@ -124,7 +143,8 @@ def parser() -> argparse.ArgumentParser:
     """The flags of `cdmjax analyze`."""
     ap = argparse.ArgumentParser(prog="cdmjax analyze", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--evolved", required=True, help="best_individuals.json or the folder holding it")
+    ap.add_argument("--evolved", action="append", required=True,
+                    help="best_individuals.json or the folder holding it; repeat for several evolutions")
     ap.add_argument("--out", default="results/analysis")
     ap.add_argument("--difficulty", type=float, default=0.25, help="difficulty rho* of the input-distribution run (default 0.25)")
     renamed(ap, "--rho", "--difficulty", type=float)
@@ -137,8 +157,8 @@ def parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     args = parser().parse_args(argv)
     try:
-        individuals = load_individuals(args.evolved)
-        network = network_of(args.evolved)
+        sources = [(tag, path, load_individuals(path), network_of(path))
+                   for path, tag in zip(args.evolved, replicate_tags(args.evolved))]
         io.check_out_folder(args.out)
     except (FileNotFoundError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
@@ -146,32 +166,33 @@ def main(argv=None) -> int:
     out = Path(args.out)
     shap_rows, value_rows, input_rows, importances = [], [], [], {}
     shap3_rows, value3_rows, importances3, symmetry_rows = [], [], {}, []
-    for ind in individuals:
-        net = network_name(ind["run"])
-        res = shap_analysis.explain_network(ind["genome"], network)
-        importances[net] = res["importance"]
-        for feat, v in res["importance"].items():
-            shap_rows.append(dict(network=net, feature=feat, mean_abs_shap=v))
-        for x, sv in zip(res["data"], res["values"]):
-            value_rows.append(dict(network=net, w=x[0], l=x[1], g=x[2], o=x[3], shap_w=sv[0], shap_l=sv[1],
-                                   shap_g=sv[2], shap_o=sv[3], base_value=res["base_value"]))
-        asym = shap_analysis.colour_asymmetry(shap_analysis.network_model(ind["genome"], network))
-        fmt = lambda xs: " ".join(f"({x[0]:.2f},{x[1]:.2f},{x[2]:.0f},{x[3]:.0f})" for x in xs)  # noqa: E731
-        symmetry_rows.append(dict(network=net, inputs=asym["inputs"], lean_white=asym["lean_white"],
-                                  lean_black=asym["lean_black"], white_inputs=fmt(asym["white_inputs"]),
-                                  black_inputs=fmt(asym["black_inputs"])))
-        importances3[net] = res["importance3"]
-        for feat, v in res["importance3"].items():
-            shap3_rows.append(dict(network=net, feature=feat, mean_abs_shap=v))
-        for x, sv in zip(res["data"], res["values3"]):
-            value3_rows.append(dict(network=net, w=x[0], l=x[1], g=x[2], o=x[3], shap_wl=sv[0], shap_g=sv[1],
-                                    shap_o=sv[2], base_value=res["base_value3"]))
-        for r in decision_inputs(ind["genome"], args.difficulty, args.duration, args.seed, args.preset, network):
-            input_rows.append(dict(network=net, **r))
-        print(f"{net}: mean |SHAP| " + ", ".join(f"{k} {v:.3f}" for k, v in res["importance"].items())
-              + f" -> {res['top']}; (w, l) as one player: "
-              + ", ".join(f"{k} {v:.3f}" for k, v in res["importance3"].items()) + f" -> {res['top3']}",
-              file=sys.stderr)
+    for tag, _, individuals, network in sources:
+        for ind in individuals:
+            net = network_name(ind["run"], tag)
+            res = shap_analysis.explain_network(ind["genome"], network)
+            importances[net] = res["importance"]
+            for feat, v in res["importance"].items():
+                shap_rows.append(dict(network=net, feature=feat, mean_abs_shap=v))
+            for x, sv in zip(res["data"], res["values"]):
+                value_rows.append(dict(network=net, w=x[0], l=x[1], g=x[2], o=x[3], shap_w=sv[0], shap_l=sv[1],
+                                       shap_g=sv[2], shap_o=sv[3], base_value=res["base_value"]))
+            asym = shap_analysis.colour_asymmetry(shap_analysis.network_model(ind["genome"], network))
+            fmt = lambda xs: " ".join(f"({x[0]:.2f},{x[1]:.2f},{x[2]:.0f},{x[3]:.0f})" for x in xs)  # noqa: E731
+            symmetry_rows.append(dict(network=net, inputs=asym["inputs"], lean_white=asym["lean_white"],
+                                      lean_black=asym["lean_black"], white_inputs=fmt(asym["white_inputs"]),
+                                      black_inputs=fmt(asym["black_inputs"])))
+            importances3[net] = res["importance3"]
+            for feat, v in res["importance3"].items():
+                shap3_rows.append(dict(network=net, feature=feat, mean_abs_shap=v))
+            for x, sv in zip(res["data"], res["values3"]):
+                value3_rows.append(dict(network=net, w=x[0], l=x[1], g=x[2], o=x[3], shap_wl=sv[0], shap_g=sv[1],
+                                        shap_o=sv[2], base_value=res["base_value3"]))
+            for r in decision_inputs(ind["genome"], args.difficulty, args.duration, args.seed, args.preset, network):
+                input_rows.append(dict(network=net, **r))
+            print(f"{net}: mean |SHAP| " + ", ".join(f"{k} {v:.3f}" for k, v in res["importance"].items())
+                  + f" -> {res['top']}; (w, l) as one player: "
+                  + ", ".join(f"{k} {v:.3f}" for k, v in res["importance3"].items()) + f" -> {res['top3']}",
+                  file=sys.stderr)
     lines = approaches_markdown(importances, importances3)
     io.atomic_write_csv(out / "shap.csv", shap_rows)
     io.atomic_write_csv(out / "shap_values.csv", value_rows)
@@ -181,7 +202,7 @@ def main(argv=None) -> int:
     io.atomic_write_csv(out / "inputs.csv", input_rows)
     io.atomic_write_text(out / "approaches.md", "\n".join(lines) + "\n")
     try:
-        evals = evaluation_rows(args.evolved)
+        evals = [r for tag, path, _, _ in sources for r in evaluation_rows(path, tag)]
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

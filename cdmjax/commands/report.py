@@ -6,10 +6,12 @@
 and, optionally, the benchmark's runs.csv.gz and the analysis' shap.csv and inputs.csv.
 Writes table1.md, table1.tex, fig3/fig4/fig5/fig6 as PNG and PDF (each figure only when
 its data is there) and, when runs.csv.gz holds evolved networks and VM/MR, the paper's
-claims about the networks: evolved_vs_rules.md/.csv and evolved_networks.csv (with the
+claims about the networks: evolved_vs_rules.md/.csv, evolved_networks.csv and
+evolved_replicates.csv, printed per replicate and pooled (with the
 analysis' symmetry.csv also bias_vs_asymmetry.md: does a network's colour asymmetry on
 the valid inputs predict its measured colour bias?), and with HC2 among them target.md/.csv
-(each network against the speed-accuracy target).
+(each network against the speed-accuracy target). An analysis' approaches.md (SHAP's
+counts) is copied and its counts printed.
 """
 
 from __future__ import annotations
@@ -53,7 +55,7 @@ def main(argv=None) -> int:
     rows = io.read_csv(summary)
     for r in rows:
         r["rho"] = float(r["rho"])
-    written = []
+    written, claims = [], []
     io.atomic_write_text(out / "table1.md", tables.table1_markdown(rows))
     io.atomic_write_text(out / "table1.tex", tables.table1_latex(rows))
     written += [str(out / "table1.md"), str(out / "table1.tex")]
@@ -67,6 +69,7 @@ def main(argv=None) -> int:
 
         cells = evolved.cells_from_runs(io.read_csv(runs))
         write_evolved_vs_rules(out, cells)
+        claims = evolved.replicate_markdown(evolved.replicate_rows(cells))
         written += [str(out / n) for n in ("evolved_vs_rules.md", "evolved_vs_rules.csv", "evolved_networks.csv",
                                                "evolved_replicates.csv")]
         written += write_target(out, cells)
@@ -80,7 +83,17 @@ def main(argv=None) -> int:
         written += figures.fig4(io.read_csv(shap_csv), out / "fig4")
     if inputs_csv:
         written += figures.fig5(io.read_csv(inputs_csv), out / "fig5")
+    approaches = find(root, "approaches.md")
+    if approaches is not None:
+        io.atomic_write_text(out / "approaches.md", approaches.read_text())
+        written.append(str(out / "approaches.md"))
     print("\n".join(written))
+    # the paper's claims about the networks, as counted from the stored results
+    if claims:
+        print("\n".join(claims))
+    if approaches is not None:
+        text = approaches.read_text()
+        print("\n" + text[text.index("## Paper grouping"):] if "## Paper grouping" in text else text)
     return 0
 
 
