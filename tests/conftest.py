@@ -5,21 +5,21 @@ import shutil
 import tempfile
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
-# One persistent compilation cache for the whole test session, its subprocesses (the
-# device, process and notebook tests) included: many tests build the same kernel again
-# (a new Evolution, a command's main, another process), and XLA's CPU compile is most of
-# what such a test costs; a kernel found in the cache is the same executable.
-# Under pytest-xdist each worker keeps a cache of its own (a folder in the session's): JAX's
-# cache does not lock its files, and one worker could read an entry another is writing.
+# One persistent compilation cache for the whole test session, shared by pytest-xdist's
+# workers and the subprocesses of the device, process and notebook tests: many tests build
+# the same kernel again (a new Evolution, a command's main, another process), and XLA's CPU
+# compile is most of what such a test costs; a kernel found in the cache is the same
+# executable. A size limit turns on JAX's file lock (the filelock package) around every
+# read and write of the cache, so that no process reads an entry another is writing. With
+# the limit, every write also scans the whole cache (JAX's eviction check), so only the
+# compiles that take half a second or more are kept: a few hundred kernels, not the
+# thousands of single operations that compile in milliseconds.
 if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
     _cache = tempfile.mkdtemp(prefix="cdmjax-test-xla-")
     atexit.register(shutil.rmtree, _cache, ignore_errors=True)
-    os.environ.update(JAX_COMPILATION_CACHE_DIR=_cache, JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0",
-                      JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="0", CDMJAX_TEST_XLA_CACHE=_cache)
-if os.environ.get("PYTEST_XDIST_WORKER") and os.environ.get("CDMJAX_TEST_XLA_CACHE"):
-    os.environ["JAX_COMPILATION_CACHE_DIR"] = os.path.join(os.environ["CDMJAX_TEST_XLA_CACHE"],
-                                                           os.environ["PYTEST_XDIST_WORKER"])
-    os.makedirs(os.environ["JAX_COMPILATION_CACHE_DIR"], exist_ok=True)
+    os.environ.update(JAX_COMPILATION_CACHE_DIR=_cache, JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0.5",
+                      JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="0",
+                      JAX_COMPILATION_CACHE_MAX_SIZE=str(64 << 30))
 
 import pytest  # noqa: E402
 
@@ -124,9 +124,62 @@ def crafted_near_ties(genomes, entries):
     return np.stack(out)
 
 
+def pytest_addoption(parser):
+    parser.addoption("--compile-report", type=int, default=0, metavar="N",
+                     help="after the run, list the N tests with the most XLA compile time (a maintainer's tool: "
+                          "where the suite's time goes)")
+
+
+_COMPILES: dict = {}  # test id -> [compiles, compile s, persistent-cache hits, trace and lowering s]
+_NOW = {"test": "(collection)"}
+
+
+def _compile_listener(event, duration, **_):
+    row = _COMPILES.setdefault(_NOW["test"], [0, 0.0, 0, 0.0])
+    if event == "/jax/core/compile/backend_compile_duration":  # a compile or a cache retrieval
+        row[0] += 1
+        row[1] += duration
+    elif event == "/jax/compilation_cache/cache_retrieval_time_sec":
+        row[2] += 1
+    elif event in ("/jax/core/compile/jaxpr_trace_duration", "/jax/core/compile/jaxpr_to_mlir_module_duration"):
+        row[3] += duration
+
+
+def pytest_configure(config):
+    if config.getoption("--compile-report"):
+        import jax.monitoring
+
+        jax.monitoring.register_event_duration_secs_listener(_compile_listener)
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    _NOW["test"] = item.nodeid
+    yield
+
+
+def pytest_sessionfinish(session):
+    if hasattr(session.config, "workerinput"):  # an xdist worker: hand its counts to the controller
+        session.config.workeroutput["compiles"] = _COMPILES
+
+
+def pytest_testnodedown(node, error):
+    for test, row in getattr(node, "workeroutput", {}).get("compiles", {}).items():
+        _COMPILES[test] = row
+
+
 def pytest_terminal_summary(terminalreporter, exitstatus, config):
     """A loud banner when the bit-for-bit checks did not run (another JAX than the one the
-    goldens and fingerprints were made with): the suite then checks less than it says."""
+    goldens and fingerprints were made with): the suite then checks less than it says.
+    With --compile-report N, the N tests with the most XLA compile time."""
+    top = config.getoption("--compile-report", 0)
+    if top and _COMPILES:
+        rows = sorted(_COMPILES.items(), key=lambda kv: -kv[1][1])
+        total = [sum(r[i] for _, r in rows) for i in range(4)]
+        terminalreporter.write_sep("=", f"XLA compiles: {total[0]} ({total[2]} from the persistent cache), "
+                                        f"{total[1]:.0f} s; tracing and lowering {total[3]:.0f} s")
+        for test, (n, secs, hits, trace) in rows[:top]:
+            terminalreporter.write_line(f"{secs:7.1f} s {n:5d} compiles {hits:4d} cached {trace:6.1f} s traced  {test}")
     skipped = terminalreporter.stats.get("skipped", [])
     reasons = sorted({str(r.longrepr[2]) if isinstance(r.longrepr, tuple) else str(r.longrepr) for r in skipped})
     unchecked = [r for r in reasons if "NOT CHECKED" in r]
@@ -137,3 +190,13 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config):
             terminalreporter.write_line(f"  {reason.removeprefix('Skipped: ')}", red=True)
         terminalreporter.write_line("  The goldens and fingerprints are tied to one JAX version (docs/testing.md).",
                                     red=True)
+
+
+def cheap_fitness(evo):
+    """Swap the swarm simulation out of an Evolution for a fixed function of the genomes,
+    for tests of what the strategies do with a fitness, not of the fitness (the init then
+    compiles in a fraction of a second instead of the whole evaluation)."""
+    import jax.numpy as jnp
+
+    evo._evaluate = lambda population, generation: jnp.tanh(population.sum(axis=-1))
+    return evo

@@ -41,10 +41,14 @@ def _same(a, b):
 
 
 @pytest.mark.heavy
-def test_results_do_not_depend_on_the_device_count():
-    one, three = run_with(1), run_with(3)  # batches of 6 and 5 runs over 3 devices: the 5 padded
+def test_results_do_not_depend_on_the_device_count_or_the_block_size():
+    """One process per case (a device count is fixed at start): 1 and 3 devices (batches of
+    6 and 5 runs over 3 devices: the 5 padded), and 3 devices with blocks of 1 run."""
+    one, three, blocked = run_with(1), run_with(3), run_with(3, block=1)
     assert (one["devices"], three["devices"]) == (1, 3)
     assert _same(three, one)
+    assert (three["block"], blocked["block"]) == (256, 1)
+    assert _same(blocked, three)
 
 
 @pytest.mark.slow
@@ -52,13 +56,6 @@ def test_results_on_two_and_eight_devices():
     one, two, eight = run_with(1), run_with(2), run_with(8)
     assert (two["devices"], eight["devices"]) == (2, 8)
     assert _same(two, one) and _same(eight, one)
-
-
-@pytest.mark.heavy
-def test_blocked_rollouts_on_several_devices_give_the_same_results():
-    whole, blocked = run_with(3), run_with(3, block=1)  # the 11 runs in one block per device, or 1 run a block
-    assert (whole["block"], blocked["block"]) == (256, 1)
-    assert _same(blocked, whole)
 
 
 def test_padding_repeats_the_last_run():

@@ -14,7 +14,7 @@ from cdmjax.evolution.fitness import FitnessTask, environments, evaluate, swarm_
 from cdmjax.evolution.loop import Evolution, EvolutionSetup, load_checkpoint, make_strategy, saved_setup
 from cdmjax.mechanisms.network import N_GENES
 from cdmjax.commands import evolve
-from conftest import crafted_near_ties
+from conftest import cheap_fitness, crafted_near_ties
 
 
 def test_roulette_frequencies_are_proportional_to_fitness():
@@ -110,10 +110,9 @@ def test_batched_evaluation_equals_one_by_one():
 
 
 def test_init_range_of_the_paper_ga_is_honoured():
-    from cdmjax.evolution.loop import Evolution
     setup = EvolutionSetup(runs=1, population=6, generations=1, patterns=1, duration=2.0)
-    narrow = Evolution(setup, es_params=paper_ga.Params(init_range=0.05)).init()
-    wide = Evolution(setup).init()
+    narrow = cheap_fitness(Evolution(setup, es_params=paper_ga.Params(init_range=0.05))).init()
+    wide = cheap_fitness(Evolution(setup)).init()
     assert float(jnp.max(jnp.abs(narrow.population))) <= 0.05
     assert 0.3 < float(jnp.max(jnp.abs(wide.population))) <= 0.5
 
@@ -383,11 +382,13 @@ def test_multi_difficulty_late_evolution_end_to_end_resumes_and_re_simulates(tmp
     assert evolve.main(["--difficulties", "0.25,x", "--out", str(tmp_path / "bad")]) == 2
 
 
-@pytest.mark.heavy
+@pytest.mark.slow
 def test_evolving_the_table_network_gives_the_anns_log(tmp_path):
     # ann (the table where sure) and ann_direct (the network robot by robot): the same
     # fitness here; the log counts the unsure genomes. (ann_table, the table alone, runs
     # ann's own path when no genome is unsure, as here; its count is None, tested below.)
+    # -m slow: ann_direct's kernel is the costliest to compile; the default run checks the
+    # two in the kernel (test_mechanisms.py::test_ann_decides_as_the_direct_network_in_the_kernel).
     logs = {}
     for net in ("ann", "ann_direct"):
         assert evolve.main(TINY_ARGS + ["--generations", "3", "--network", net, "--out", str(tmp_path / net)]) == 0

@@ -4,7 +4,7 @@ from cdmjax import io
 from cdmjax.config import SimConfig, steps_of
 from cdmjax.commands import fidelity
 
-SMALL = ["--variants", "base,dt=0.1", "--difficulties", "0.25,0.82", "--settings", "3",
+SMALL = ["--variants", "dt=0.1", "--difficulties", "0.25,0.82", "--settings", "3",
          "--duration", "30"]
 
 
@@ -22,7 +22,7 @@ def test_fidelity_rows_periods_and_a_cache_keyed_on_the_protocol(tmp_path):
     out = tmp_path / "f"
     assert fidelity.main(SMALL + ["--out", str(out)]) == 0
     rows = io.read_csv(out / "fidelity.csv")
-    assert len(rows) == 2 * 2 * 4 * 2
+    assert len(rows) == 1 * 2 * 4 * 2  # variants x difficulties x mechanisms x colours
     dt01 = [r for r in rows if r["variant"] == "dt=0.1"][0]
     assert dt01["periods"].startswith("proximity 0.1 s = 1 steps") and dt01["dt"] == "0.1"
     assert all(r["paper_T"] == "nan" for r in rows if r["rho"] == "0.82")

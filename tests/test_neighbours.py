@@ -67,10 +67,10 @@ def test_contacts_against_the_lists_push_exactly_as_against_all_robots():
 
 
 @pytest.mark.parametrize("preset,robots,mech,slots", [
-    ("paper", 50, "hc2", 8),  # a grown arena, lists of 8
     ("paper", 20, "vm", 3),  # lists of 3 overflow on about a quarter of the polls: both paths
     ("argos-code", 20, "hc2", 8),  # vector avoidance and the contact solver (4 passes)
-    ("argos", 50, "vm", 8),  # the contact solver, one pass
+    pytest.param("paper", 50, "hc2", 8, marks=pytest.mark.slow),  # a grown arena, lists of 8
+    pytest.param("argos", 50, "vm", 8, marks=pytest.mark.slow),  # the contact solver, one pass
 ])
 def test_runs_with_lists_equal_all_pairs_runs_bit_for_bit(preset, robots, mech, slots):
     p = resized(get_preset(preset), robots)

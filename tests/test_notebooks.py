@@ -54,7 +54,13 @@ def test_every_notebook_has_a_check():
     assert {p.name for p in NOTEBOOKS} == set(CHECKS)
 
 
-@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.name)
+# The evolution and new-rule notebooks compile the most kernels: -m slow. `.ci/run`'s
+# documentation build executes every notebook at its full settings as well.
+SLOW_NOTEBOOKS = {"02_new_rule.ipynb", "03_evolve.ipynb"}
+
+
+@pytest.mark.parametrize("path", [pytest.param(p, marks=pytest.mark.slow) if p.name in SLOW_NOTEBOOKS else p
+                                  for p in NOTEBOOKS], ids=lambda p: p.name)
 @pytest.mark.heavy
 def test_notebook_runs(path, monkeypatch):
     monkeypatch.setenv("CDMJAX_NOTEBOOK_QUICK", "1")

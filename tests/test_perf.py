@@ -34,3 +34,99 @@ def test_the_throughput_command_counts_robot_steps_and_rates_by_their_definition
     evo = out["projection"]
     assert evo["evolution_robot_steps"] == 10 * 600 * 50 * 6 * 20 * 4000
     assert evo["evolution_s"] == pytest.approx(evo["evolution_robot_steps"] / out["evolution_robot_steps_per_s"])
+
+
+def test_the_gpu_checks_reference_is_of_todays_model():
+    """A GPU session compares against this file: stale (another model), it would refuse."""
+    import json
+
+    from cdmjax.commands import gpu_check
+    from cdmjax.config import get_preset, same_model
+
+    ref = json.loads(gpu_check.REFERENCE.read_text())
+    assert same_model(ref["model"], get_preset("paper"))
+    assert len(ref["consensus_time"]) == len(ref["exit"]) == gpu_check.CHECK_SETTINGS
+    assert len(ref["fitness"]) == gpu_check.CHECK_GENOMES
+
+
+def test_the_gpu_checks_comparison_on_hand_made_results():
+    import numpy as np
+
+    from cdmjax.commands import gpu_check
+
+    rng = np.random.default_rng(0)
+    ref = dict(consensus_time=rng.uniform(50, 150, 1000).tolist(), exit=[1] * 900 + [0] * 100,
+               fitness=rng.uniform(0, 1, 32).round(2).tolist())
+    same = gpu_check.compare(ref, ref)
+    assert same["passed"] and same["identical_run_share"] == 1.0 and same["fitness_identical_share"] == 1.0
+    # other runs of the same distribution agree; a 10 s shift of T_N (about 10 standard errors) does not
+    other = dict(ref, consensus_time=rng.uniform(50, 150, 1000).tolist())
+    assert gpu_check.compare(other, ref)["passed"]
+    shifted = dict(ref, consensus_time=(np.array(ref["consensus_time"]) + 10).tolist())
+    res = gpu_check.compare(shifted, ref)
+    assert not res["passed"] and res["failed"][0].startswith("mean T_N")
+    # E_N 80 % against 90 % over 1000 runs each: 6.5 standard errors
+    res = gpu_check.compare(dict(ref, exit=[1] * 800 + [0] * 200), ref)
+    assert [f.split(" ")[0] for f in res["failed"]] == ["E_N"]
+    # every fitness 0.1 higher: beyond the mean tolerance (0.05) and the mean absolute one (0.10, not above)
+    res = gpu_check.compare(dict(ref, fitness=(np.array(ref["fitness"]) + 0.1).tolist()), ref)
+    assert len(res["failed"]) == 1 and "on average" in res["failed"][0]
+
+
+@pytest.mark.slow
+def test_the_gpu_check_runs_its_main_path_on_the_cpu(tmp_path, capsys):
+    """On the machine and JAX its reference was written with, the check's computations are
+    the reference's bit for bit, and its timing rows count robot-steps by their definition."""
+    import json
+
+    from cdmjax.commands import gpu_check
+
+    assert gpu_check.main(["--quick", "--batches", "64", "--other-policy-batches", "64", "--duration", "2",
+                           "--repeats", "1", "--out", str(tmp_path / "g.json")]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out == json.loads((tmp_path / "g.json").read_text())
+    assert out["comparison"]["passed"] and out["comparison"]["identical_run_share"] == 1.0
+    assert [(r["kernel"], r["policy"]) for r in out["rows"]] == [("benchmark", "cpu"), ("evolution", "cpu"),
+                                                                ("benchmark", "plain"), ("evolution", "plain")]
+    for r in out["rows"]:
+        assert r["robot_steps_per_s"] == pytest.approx(r["robot_steps"] / r["wall_s"])
+    assert out["projection"]["evolution_robot_steps"] == 10 * 600 * 50 * 6 * 20 * 4000
+
+
+def test_compare_speed_interleaves_the_checkouts_and_keeps_each_rows_best(monkeypatch, capsys, tmp_path):
+    import json
+
+    from cdmjax.commands import compare_speed
+
+    calls, rates = [], {"base": iter([10.0, 30.0, 20.0]), "new": iter([15.0, 12.0, 40.0])}
+
+    def fake(tree, args):
+        name = "base" if tree == tmp_path.resolve() else "new"
+        calls.append(name)
+        row = dict(kernel="benchmark", mechanism="hc2", batch=64, robot_steps_per_s=next(rates[name]))
+        return dict(cpu="test cpu", rows=[row])
+
+    (tmp_path / "experiments").mkdir()
+    (tmp_path / "experiments" / "throughput.py").write_text("")
+    monkeypatch.setattr(compare_speed, "run_throughput", fake)
+    assert compare_speed.main(["--baseline", str(tmp_path), "--rounds", "3", "--json", "--", "--batches", "64"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert calls == ["base", "new", "new", "base", "base", "new"]  # the order alternates round by round
+    assert out["best"] == {"baseline": {"benchmark hc2 batch 64": 30.0}, "new": {"benchmark hc2 batch 64": 40.0}}
+    assert out["ratio"] == {"benchmark hc2 batch 64": pytest.approx(40.0 / 30.0)} and out["args"] == ["--batches", "64"]
+    assert compare_speed.main(["--baseline", str(tmp_path / "nowhere")]) == 2
+
+
+@pytest.mark.slow
+def test_compare_speed_runs_the_throughput_command_in_both_checkouts(capsys):
+    """The real subprocess path, with this checkout as its own baseline."""
+    import json
+    from pathlib import Path
+
+    from cdmjax.commands import compare_speed
+
+    root = Path(__file__).resolve().parents[1]
+    assert compare_speed.main(["--baseline", str(root), "--rounds", "1", "--json", "--", "--batches", "64",
+                               "--populations", "", "--duration", "2", "--numpy-duration", "0", "--repeats", "1"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert list(out["ratio"]) == ["benchmark hc2 batch 64"] and out["ratio"]["benchmark hc2 batch 64"] > 0

@@ -28,7 +28,7 @@ PAPER_OPTIONS = {k: v for k, v in OPTIONS.items() if k != "vector_avoidance"}  #
 
 @pytest.mark.parametrize("preset_name,rule,options", [("paper", "hc2", {}), ("argos", "mr", {}),
                                                       ("paper", "mr", PAPER_OPTIONS), ("paper", "dc", {}),
-                                                      ("argos", "dc", {}),
+                                                      pytest.param("argos", "dc", {}, marks=pytest.mark.slow),
                                                       ("argos", "hc2", dict(vector_avoidance=True, walk_timers_twice=True,
                                                                            contact_passes=4)),
                                                       ("paper", "vm", dict(vector_avoidance=True)),

@@ -388,7 +388,7 @@ def test_few_finds_every_true_entry_or_says_it_cannot():
     assert bool(fits) and sorted(np.asarray(index)[:4]) == [96, 97, 98, 99]
 
 
-@pytest.mark.parametrize("rule", ["vm", "hc2"])
+@pytest.mark.parametrize("rule", ["vm", pytest.param("hc2", marks=pytest.mark.slow)])
 def test_step_draws_the_hashed_uniforms_and_keys(preset, rule):
     """`step` (its uniforms and ground reading computed once on a CPU) is
     `step_with_noise` given the step's hashed uniforms and keys, bit for bit."""

@@ -10,6 +10,7 @@ from cdmjax import io
 from cdmjax.analysis import strategies as strat
 from cdmjax.evolution.loop import Evolution, EvolutionSetup, make_strategy
 from cdmjax.commands import compare_strategies
+from conftest import cheap_fitness
 
 TINY = dict(runs=2, population=6, patterns=1, duration=8.0, generations=2)
 
@@ -44,9 +45,9 @@ def test_evaluations_to_reach_a_threshold_on_hand_made_curves():
 
 @pytest.mark.heavy
 def test_every_strategy_starts_from_the_same_uniform_population():
-    ga = Evolution(EvolutionSetup(strategy="paper_ga", **TINY)).init()
+    ga = cheap_fitness(Evolution(EvolutionSetup(strategy="paper_ga", **TINY))).init()
     for name in ("CMA_ES", "Open_ES_Adam", "SimpleGA"):
-        s = Evolution(EvolutionSetup(strategy=name, **TINY)).init()
+        s = cheap_fitness(Evolution(EvolutionSetup(strategy=name, **TINY))).init()
         np.testing.assert_array_equal(np.asarray(s.population), np.asarray(ga.population))
         np.testing.assert_array_equal(np.asarray(s.fitness), np.asarray(ga.fitness))
         assert float(jnp.max(jnp.abs(s.population))) <= 0.5

@@ -77,23 +77,32 @@ def test_a_group_call_equals_each_point_run_alone():
                               equal_nan=True)
 
 
-@pytest.mark.heavy
-def test_sweep_command_end_to_end_with_networks_and_cache(tmp_path, capsys):
+# The default run sweeps two axes that share the centre's kernel shape (one compiled kernel
+# per mechanism); -m slow sweeps all four, with a swarm size and a queue size of their own.
+# (An axis left out of --grid takes its default values: the small case names the centre's.)
+SMALL = dict(mechanisms="vm", grid=["comm_range=0.3", "n_robots=20", "queue_size=4", "cluster_scale=1"],
+             axes=["comm_range", "cluster_scale"], shapes=1)
+FULL = dict(mechanisms="vm,hc2", grid=["comm_range=0.3", "n_robots=10", "queue_size=2", "cluster_scale=1"],
+            axes=["comm_range", "n_robots", "queue_size", "cluster_scale"], shapes=3)
+
+
+@pytest.mark.parametrize("case", [SMALL, pytest.param(FULL, marks=pytest.mark.slow)], ids=["two_axes", "four_axes"])
+def test_sweep_command_end_to_end_with_networks_and_cache(tmp_path, capsys, case):
     rng = np.random.default_rng(0)
     save_individuals(tmp_path / "best.json", [dict(run=r, fitness=1.0, genome=rng.uniform(-1, 1, N_GENES))
                                               for r in (3, 7)])
     out = tmp_path / "sw"
-    argv = ["--settings", "2", "--duration", "20", "--mechanisms", "vm,hc2", "--evolved", str(tmp_path / "best.json"),
-            "--grid", "comm_range=0.3", "--grid", "n_robots=10", "--grid", "queue_size=2",
-            "--grid", "cluster_scale=1", "--out", str(out)]
+    argv = ["--settings", "2", "--duration", "20", "--mechanisms", case["mechanisms"], "--evolved",
+            str(tmp_path / "best.json"), *[x for g in case["grid"] for x in ("--grid", g)], "--out", str(out)]
     assert sweep_cli.main(argv) == 0
     rows = io.read_csv(out / "sweep.csv")
-    # centre + 4 points, 4 rows (vm, hc2, evo3, evo7), 2 colours
-    assert len(rows) == 5 * 4 * 2
-    assert {r["mechanism"] for r in rows} == {"vm", "hc2", "evo3", "evo7"}
-    assert {r["varied"] for r in rows} == {"centre", "comm_range", "n_robots", "queue_size", "cluster_scale"}
+    axes = case["axes"]
+    mechs = case["mechanisms"].split(",") + ["evo3", "evo7"]
+    assert len(rows) == (1 + len(axes)) * len(mechs) * 2  # centre + one point per axis, 2 colours
+    assert {r["mechanism"] for r in rows} == set(mechs)
+    assert {r["varied"] for r in rows} == {"centre", *axes}
     small = [r for r in rows if r["n_robots"] == "10"]
-    assert {r["grid_tiles"] for r in small} == {"14"}
+    assert {r["grid_tiles"] for r in small} == ({"14"} if "n_robots" in axes else set())
     clustered = [float(r["same_colour_neighbours"]) for r in rows if r["cluster_scale"] == "1"]
     uniform = [float(r["same_colour_neighbours"]) for r in rows if r["varied"] == "centre"]
     assert min(clustered) > max(uniform)
@@ -101,7 +110,7 @@ def test_sweep_command_end_to_end_with_networks_and_cache(tmp_path, capsys):
     for m, key, scale in (("E", "exit_probability", 100.0), ("T", "mean_consensus_time", 1.0)):
         assert (out / f"heatmap_{m}_rho0.52.png").stat().st_size > 0
         panels = [p for p in json.loads((out / f"heatmap_{m}_rho0.52.json").read_text()) if p["images"]]
-        assert len(panels) == 2 * 4  # dominant colour x axis
+        assert len(panels) == 2 * 4  # dominant colour x axis (an axis at the centre alone: one column)
         for i, dom in enumerate(("White", "Black")):
             centre = {r["mechanism"]: r for r in rows if r["varied"] == "centre" and r["dominant"] == dom}
             for j, axis in enumerate(("comm_range", "n_robots", "queue_size", "cluster_scale")):
@@ -112,7 +121,7 @@ def test_sweep_command_end_to_end_with_networks_and_cache(tmp_path, capsys):
                 assert drawn == [None if np.isnan(v) else pytest.approx(v) for v in expected], (m, dom, axis)
         assert m == "T" or any(v is not None for p in panels for row in p["images"][0] for v in row)
     setup = json.loads((out / "setup.json").read_text())
-    assert setup["points"] == 5 and setup["kernel_shapes"] == 3
+    assert setup["points"] == 1 + len(axes) and setup["kernel_shapes"] == case["shapes"]
     capsys.readouterr()
     assert sweep_cli.main(argv) == 0  # everything cached: no kernel call
     assert "runs [" not in capsys.readouterr().err
