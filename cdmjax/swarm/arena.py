@@ -43,14 +43,14 @@ def minority_tiles(rho: float, n_tiles: int = 400) -> int:
     return int(round(n_tiles * rho / (1.0 + rho)))
 
 
-def make_pattern(key: jax.Array, n_minority: int, grid_tiles: int) -> jnp.ndarray:
+def make_pattern(key: jax.Array, n_minority, grid_tiles: int) -> jnp.ndarray:
     """White-dominant (G, G) pattern with exactly `n_minority` Black tiles, placed uniformly."""
     n = grid_tiles * grid_tiles
     rank = jax.random.permutation(key, n)
     return (rank >= n_minority).reshape(grid_tiles, grid_tiles)
 
 
-def clustered_pattern(key: jax.Array, n_minority: int, grid_tiles: int, scale: float) -> jnp.ndarray:
+def clustered_pattern(key: jax.Array, n_minority, grid_tiles: int, scale: float) -> jnp.ndarray:
     """White-dominant (G, G) pattern with exactly `n_minority` Black tiles, in clusters.
 
     A white-noise field smoothed by a Gaussian of standard deviation `scale` tiles (on
@@ -105,7 +105,7 @@ def sample_poses(key: jax.Array, config: SimConfig, params: ModelParams, tries: 
     return pos, heading
 
 
-def make_setting(key: jax.Array, n_minority: int, config: SimConfig, params: ModelParams,
+def make_setting(key: jax.Array, n_minority, config: SimConfig, params: ModelParams,
                  cluster_scale: float = 0.0) -> Setting:
     """A White-dominant setting: exact-count pattern (uniform tiles, or clustered at
     `cluster_scale` tiles), poses, and a 50/50 opinion split. The poses and opinions do
@@ -146,12 +146,14 @@ def make_settings(
     if cluster_scale < 0 or math.isnan(cluster_scale):
         raise ValueError(f"cluster_scale must be >= 0 tiles (0: uniform tiles), got {cluster_scale}")
     n_minority = minority_tiles(rho, config.grid_tiles**2)
-    batch = _make_batch(key, n_settings, n_minority, config, params, cluster_scale)
+    batch = _make_batch(key, n_settings, jnp.int32(n_minority), config, params, cluster_scale)
     return batch if dominant == WHITE else mirror(batch)
 
 
-@partial(jax.jit, static_argnums=(1, 2, 3, 5))
-def _make_batch(key, n_settings: int, n_minority: int, config: SimConfig, params: ModelParams,
+# The tile count is traced (the patterns compare ranks with it), so that one compiled
+# kernel draws the settings of every difficulty.
+@partial(jax.jit, static_argnums=(1, 3, 5))
+def _make_batch(key, n_settings: int, n_minority, config: SimConfig, params: ModelParams,
                 cluster_scale: float = 0.0):
     keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(jnp.arange(n_settings))
     return jax.vmap(lambda k: make_setting(k, n_minority, config, params, cluster_scale))(keys)
