@@ -41,8 +41,20 @@ def test_survivors_by_front_then_crowding():
     assert nsga2.survivors(POINTS, 6).tolist() == [0, 2, 5, 1, 3, 4]
     assert sorted(nsga2.survivors(POINTS, 3).tolist()) == [0, 2, 5]  # the ends and the less crowded of b, f
     genomes = np.arange(6)[:, None]
-    kept, f = nsga2.next_generation(genomes[:3], POINTS[:3], genomes[3:], POINTS[3:])
-    assert sorted(kept[:, 0].tolist()) == [0, 2, 5] and f.shape == (3, 2)
+    kept, f, v = nsga2.next_generation(genomes[:3], POINTS[:3], genomes[3:], POINTS[3:])
+    assert sorted(kept[:, 0].tolist()) == [0, 2, 5] and f.shape == (3, 2) and v is None
+
+
+def test_constrained_domination():
+    # a (feasible) and b, c (infeasible by 2 and by 1): every feasible row beats every infeasible
+    # one whatever the objectives, and the smaller violation wins among the infeasible
+    f = np.array([[5.0, 5.0], [1.0, 1.0], [2.0, 2.0], [4.0, 6.0]])
+    v = np.array([0.0, 2.0, 1.0, 0.0])
+    assert nsga2.non_dominated_ranks(f, v).tolist() == [0, 2, 1, 0]
+    assert nsga2.non_dominated_ranks(f).tolist() == [2, 0, 1, 2]  # unconstrained: the objectives alone
+    kept, _, kept_v = nsga2.next_generation(np.arange(2)[:, None], f[:2], np.arange(2, 4)[:, None], f[2:],
+                                            v[:2], v[2:])
+    assert sorted(kept[:, 0].tolist()) == [0, 3] and kept_v.tolist() == [0.0, 0.0]
 
 
 def test_tournaments_prefer_the_lower_front_then_the_less_crowded():

@@ -29,11 +29,20 @@ def dominates(a, b) -> bool:
     return bool(np.all(a <= b) and np.any(a < b))
 
 
-def non_dominated_ranks(objectives) -> np.ndarray:
+def non_dominated_ranks(objectives, violation=None) -> np.ndarray:
     """(P,) int front of each row: 0 for the non-dominated rows, 1 for the rows that only
-    front 0 dominates, and so on (identical rows share a front)."""
+    front 0 dominates, and so on (identical rows share a front). With `violation` (P,)
+    >= 0 (how far a row breaks its constraints, 0 where it keeps them), Deb's
+    constrained domination: a feasible row beats every infeasible one, of two infeasible
+    rows the smaller violation wins, and feasible rows compare by their objectives."""
     f = _clean(objectives)
     dom = np.all(f[:, None] <= f[None], axis=-1) & np.any(f[:, None] < f[None], axis=-1)  # dom[i, j]: i beats j
+    if violation is not None:
+        v = np.asarray(violation, float)
+        ok = v <= 0
+        feasible_beats = ok[:, None] & ~ok[None]
+        smaller_violation = ~ok[:, None] & ~ok[None] & (v[:, None] < v[None])
+        dom = np.where(ok[:, None] & ok[None], dom, feasible_beats | smaller_violation)
     beaten_by = dom.sum(axis=0)
     ranks = np.full(len(f), -1)
     rank = 0
@@ -63,10 +72,10 @@ def crowding_distance(objectives, ranks) -> np.ndarray:
     return dist
 
 
-def survivors(objectives, n: int) -> np.ndarray:
-    """Indices of the n rows NSGA-II keeps: by front, then by crowding distance (larger
-    first), then by index; in that order."""
-    ranks = non_dominated_ranks(objectives)
+def survivors(objectives, n: int, violation=None) -> np.ndarray:
+    """Indices of the n rows NSGA-II keeps: by front (constrained, with `violation`), then
+    by crowding distance (larger first), then by index; in that order."""
+    ranks = non_dominated_ranks(objectives, violation)
     crowd = crowding_distance(objectives, ranks)
     order = np.lexsort((np.arange(len(ranks)), -crowd, ranks))
     return order[:n]
@@ -112,20 +121,22 @@ def vary_reals(rng: np.random.Generator, parents: np.ndarray, low: float, high: 
     return np.clip(children, low, high)
 
 
-def next_generation(genomes, objectives, children, child_objectives) -> tuple[np.ndarray, np.ndarray]:
+def next_generation(genomes, objectives, children, child_objectives, violation=None, child_violation=None):
     """Elitist survival: of the parents and children together, the len(genomes) that
-    `survivors` keeps (genomes, objectives)."""
+    `survivors` keeps: (genomes, objectives, violation or None)."""
     all_g = np.concatenate([np.asarray(genomes), np.asarray(children)])
     all_f = np.concatenate([_clean(objectives), _clean(child_objectives)])
-    keep = survivors(all_f, len(genomes))
-    return all_g[keep], all_f[keep]
+    all_v = None if violation is None else np.concatenate([np.asarray(violation, float),
+                                                            np.asarray(child_violation, float)])
+    keep = survivors(all_f, len(genomes), all_v)
+    return all_g[keep], all_f[keep], None if all_v is None else all_v[keep]
 
 
 def offspring(rng: np.random.Generator, genomes, objectives, representation: str, low: float = -1.0,
-              high: float = 1.0) -> np.ndarray:
-    """As many children as genomes: tournament-selected parents, varied by `vary_bits`
-    ("bits") or `vary_reals` ("reals", in [low, high])."""
-    ranks = non_dominated_ranks(objectives)
+              high: float = 1.0, violation=None) -> np.ndarray:
+    """As many children as genomes: tournament-selected parents (constrained fronts with
+    `violation`), varied by `vary_bits` ("bits") or `vary_reals` ("reals", in [low, high])."""
+    ranks = non_dominated_ranks(objectives, violation)
     parents = np.asarray(genomes)[tournament(rng, ranks, crowding_distance(objectives, ranks), len(genomes))]
     if representation == "bits":
         return vary_bits(rng, parents)
