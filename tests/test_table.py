@@ -37,6 +37,26 @@ def test_pack_unpack_and_the_mirror_pairs():
     np.testing.assert_array_equal(table.unpack(flipped, 60), multi)
 
 
+def test_colour_symmetric_tables_are_one_bit_per_mirror_pair():
+    rows, pairs = table.input_rows(4), table.symmetric_pairs(4)
+    bits = np.random.default_rng(1).integers(0, 2, 30)
+    decisions = table.unpack(table.symmetric_table(bits, 4), 60)
+    for b, (i, j) in zip(bits, pairs):  # an input and its colour mirror decide opposite colours
+        assert (decisions[i], decisions[j]) == (b, 1 - b), (rows[i], rows[j])
+    np.testing.assert_array_equal(table.symmetric_bits(table.symmetric_table(bits, 4), 4), bits)
+    # MR answers a full 2-2 tie with its own opinion o; the mirror of (4, 2, g, o) is (4, 2, 1 - g, 1 - o),
+    # which MR answers 1 - o: colour-symmetric, so MR is such a bit string; so are HC2 and HC3
+    for name in ("mr", "hc2", "hc3"):
+        t = table.rule_table(mechanisms.get(name), 4)
+        got = table.symmetric_bits(t, 4)
+        assert got is not None, name
+        np.testing.assert_array_equal(table.symmetric_table(got, 4), t)
+    white = table.pack(np.ones(60, np.int32))  # always White: an input and its mirror alike
+    assert table.symmetric_bits(white, 4) is None
+    with pytest.raises(ValueError, match="30 bits"):
+        table.symmetric_table(np.zeros(29), 4)
+
+
 def test_the_table_mechanism_runs_like_the_rule_in_the_kernel():
     p = get_preset("paper")
     settings = arena.make_settings(jax.random.PRNGKey(1), 16, 0.67, p.config, p.params)

@@ -93,3 +93,29 @@ def flip_pair(table, pair: tuple[int, int], queue_max: int) -> jnp.ndarray:
     bits = unpack(table, len(input_rows(queue_max)))
     bits[list(pair)] ^= 1
     return pack(bits)
+
+
+def symmetric_table(bits, queue_max: int) -> jnp.ndarray:
+    """The packed table of a colour-symmetric rule from one decision per mirror pair
+    (`symmetric_pairs` order, 30 bits for |Q|max = 4): the pair's first input decides
+    `bits[k]`, its mirror the other colour. Every colour-symmetric deterministic rule is
+    one such bit string."""
+    pairs = symmetric_pairs(queue_max)
+    bits = np.asarray(bits).astype(np.int32)
+    if bits.shape != (len(pairs),):
+        raise ValueError(f"a colour-symmetric table of a queue of {queue_max} takes {len(pairs)} bits, "
+                         f"got shape {bits.shape}")
+    decisions = np.zeros(len(input_rows(queue_max)), np.int32)
+    for b, (i, j) in zip(bits, pairs):
+        decisions[i], decisions[j] = b, 1 - b
+    return pack(decisions)
+
+
+def symmetric_bits(table, queue_max: int) -> np.ndarray | None:
+    """The inverse of `symmetric_table`: a packed table's bit per mirror pair, or None if
+    the rule is not colour-symmetric (some input and its mirror get the same colour)."""
+    decisions = unpack(table, len(input_rows(queue_max)))
+    pairs = symmetric_pairs(queue_max)
+    if any(decisions[i] == decisions[j] for i, j in pairs):
+        return None
+    return np.array([decisions[i] for i, _ in pairs], np.int32)
