@@ -1,0 +1,44 @@
+"""The front's problem: rules scored in one kernel call on shared cells, and its objectives."""
+
+import numpy as np
+import pytest
+
+from cdmjax import benchmark, mechanisms
+from cdmjax.analysis import front
+from cdmjax.mechanisms import table
+
+
+def test_objectives_on_hand_made_runs():
+    n = 10
+    exit_ = np.zeros((2, 2, 2, n), bool)
+    exit_[0] = True  # rule 0 always right
+    exit_[1, :, 0, :8] = True  # rule 1: 80 % White, 50 % Black
+    exit_[1, :, 1, :5] = True
+    t = np.full((2, 2, 2, n), 100.0)
+    t[1, 1] = 150.0  # rule 1 half again as slow at the second difficulty
+    t[1, 0, 0, :3] = np.nan  # censored runs leave the mean of the others
+    ref = np.full((2, 2), 100.0)
+    f, v = front.objectives({"exit": exit_, "consensus_time": t}, ref, max_bias=0.03)
+    assert f[0].tolist() == [0.0, 1.0] and v[0] == 0.0
+    assert f[1, 0] == pytest.approx(1 - 0.65) and f[1, 1] == pytest.approx((1 + 1 + 1.5 + 1.5) / 4)
+    assert v[1] == pytest.approx(0.3 - 0.03)
+    t[1, 0, 1] = np.nan  # no consensus at all in a cell: the time objective is infinite
+    f, _ = front.objectives({"exit": exit_, "consensus_time": t}, ref)
+    assert np.isinf(f[1, 1]) and np.isfinite(f[0, 1])
+
+
+def test_rules_in_one_call_equal_their_benchmark_cells():
+    """Each table's runs are the benchmark's runs of its rule in that cell, bit for bit; a
+    colour-symmetric table's Black runs are its White runs (paired colours)."""
+    task = front.FrontTask(protocol=benchmark.Protocol(settings=4, duration=60.0), difficulties=(0.25, 0.82))
+    tables = np.stack([table.rule_table(mechanisms.get(m), 4) for m in ("hc2", "mr")])
+    runs = front.evaluate("table", tables, task)
+    assert runs["exit"].shape == (2, 2, 2, 4)
+    for i, name in enumerate(("hc2", "mr")):
+        for d, rho in enumerate(task.difficulties):
+            for c, dom in enumerate(task.colours):
+                cell = benchmark.run_cell(mechanisms.get(name), rho, dom, task.protocol)
+                np.testing.assert_array_equal(runs["exit"][i, d, c], cell["exit"])
+                np.testing.assert_array_equal(runs["consensus_time"][i, d, c], cell["consensus_time"])
+    np.testing.assert_array_equal(runs["exit"][:, :, 0], runs["exit"][:, :, 1])
+    np.testing.assert_array_equal(runs["consensus_time"][:, :, 0], runs["consensus_time"][:, :, 1])
