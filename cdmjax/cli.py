@@ -21,6 +21,7 @@ USER_COMMANDS = {
     "fidelity": "model variants against the paper's Table 1",
     "sweep": "how the rules generalise: grids of model parameters and swarm sizes",
     "table_search": "a rule's one-flip neighbourhood of decision tables",
+    "front": "the speed-accuracy front: multi-objective evolution of decision rules; resumable",
     "snapshots": "networks over the generations of an evolution",
     "compare_strategies": "evolution strategies on one budget",
     "replay": "one run as an HTML animation",

@@ -1,5 +1,7 @@
 """The front's problem: rules scored in one kernel call on shared cells, and its objectives."""
 
+import contextlib
+
 import numpy as np
 import pytest
 
@@ -42,3 +44,39 @@ def test_rules_in_one_call_equal_their_benchmark_cells():
                 np.testing.assert_array_equal(runs["consensus_time"][i, d, c], cell["consensus_time"])
     np.testing.assert_array_equal(runs["exit"][:, :, 0], runs["exit"][:, :, 1])
     np.testing.assert_array_equal(runs["consensus_time"][:, :, 0], runs["consensus_time"][:, :, 1])
+
+
+TINY = ["--generations", "2", "--population", "4", "--settings", "2", "--duration", "30", "--difficulties", "0.25,0.82"]
+
+
+@pytest.mark.parametrize("representation", ["table", "ann"])
+def test_the_front_command_end_to_end_resumes_bit_for_bit(tmp_path, representation):
+    from cdmjax import io
+    from cdmjax.commands import front as front_cli
+
+    args = TINY + ["--representation", representation]
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert front_cli.main(args[:1] + ["3"] + args[2:] + ["--out", str(a)]) == 0
+    assert front_cli.main(args + ["--out", str(b)]) == 0
+    assert front_cli.main(args + ["--out", str(b)]) == 2  # an existing run is not overwritten
+    assert front_cli.main(args[:1] + ["3"] + args[2:] + ["--out", str(b), "--resume"]) == 0
+    with np.load(a / "checkpoint.npz") as za, np.load(b / "checkpoint.npz") as zb:
+        for k in ("genomes", "objectives", "violation", "reference_time", "generation"):
+            np.testing.assert_array_equal(za[k], zb[k], err_msg=k)
+    log = io.read_csv(b / "log.csv")
+    assert [int(r["generation"]) for r in log] == [1, 2, 3]
+    rows = io.read_csv(b / "front.csv")
+    assert rows and rows == io.read_csv(a / "front.csv")
+    with np.load(b / "checkpoint.npz") as z:  # the front's rules are the checkpoint's non-dominated feasible ones
+        from cdmjax.evolution import nsga2
+        ranks = nsga2.non_dominated_ranks(z["objectives"], z["violation"])
+        assert len(rows) == int(((ranks == 0) & (z["violation"] <= 0)).sum())
+        errors = sorted(float(x) for x in z["objectives"][(ranks == 0) & (z["violation"] <= 0), 0])
+    assert sorted(float(r["error"]) for r in rows) == pytest.approx(errors)
+    colours = {k.rsplit("_", 1)[1] for k in rows[0] if k.startswith("E_N_")}
+    assert colours == ({"White"} if representation == "table" else {"White", "Black"})
+    for bad in (["--population", "5"], ["--difficulties", "1.5"], ["--representation", "tree"]):
+        with pytest.raises(SystemExit) if bad[0] == "--representation" else contextlib.nullcontext():
+            assert front_cli.main(bad + ["--out", str(tmp_path / "bad")]) == 2
+    assert front_cli.main(TINY + ["--out", str(tmp_path / "none"), "--resume"]) == 2
+

@@ -81,6 +81,6 @@ def objectives(runs: dict, reference_time: np.ndarray, max_bias: float = 0.03) -
     e, t = cell_summary(runs)
     error = 1.0 - e.mean(axis=(1, 2))
     rel = t / np.asarray(reference_time)[None]
-    time = np.where(np.isnan(rel).any(axis=(1, 2)), np.inf, np.nanmean(rel, axis=(1, 2)))
+    time = np.where(np.isnan(rel).any(axis=(1, 2)), np.inf, np.nan_to_num(rel, nan=0.0).mean(axis=(1, 2)))
     bias = np.abs(e[:, :, 0] - e[:, :, -1]).max(axis=1) if e.shape[2] > 1 else np.zeros(len(e))
     return np.stack([error, time], axis=1), np.maximum(bias - max_bias, 0.0)

@@ -66,7 +66,8 @@ def crowding_distance(objectives, ranks) -> np.ndarray:
         for m in range(f.shape[1]):
             order = members[np.argsort(f[members, m], kind="stable")]
             dist[order[0]] = dist[order[-1]] = np.inf
-            span = f[order[-1], m] - f[order[0], m]
+            lo, hi = f[order[0], m], f[order[-1], m]
+            span = hi - lo if np.isfinite(lo) and np.isfinite(hi) else np.inf
             if len(order) > 2 and np.isfinite(span) and span > 0:
                 dist[order[1:-1]] += (f[order[2:], m] - f[order[:-2], m]) / span
     return dist

@@ -1,0 +1,234 @@
+"""The speed-accuracy front of decision rules: multi-objective evolution (NSGA-II) of
+colour-symmetric decision tables or of the paper's 4-3-1 network.
+
+    python -m experiments.front --representation table --generations 40 --population 64 --out results/front_table
+    python -m experiments.front --representation ann --generations 40 --population 64 --out results/front_ann
+
+Each generation's rules run in one kernel call on the same settings and run keys of
+every difficulty and colour of a benchmark protocol (--settings per cell, --seed), so
+that they are compared paired; their objectives are the error 1 - E_N and the mean T_N
+relative to HC2's, each averaged over the difficulties, with the colour bias (at most
+--max-bias in every difficulty) as a constraint (cdmjax/analysis/front.py). A table is
+30 bits, one decision per input and its colour mirror (no colour bias by construction:
+only the White cells are run); the first population holds MR, HC2 and HC3 beside random
+tables. A network is its 19 weights in [-8, 8], the first population U[-0.5, 0.5] as
+the paper's GA starts. Selection and variation are NSGA-II's (cdmjax/evolution/nsga2.py).
+
+Writes into --out: checkpoint.npz after every generation (--resume continues from it,
+bit for bit), log.csv (per generation: the front's size, its lowest error and lowest
+relative time, the wall time), front.csv (the last generation's non-dominated feasible
+rules: genome, objectives, E_N and T_N per cell) and setup.json.
+"""
+
+from __future__ import annotations
+
+import cdmjax.commands  # noqa: F401  (splits the CPU host into one device per core)
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from cdmjax import io, mechanisms
+from cdmjax.analysis import front
+from cdmjax.benchmark import Protocol
+from cdmjax.config import PRESETS, validate_difficulty
+from cdmjax.evolution import nsga2
+from cdmjax.mechanisms import table
+from cdmjax.mechanisms.network import N_GENES
+
+SEEDED_RULES = ("mr", "hc2", "hc3")  # in the first population of tables
+ANN_BOUNDS, ANN_INIT = 8.0, 0.5
+LOG_FIELDS = ["generation", "front_size", "feasible", "lowest_error", "lowest_time", "wall_s"]
+
+
+@dataclasses.dataclass(frozen=True)
+class FrontSetup:
+    """What a front run is: its representation, budget and the protocol it scores on."""
+
+    representation: str = "table"
+    generations: int = 40
+    population: int = 64
+    settings: int = 100
+    duration: float = 400.0
+    seed: int = 0
+    preset: str = "paper"
+    difficulties: tuple = front.DIFFICULTIES
+    max_bias: float = 0.03
+
+    def validate(self) -> "FrontSetup":
+        if self.representation not in ("table", "ann"):
+            raise ValueError(f"--representation is table or ann, got {self.representation!r}")
+        if self.population < 4 or self.population % 2:
+            raise ValueError(f"--population must be even and at least 4, got {self.population}")
+        if self.generations < 1 or self.settings < 1:
+            raise ValueError("--generations and --settings must be at least 1")
+        if self.preset not in PRESETS:
+            raise ValueError(f"unknown preset {self.preset!r}")
+        for rho in self.difficulties:
+            validate_difficulty(rho)
+        return self
+
+    def task(self) -> front.FrontTask:
+        colours = ("White",) if self.representation == "table" else ("White", "Black")
+        protocol = Protocol(settings=self.settings, duration=self.duration, seed=self.seed, preset=self.preset)
+        return front.FrontTask(protocol=protocol, difficulties=tuple(self.difficulties), colours=colours,
+                               max_bias=self.max_bias)
+
+    def record(self) -> dict:
+        return json.loads(json.dumps(dataclasses.asdict(self)))
+
+
+def rule_params(setup: FrontSetup, genomes: np.ndarray) -> tuple[str, np.ndarray]:
+    """(mechanism, params) of genomes: packed tables of bit strings, or network weights."""
+    if setup.representation == "table":
+        q = get_queue_max(setup)
+        return "table", np.stack([np.asarray(table.symmetric_table(g, q)) for g in genomes])
+    return "ann", np.asarray(genomes, np.float32)
+
+
+def get_queue_max(setup: FrontSetup) -> int:
+    from cdmjax.config import get_preset
+
+    return get_preset(setup.preset).config.queue_size
+
+
+def first_population(setup: FrontSetup, rng: np.random.Generator) -> np.ndarray:
+    if setup.representation == "table":
+        q = get_queue_max(setup)
+        pop = rng.integers(0, 2, (setup.population, len(table.symmetric_pairs(q)))).astype(np.int8)
+        for i, name in enumerate(SEEDED_RULES[:setup.population]):
+            pop[i] = table.symmetric_bits(table.rule_table(mechanisms.get(name), q), q)
+        return pop
+    return rng.uniform(-ANN_INIT, ANN_INIT, (setup.population, N_GENES))
+
+
+def score(setup: FrontSetup, task: front.FrontTask, genomes, reference_time):
+    """(F, violation, runs) of genomes on the task."""
+    mech, params = rule_params(setup, genomes)
+    runs = front.evaluate(mech, params, task)
+    f, v = front.objectives(runs, reference_time, setup.max_bias)
+    return f, v, runs
+
+
+def reference_time(task: front.FrontTask) -> np.ndarray:
+    """HC2's mean T_N per (difficulty, colour) on the task's cells."""
+    q = task.protocol.config.queue_size
+    runs = front.evaluate("table", np.asarray(table.rule_table(mechanisms.get("hc2"), q))[None], task)
+    return front.cell_summary(runs)[1][0]
+
+
+def save(out: Path, setup: FrontSetup, state: dict, log: list[dict]) -> None:
+    io.atomic_write_npz(out / "checkpoint.npz", setup=np.array(json.dumps(setup.record())),
+                        log=np.array(json.dumps(log)), rng=np.array(json.dumps(state["rng"].bit_generator.state)),
+                        genomes=state["genomes"], objectives=state["objectives"], violation=state["violation"],
+                        reference_time=state["reference_time"], generation=np.int64(state["generation"]))
+
+
+def load(out: Path, setup: FrontSetup) -> tuple[dict, list[dict]]:
+    path = out / "checkpoint.npz"
+    if not path.exists():
+        raise FileNotFoundError(f"--resume: no checkpoint at {path}")
+    with np.load(path) as z:
+        saved = json.loads(str(z["setup"]))
+        now = setup.record()
+        if {k: v for k, v in saved.items() if k != "generations"} != {k: v for k, v in now.items() if k != "generations"}:
+            raise ValueError(f"{path} was written for another setup: {saved}")
+        rng = np.random.default_rng()
+        rng.bit_generator.state = json.loads(str(z["rng"]))
+        state = dict(rng=rng, genomes=z["genomes"], objectives=z["objectives"], violation=z["violation"],
+                     reference_time=z["reference_time"], generation=int(z["generation"]))
+        return state, json.loads(str(z["log"]))
+
+
+def front_rows(setup: FrontSetup, task: front.FrontTask, genomes, f, v, runs) -> list[dict]:
+    """front.csv rows: the non-dominated feasible rules."""
+    ranks = nsga2.non_dominated_ranks(f, v)
+    e, t = front.cell_summary(runs)
+    rows = []
+    for i in np.flatnonzero((ranks == 0) & (v <= 0)):
+        row = dict(rule=f"front{len(rows)}", error=float(f[i, 0]), relative_time=float(f[i, 1]),
+                   genome=" ".join(str(int(x)) if setup.representation == "table" else f"{x:.6g}" for x in genomes[i]))
+        for d, rho in enumerate(task.difficulties):
+            for c, dom in enumerate(task.colours):
+                row[f"E_N_{rho:g}_{dom}"], row[f"T_N_{rho:g}_{dom}"] = float(e[i, d, c]), float(t[i, d, c])
+        rows.append(row)
+    return sorted(rows, key=lambda r: (r["error"], r["relative_time"]))
+
+
+def parser() -> argparse.ArgumentParser:
+    """The flags of `cdmjax front`."""
+    d = FrontSetup()
+    ap = argparse.ArgumentParser(prog="cdmjax front", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--representation", default=d.representation, choices=["table", "ann"])
+    ap.add_argument("--generations", type=int, default=d.generations)
+    ap.add_argument("--population", type=int, default=d.population, help="even, at least 4")
+    ap.add_argument("--settings", type=int, default=d.settings, help="settings per cell and generation")
+    ap.add_argument("--duration", type=float, default=d.duration)
+    ap.add_argument("--difficulties", default=",".join(f"{r:g}" for r in d.difficulties))
+    ap.add_argument("--max-bias", type=float, default=d.max_bias, help="colour bias allowed in every difficulty")
+    ap.add_argument("--seed", type=int, default=d.seed)
+    ap.add_argument("--preset", default=d.preset, choices=sorted(PRESETS))
+    ap.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
+    ap.add_argument("--out", default="results/front")
+    return ap
+
+
+def main(argv=None) -> int:
+    args = parser().parse_args(argv)
+    out = Path(args.out)
+    try:
+        rhos = tuple(float(x) for x in args.difficulties.split(",") if x.strip())
+        setup = FrontSetup(args.representation, args.generations, args.population, args.settings, args.duration,
+                           args.seed, args.preset, rhos, args.max_bias).validate()
+        io.check_out_folder(out)
+        if (out / "checkpoint.npz").exists() and not args.resume:
+            raise ValueError(f"{out} holds a front run: pass --resume to continue it, or another --out")
+        state, log = load(out, setup) if args.resume else (None, [])
+    except (ValueError, FileNotFoundError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    task = setup.task()
+    io.atomic_write_json(out / "setup.json", setup.record())
+    if state is None:
+        rng = np.random.default_rng(setup.seed)
+        ref = reference_time(task)
+        genomes = first_population(setup, rng)
+        f, v, _ = score(setup, task, genomes, ref)
+        state = dict(rng=rng, genomes=genomes, objectives=f, violation=v, reference_time=ref, generation=0)
+        save(out, setup, state, log)
+    low, high = (-ANN_BOUNDS, ANN_BOUNDS)
+    rep = "bits" if setup.representation == "table" else "reals"
+    while state["generation"] < setup.generations:
+        start = time.perf_counter()
+        children = nsga2.offspring(state["rng"], state["genomes"], state["objectives"], rep, low, high,
+                                   violation=state["violation"])
+        cf, cv, _ = score(setup, task, children, state["reference_time"])
+        g, f, v = nsga2.next_generation(state["genomes"], state["objectives"], children, cf, state["violation"], cv)
+        state.update(genomes=g, objectives=f, violation=v, generation=state["generation"] + 1)
+        ranks = nsga2.non_dominated_ranks(f, v)
+        on_front = (ranks == 0) & (v <= 0)
+        log.append(dict(generation=state["generation"], front_size=int(on_front.sum()), feasible=int((v <= 0).sum()),
+                        lowest_error=float(f[on_front, 0].min()) if on_front.any() else float("nan"),
+                        lowest_time=float(f[on_front, 1].min()) if on_front.any() else float("nan"),
+                        wall_s=round(time.perf_counter() - start, 3)))
+        save(out, setup, state, log)
+        io.atomic_write_csv(out / "log.csv", log, fieldnames=LOG_FIELDS)
+        r = log[-1]
+        print(f"gen {r['generation']:4d}/{setup.generations} | front {r['front_size']} | lowest error "
+              f"{r['lowest_error']:.3f}, lowest time {r['lowest_time']:.3f} x HC2 | {r['wall_s']:.1f} s",
+              file=sys.stderr, flush=True)
+    _, _, runs = score(setup, task, state["genomes"], state["reference_time"])
+    rows = front_rows(setup, task, state["genomes"], state["objectives"], state["violation"], runs)
+    io.atomic_write_csv(out / "front.csv", rows)
+    print(f"front: {len(rows)} rules in {out / 'front.csv'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
