@@ -49,7 +49,7 @@ def test_rules_in_one_call_equal_their_benchmark_cells():
 TINY = ["--generations", "2", "--population", "4", "--settings", "2", "--duration", "30", "--difficulties", "0.25,0.82"]
 
 
-@pytest.mark.parametrize("representation", ["table", "ann"])
+@pytest.mark.parametrize("representation", ["table", pytest.param("ann", marks=pytest.mark.slow)])
 def test_the_front_command_end_to_end_resumes_bit_for_bit(tmp_path, representation):
     from cdmjax import io
     from cdmjax.commands import front as front_cli
