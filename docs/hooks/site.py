@@ -44,15 +44,17 @@ FOLDERS = {
     "evolution_multi_area": "the multi-difficulty evolution with the area fitness; [Evolution](../evolution.md)",
     "evolution_multi_mean": "the multi-difficulty evolution with the mean-area fitness, its benchmark and "
                             "analysis; [Evolution](../evolution.md)",
-    "evolution_seed1": "replicate of the paper's evolution, seed 1 (resumable: `cdmjax evolve --seed 1 --out "
-                       "docs/results/evolution_seed1 --resume`); [Evolution](../evolution.md)",
-    "evolution_seed2": "replicate of the paper's evolution, seed 2 (resumable likewise); "
-                       "[Evolution](../evolution.md)",
+    "evolution_seed1": "replicate of the paper's evolution, seed 1: 10 runs x 600 generations x 50 genomes "
+                       "(`cdmjax evolve --seed 1`); [Evolution](../evolution.md)",
+    "evolution_seed2": "replicate of the paper's evolution, seed 2, likewise; [Evolution](../evolution.md)",
     "fidelity": "model variants against the paper's Table 1 (`cdmjax fidelity`); [Fidelity](../fidelity.md)",
     "hc3": "HC3, the colour-symmetric rule found beside HC2, on the full protocol; [Results](../results.md)",
     "performance": "the current speed figures, the step's cost analysis and the test suite's time "
                    "(`cdmjax throughput`, `.ci/run`); [Performance](../performance.md)",
     "replay": "an example replay page (`cdmjax replay`)",
+    "replicates": "the thirty networks of the paper's evolution and its two replicates benchmarked together "
+                  "with VM and MR (`benchmark/`, each finished cell in `benchmark/raw/`) and explained by SHAP "
+                  "(`analysis/`); [Evolution](../evolution.md)",
     "snapshots": "the networks of the paper's evolution every 50 generations, benchmarked "
                  "(`cdmjax snapshots --evolved docs/results/evolution`); [Evolution](../evolution.md)",
     "strategies": "evolution strategies compared on one budget (`cdmjax compare_strategies --out "
