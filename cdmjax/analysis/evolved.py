@@ -161,21 +161,29 @@ def claim_hits(cells: dict, rho: float, nets: list, idx: np.ndarray) -> dict:
     return out
 
 
-def claims_two_level(cells: dict, rho: float, nets=None, draws: int = 1000, seed: int = 0) -> dict:
+def settings_draws(n: int, draws: int = 1000, seed: int = 0) -> np.ndarray:
+    """The (draws, n) settings indices of `claims_two_level`'s bootstrap (its first draw
+    from the seed, so that every group of networks shares them)."""
+    return np.random.default_rng(seed).integers(0, n, (draws, n))
+
+
+def claims_two_level(cells: dict, rho: float, nets=None, draws: int = 1000, seed: int = 0, hits=None) -> dict:
     """Per claim of CLAIMS, the share of networks that meet it at `rho`, with a 95 %
     interval that holds both sources of noise: each bootstrap draw resamples the
     settings (with replacement, one index set shared by every mechanism and both
     colours: a cell's runs are paired by setting, the Black cells mirror the White ones)
     and the networks (with replacement), then counts again. The Mann-Whitney tests of the
     speed claims are taken by `mann_whitney_p` in the draws and by scipy in the point
-    estimate. `nets`: default every network in `cells`.
+    estimate. `nets`: default every network in `cells`. `hits`: `claim_hits` of these
+    networks on `settings_draws(n, draws, seed)`, when already computed (for several
+    groups of one set of networks).
     Returns {claim: dict(rate, rate_lo, rate_hi)} and networks."""
     nets = list(nets) if nets is not None else sorted({k[0] for k in cells if is_network(k[0])}, key=network_key)
     n = len(cells[("vm", WHITE, rho)]["exit"])
     rng = np.random.default_rng(seed)
     idx = rng.integers(0, n, (draws, n))
     chosen = rng.integers(0, len(nets), (draws, len(nets)))
-    boot = claim_hits(cells, rho, nets, idx)
+    boot = claim_hits(cells, rho, nets, idx) if hits is None else hits
     point = difficulty_rows({k: v for k, v in cells.items() if k[2] == rho and k[0] in nets + ["vm", "mr"]})[0]
     out: dict = {"networks": len(nets)}
     for claim in CLAIMS:
@@ -207,8 +215,11 @@ def replicate_rows(cells: dict, draws: int = 1000, seed: int = 0) -> list[dict]:
     for rho in sorted({k[2] for k in cells}):
         if not all((m, d, rho) in cells for m in nets + ["vm", "mr"] for d in COLOURS):
             continue
+        n = len(cells[("vm", WHITE, rho)]["exit"])
+        every = claim_hits(cells, rho, nets, settings_draws(n, draws, seed))  # once for all groups
         for tag, members in groups.items():
-            r = claims_two_level(cells, rho, members, draws, seed)
+            pos = [nets.index(m) for m in members]
+            r = claims_two_level(cells, rho, members, draws, seed, hits={c: h[:, pos] for c, h in every.items()})
             for claim, paper_counts in CLAIMS.items():
                 c = r[claim]
                 row = dict(rho=rho, claim=claim, replicate=tag, networks=len(members), count=c["count"],
@@ -290,8 +301,9 @@ def _n(v) -> str:
     return "--" if v is None else str(v)
 
 
-def markdown(cells: dict) -> str:
-    """evolved_vs_rules.md: the per-difficulty counts against the paper's, then every network."""
+def markdown(cells: dict, replicates: list[dict] | None = None) -> str:
+    """evolved_vs_rules.md: the per-difficulty counts against the paper's, then every
+    network. `replicates`: `replicate_rows(cells)` when already computed."""
     diff = difficulty_rows(cells)
     lines = ["# Evolved networks against the voter model and the majority rule", "",
              "Counts over the networks benchmarked (paper: ten networks after 600 generations). "
@@ -318,7 +330,7 @@ def markdown(cells: dict) -> str:
             p = r.get("p_at_most_ours_at_paper_rate")
             lines.append(f"| {r['rho']:g} | {r['more_accurate_both_colours']} | [{r['more_accurate_boot_lo']}, "
                          f"{r['more_accurate_boot_hi']}] | {'--' if p is None else f'{p:.3g}'} |")
-    lines += replicate_markdown(replicate_rows(cells))
+    lines += replicate_markdown(replicate_rows(cells) if replicates is None else replicates)
     evo = tables.evo_replicate_rows(tables.summary_rows(cells))
     if evo:
         lines += ["", "## EVO per replicate", "",

@@ -200,15 +200,18 @@ def write_outputs(out: Path, results, names, protocol) -> None:
         write_target(out, results)
 
 
-def write_evolved_vs_rules(out: Path, cells) -> None:
+def write_evolved_vs_rules(out: Path, cells) -> list[dict]:
     """evolved_vs_rules.md and .csv (per difficulty), evolved_networks.csv (per network) and
-    evolved_replicates.csv (per replicate and pooled, with two-level intervals)."""
+    evolved_replicates.csv (per replicate and pooled, with two-level intervals); returns
+    the replicate rows."""
     from cdmjax.analysis import evolved
 
-    io.atomic_write_text(out / "evolved_vs_rules.md", evolved.markdown(cells))
+    replicates = evolved.replicate_rows(cells)
+    io.atomic_write_text(out / "evolved_vs_rules.md", evolved.markdown(cells, replicates))
     io.atomic_write_csv(out / "evolved_vs_rules.csv", evolved.difficulty_rows(cells))
     io.atomic_write_csv(out / "evolved_networks.csv", evolved.network_rows(cells))
-    io.atomic_write_csv(out / "evolved_replicates.csv", evolved.replicate_rows(cells))
+    io.atomic_write_csv(out / "evolved_replicates.csv", replicates)
+    return replicates
 
 
 

@@ -68,8 +68,7 @@ def main(argv=None) -> int:
         from cdmjax.commands.benchmark import write_evolved_vs_rules, write_target
 
         cells = evolved.cells_from_runs(io.read_csv(runs))
-        write_evolved_vs_rules(out, cells)
-        claims = evolved.replicate_markdown(evolved.replicate_rows(cells))
+        claims = evolved.replicate_markdown(write_evolved_vs_rules(out, cells))
         written += [str(out / n) for n in ("evolved_vs_rules.md", "evolved_vs_rules.csv", "evolved_networks.csv",
                                                "evolved_replicates.csv")]
         written += write_target(out, cells)
