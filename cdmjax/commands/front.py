@@ -36,7 +36,7 @@ import numpy as np
 from cdmjax import io, mechanisms
 from cdmjax.analysis import front
 from cdmjax.benchmark import Protocol
-from cdmjax.config import PRESETS, validate_difficulty
+from cdmjax.config import PRESETS, get_preset, validate_difficulty
 from cdmjax.evolution import nsga2
 from cdmjax.mechanisms import table
 from cdmjax.mechanisms.network import N_GENES
@@ -92,8 +92,6 @@ def rule_params(setup: FrontSetup, genomes: np.ndarray) -> tuple[str, np.ndarray
 
 
 def get_queue_max(setup: FrontSetup) -> int:
-    from cdmjax.config import get_preset
-
     return get_preset(setup.preset).config.queue_size
 
 
