@@ -270,10 +270,72 @@ PRESETS: dict[str, Preset] = _presets()
 
 
 def get_preset(name: str) -> Preset:
-    """Return the named preset; ValueError listing the known names otherwise."""
-    if name not in PRESETS:
-        raise ValueError(f"unknown preset {name!r}; known presets: {', '.join(PRESETS)}")
-    return PRESETS[name]
+    """The named preset, or one with some of its values changed: "NAME:FIELD=VALUE,...".
+
+    FIELD is any SimConfig or ModelParams field (a switch takes true/false), e.g.
+    "paper:listen_during_exploration=false" or "argos:queue_size=4,comm_range=0.7". The
+    changed preset keeps the whole spelling as its name, so that it is stored with
+    results and setups and rebuilt from them. ValueError, naming the known presets or
+    fields, on anything else."""
+    base, sep, changes = name.partition(":")
+    if base not in PRESETS:
+        raise ValueError(f"unknown preset {base!r}; known presets: {', '.join(PRESETS)}")
+    preset = PRESETS[base]
+    if not sep:
+        return preset
+    config, params = {}, {}
+    for item in changes.split(","):
+        field, eq, text = item.partition("=")
+        field = field.strip()
+        if not eq or not field:
+            raise ValueError(f"preset {name!r}: a change is FIELD=VALUE, got {item!r}")
+        if field in _CONFIG_FIELDS:
+            config[field] = _field_value(field, text.strip(), getattr(preset.config, field))
+        elif field in _PARAM_FIELDS:
+            params[field] = _field_value(field, text.strip(), getattr(preset.params, field))
+        else:
+            raise ValueError(f"preset {name!r}: unknown field {field!r}; known: "
+                             f"{', '.join(sorted(_CONFIG_FIELDS | _PARAM_FIELDS))}")
+    changed = ", ".join(f"{k} = {v}" for k, v in {**config, **params}.items())
+    return Preset(name, f"{preset.description} Changed: {changed}.",
+                  preset.config.replace(**config), preset.params.replace(**params))
+
+
+_CONFIG_FIELDS = frozenset(f.name for f in dataclasses.fields(SimConfig))
+_PARAM_FIELDS = frozenset(f.name for f in dataclasses.fields(ModelParams))
+
+
+def _field_value(field: str, text: str, current):
+    """A preset change's value, of the type of the field's current value."""
+    try:
+        if isinstance(current, bool):
+            if text.lower() not in ("true", "false", "on", "off", "1", "0"):
+                raise ValueError
+            return text.lower() in ("true", "on", "1")
+        if isinstance(current, int):
+            return int(text)
+        if isinstance(current, str):
+            return text
+        if hasattr(current, "shape") and current.shape:
+            return jnp.asarray([float(x) for x in text.split(";")], dtype=current.dtype)
+        return float(text)
+    except ValueError:
+        kind = "true or false" if isinstance(current, bool) else type(current).__name__
+        raise ValueError(f"preset field {field} takes {kind}, got {text!r}") from None
+
+
+def preset_flag(text: str) -> str:
+    """argparse type of --preset: a preset name, changes included, checked (get_preset)."""
+    import argparse
+    try:
+        get_preset(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+    return text
+
+
+PRESET_HELP = (", ".join(PRESETS) + ", or one with values changed, "
+               "e.g. paper:listen_during_exploration=false")
 
 
 def validate_difficulty(rho: float) -> float:

@@ -129,3 +129,21 @@ def test_an_output_folder_that_is_a_file_is_refused(tmp_path, capsys):
 def test_evolution_difficulty_outside_the_unit_interval_is_refused(tmp_path, capsys):
     assert evolve.main(TINY_EVOLVE + ["--difficulty", "1.5", "--out", str(tmp_path / "o")]) == 2
     assert "difficulty" in _one_line_error(capsys) and not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("preset,message", [
+    ("nope", "unknown preset 'nope'"), ("paper:nope=1", "unknown field 'nope'"),
+    ("paper:listen_during_exploration=maybe", "takes true or false"), ("paper:queue_size=2.5", "takes int"),
+    ("paper:queue_size", "FIELD=VALUE"), ("paper:n_robots=21", "even")])
+def test_a_bad_preset_is_refused_before_any_compute(tmp_path, capsys, preset, message):
+    with pytest.raises(SystemExit) as e:
+        evolve.main(TINY_EVOLVE + ["--preset", preset, "--out", str(tmp_path / "o")])
+    assert e.value.code == 2 and message in capsys.readouterr().err and not (tmp_path / "o").exists()
+
+
+def test_ga_ranges_must_be_positive_and_the_mutation_range_is_the_paper_ga_s(tmp_path, capsys):
+    assert evolve.main(TINY_EVOLVE + ["--init-range", "0", "--out", str(tmp_path / "o")]) == 2
+    assert "init_range must be positive" in _one_line_error(capsys)
+    assert evolve.main(TINY_EVOLVE + ["--strategy", "CMA_ES", "--mutation-range", "0.1",
+                                      "--out", str(tmp_path / "o")]) == 2
+    assert "the paper GA's" in _one_line_error(capsys) and not (tmp_path / "o").exists()

@@ -1,3 +1,4 @@
+import dataclasses
 import json
 
 import jax
@@ -115,6 +116,11 @@ def test_init_range_of_the_paper_ga_is_honoured():
     wide = cheap_fitness(Evolution(setup)).init()
     assert float(jnp.max(jnp.abs(narrow.population))) <= 0.05
     assert 0.3 < float(jnp.max(jnp.abs(wide.population))) <= 0.5
+    # the setup's fields are the same values: stored with it, so that a resume keeps them
+    wider = dataclasses.replace(setup, init_range=2.0, mutation_range=0.1)
+    evo = Evolution(wider)
+    assert (evo.es_params.init_range, evo.es_params.mutation_range) == (2.0, 0.1)
+    assert 1.2 < float(jnp.max(jnp.abs(cheap_fitness(evo).init().population))) <= 2.0
 
 
 def test_unknown_strategy_and_bad_setup_are_rejected():

@@ -31,7 +31,7 @@ from cdmjax.commands._flags import renamed
 from cdmjax import io, mechanisms
 from cdmjax.swarm import arena, simulator
 from cdmjax.analysis import figures, shap_analysis
-from cdmjax.config import PRESETS, get_preset
+from cdmjax.config import PRESET_HELP, preset_flag, get_preset
 from cdmjax.evolution.individuals import load_individuals, network_key, network_name, network_of, replicate_tags
 from cdmjax.swarm.arena import COLOURS
 
@@ -150,7 +150,7 @@ def parser() -> argparse.ArgumentParser:
     renamed(ap, "--rho", "--difficulty", type=float)
     ap.add_argument("--duration", type=float, default=200.0)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--preset", default="paper", choices=sorted(PRESETS))
+    ap.add_argument("--preset", default="paper", type=preset_flag, help="model preset: " + PRESET_HELP)
     return ap
 
 

@@ -23,7 +23,7 @@ import numpy as np
 
 from cdmjax.commands._flags import renamed
 from cdmjax import benchmark, io, mechanisms, metrics
-from cdmjax.config import PRESETS, validate_difficulty
+from cdmjax.config import PRESET_HELP, preset_flag, validate_difficulty
 from cdmjax.evolution.individuals import is_network, load_individuals, network_name, network_of, replicate_tags
 
 DEFAULT_MECHANISMS = ",".join(benchmark.PAPER_MECHANISMS)
@@ -42,7 +42,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--settings", type=int, default=d.settings, help=f"settings per cell (default {d.settings})")
     p.add_argument("--duration", type=float, default=d.duration, help=f"seconds per run (default {d.duration:g})")
     p.add_argument("--seed", type=int, default=d.seed, help=f"seed of settings and runs (default {d.seed})")
-    p.add_argument("--preset", default=d.preset, choices=sorted(PRESETS), help=f"model preset (default {d.preset})")
+    p.add_argument("--preset", default=d.preset, type=preset_flag, help=f"model preset (default {d.preset}): " + PRESET_HELP)
     p.add_argument("--evolved-runs", default="",
                    help="with --evolved: only these runs' networks, e.g. 2,4 (default: all)")
     p.add_argument("--evolved", action="append", default=None,

@@ -29,7 +29,7 @@ import numpy as np
 
 from cdmjax.commands._flags import renamed
 from cdmjax import io
-from cdmjax.config import PRESETS
+from cdmjax.config import PRESET_HELP, preset_flag
 from cdmjax.evolution.individuals import FILENAME, save_individuals
 from cdmjax.evolution.fitness import VARIANTS
 from cdmjax.evolution.loop import (NETWORKS, Evolution, EvolutionSetup, load_checkpoint, save_checkpoint,
@@ -53,7 +53,7 @@ def parser() -> argparse.ArgumentParser:
                         "every strategy starts from the same U[-0.5, 0.5] population (a distribution-based "
                         "one centred on its best genome)")
     p.add_argument("--seed", type=int, default=d.seed)
-    p.add_argument("--preset", default=d.preset, choices=sorted(PRESETS))
+    p.add_argument("--preset", default=d.preset, type=preset_flag, help="model preset: " + PRESET_HELP)
     p.add_argument("--patterns", type=int, default=d.patterns,
                    help=f"evaluation patterns, each also run inverted (default {d.patterns})")
     p.add_argument("--difficulty", type=float, default=d.rho,
@@ -86,6 +86,10 @@ def parser() -> argparse.ArgumentParser:
                         "U[-0.5, 0.5] one: a second stage under another fitness, say")
     renamed(p, "--rho", "--difficulty", type=float)
     renamed(p, "--init-from", "--evolved")
+    p.add_argument("--init-range", type=float, default=d.init_range,
+                   help=f"first generation's genes from U[-r, r] (default {d.init_range:g}, the paper's)")
+    p.add_argument("--mutation-range", type=float, default=d.mutation_range,
+                   help=f"paper_ga's mutation adds U[-r, r] to a gene (default {d.mutation_range:g}, the paper's)")
     p.add_argument("--fixed-environments", action="store_true",
                    help="keep one set of evaluation environments per run (default: new ones each generation)")
     p.add_argument("--checkpoint-every", type=int, default=10, help="generations between checkpoints (default 10)")
@@ -115,7 +119,8 @@ def setup_from_args(args) -> EvolutionSetup:
                           fitness=args.fitness, network=args.network,
                           difficulties=_floats(args.difficulties, "--difficulties"),
                           durations=_floats(args.durations, "--durations"), late_window=args.late_window,
-                          init_from=_checkpoint_path(args.evolved))
+                          init_from=_checkpoint_path(args.evolved), init_range=args.init_range,
+                          mutation_range=args.mutation_range)
 
 
 def _checkpoint_path(text: str) -> str:

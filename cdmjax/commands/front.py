@@ -36,7 +36,7 @@ import numpy as np
 from cdmjax import io, mechanisms
 from cdmjax.analysis import front
 from cdmjax.benchmark import Protocol
-from cdmjax.config import PRESETS, get_preset, validate_difficulty
+from cdmjax.config import PRESET_HELP, preset_flag, get_preset, validate_difficulty
 from cdmjax.evolution import nsga2
 from cdmjax.mechanisms import table
 from cdmjax.mechanisms.network import N_GENES
@@ -67,8 +67,7 @@ class FrontSetup:
             raise ValueError(f"--population must be even and at least 4, got {self.population}")
         if self.generations < 1 or self.settings < 1:
             raise ValueError("--generations and --settings must be at least 1")
-        if self.preset not in PRESETS:
-            raise ValueError(f"unknown preset {self.preset!r}")
+        get_preset(self.preset)
         for rho in self.difficulties:
             validate_difficulty(rho)
         return self
@@ -171,7 +170,7 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--difficulties", default=",".join(f"{r:g}" for r in d.difficulties))
     ap.add_argument("--max-bias", type=float, default=d.max_bias, help="colour bias allowed in every difficulty")
     ap.add_argument("--seed", type=int, default=d.seed)
-    ap.add_argument("--preset", default=d.preset, choices=sorted(PRESETS))
+    ap.add_argument("--preset", default=d.preset, type=preset_flag, help="model preset: " + PRESET_HELP)
     ap.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     ap.add_argument("--out", default="results/front")
     return ap

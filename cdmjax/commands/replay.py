@@ -27,7 +27,7 @@ import numpy as np
 
 from cdmjax.commands._flags import renamed
 from cdmjax import benchmark, io, mechanisms
-from cdmjax.config import PRESETS, validate_difficulty
+from cdmjax.config import PRESET_HELP, preset_flag, validate_difficulty
 from cdmjax.evolution.individuals import is_network, load_individuals, network_name, network_of
 from cdmjax.swarm import simulator
 from cdmjax.swarm.arena import COLOURS
@@ -154,7 +154,7 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--seed", type=int, default=d.seed, help=f"the benchmark's seed (default {d.seed})")
     ap.add_argument("--setting", type=int, default=0, help="the run's index in its benchmark cell (default 0)")
     ap.add_argument("--duration", type=float, default=d.duration, help=f"seconds (default {d.duration:g})")
-    ap.add_argument("--preset", default=d.preset, choices=sorted(PRESETS))
+    ap.add_argument("--preset", default=d.preset, type=preset_flag, help="model preset: " + PRESET_HELP)
     ap.add_argument("--stride", type=int, default=10, help="steps per frame (default 10 = 0.5 s)")
     ap.add_argument("--out", default="run.html")
     return ap

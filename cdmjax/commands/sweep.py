@@ -30,7 +30,7 @@ from pathlib import Path
 from cdmjax.commands._flags import renamed
 from cdmjax import benchmark, io, mechanisms, sweep
 from cdmjax.analysis import figures
-from cdmjax.config import PRESETS, validate_difficulty
+from cdmjax.config import PRESET_HELP, preset_flag, validate_difficulty
 from cdmjax.evolution import individuals as indiv
 from cdmjax.evolution.loop import NETWORKS
 from cdmjax.swarm.arena import COLOURS
@@ -46,7 +46,7 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--settings", type=int, default=100, help="settings per cell (default 100)")
     ap.add_argument("--duration", type=float, default=d.duration, help=f"seconds per run (default {d.duration:g})")
     ap.add_argument("--seed", type=int, default=d.seed, help=f"seed (default {d.seed})")
-    ap.add_argument("--preset", default="paper", choices=sorted(PRESETS), help="base model (default paper)")
+    ap.add_argument("--preset", default="paper", type=preset_flag, help="base model (default paper): " + PRESET_HELP)
     ap.add_argument("--mechanisms", default="vm,mr,hc1,hc2,dc", help="rules (default vm,mr,hc1,hc2,dc)")
     ap.add_argument("--evolved", default="docs/results/evolution",
                     help="evolved networks, a best_individuals.json or its folder; 'none' for rules only "

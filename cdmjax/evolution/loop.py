@@ -95,7 +95,11 @@ class Evolution:
         self.config, self.params = preset.config, preset.params
         self.task = setup.task()
         self.es = make_strategy(setup.strategy, setup.population)
-        self.es_params = self.es.default_params if es_params is None else es_params
+        if es_params is None:
+            es_params = self.es.default_params
+            if setup.strategy == "paper_ga":
+                es_params = es_params.replace(init_range=setup.init_range, mutation_range=setup.mutation_range)
+        self.es_params = es_params
         self.population_based = isinstance(self.es, PopulationBasedAlgorithm)
         self._source_population = source_population(setup) if setup.init_from else None
         root = jax.random.PRNGKey(setup.seed)
@@ -138,14 +142,14 @@ class Evolution:
         return EvolutionState(states, population, fitness, generation + 1)
 
     def _init_impl(self) -> EvolutionState:
-        # Every strategy's first generation is the same U[-0.5, 0.5] population (the
-        # paper's initial distribution; the same genomes for one seed whatever the
+        # Every strategy's first generation is the same U[-r, r] population (setup.init_range,
+        # the paper's r = 0.5 by default; the same genomes for one seed whatever the
         # strategy). A population-based algorithm starts from it; a distribution-based one
         # (CMA_ES, Open_ES, ...) centres its search on that generation's best genome: a
         # zero mean gives every network output 0.5 (a flat start).
         s = self.setup
         keys = self._gen_keys(jnp.int32(0))
-        init_range = getattr(self.es_params, "init_range", paper_ga.INIT_RANGE)
+        init_range = getattr(self.es_params, "init_range", s.init_range)
         if s.init_from:
             pop = jnp.asarray(self._source_population)
         else:

@@ -52,6 +52,10 @@ class EvolutionSetup:
             (run by run) is this one's first generation, evaluated under this setup's
             task: a second stage (e.g. another fitness) that starts where the first ended.
             The file is read whenever the setup is loaded, a resume included.
+        init_range: the first generation's genes are drawn from U[-r, r] (every
+            strategy's common start; the paper's 0.5).
+        mutation_range: the paper GA's mutation adds U[-r, r] to a gene (the paper's 0.4;
+            paper_ga only).
     """
 
     runs: int = 10
@@ -70,6 +74,8 @@ class EvolutionSetup:
     durations: tuple = ()
     late_window: float = 50.0
     init_from: str = ""
+    init_range: float = 0.5
+    mutation_range: float = 0.4
 
     def __post_init__(self):  # lists from a JSON setup become tuples (the task is static)
         object.__setattr__(self, "difficulties", tuple(float(x) for x in self.difficulties))
@@ -98,6 +104,11 @@ class EvolutionSetup:
         if self.network not in NETWORKS:
             raise ValueError(f"unknown network {self.network!r}; known: {', '.join(NETWORKS)}")
         get_preset(self.preset)
+        for name in ("init_range", "mutation_range"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if self.mutation_range != EvolutionSetup.mutation_range and self.strategy != "paper_ga":
+            raise ValueError(f"mutation_range is the paper GA's; strategy {self.strategy!r} has its own steps")
         from cdmjax.evolution.loop import make_strategy  # (evosax: not needed to read a setup)
         make_strategy(self.strategy, self.population)
         return self
