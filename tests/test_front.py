@@ -46,7 +46,8 @@ def test_rules_in_one_call_equal_their_benchmark_cells():
     np.testing.assert_array_equal(runs["consensus_time"][:, :, 0], runs["consensus_time"][:, :, 1])
 
 
-TINY = ["--generations", "2", "--population", "4", "--settings", "2", "--duration", "30", "--difficulties", "0.25,0.82"]
+TINY = ["--generations", "2", "--population", "4", "--settings", "2", "--duration", "30", "--difficulties", "0.25,0.82",
+        "--benchmark-settings", "0"]
 
 
 @pytest.mark.parametrize("representation", ["table", pytest.param("ann", marks=pytest.mark.slow)])
@@ -56,7 +57,9 @@ def test_the_front_command_end_to_end_resumes_bit_for_bit(tmp_path, representati
 
     args = TINY + ["--representation", representation]
     a, b = tmp_path / "a", tmp_path / "b"
-    assert front_cli.main(args[:1] + ["3"] + args[2:] + ["--out", str(a)]) == 0
+    with_benchmark = [x if x != "0" else "3" for x in args]  # --benchmark-settings 3
+    assert front_cli.main(with_benchmark[:1] + ["3"] + with_benchmark[2:] + ["--rules", "hc2", "--benchmark-duration", "300",
+                                                                             "--out", str(a)]) == 0
     assert front_cli.main(args + ["--out", str(b)]) == 0
     assert front_cli.main(args + ["--out", str(b)]) == 2  # an existing run is not overwritten
     assert front_cli.main(args[:1] + ["3"] + args[2:] + ["--out", str(b), "--resume"]) == 0
@@ -75,8 +78,57 @@ def test_the_front_command_end_to_end_resumes_bit_for_bit(tmp_path, representati
     assert sorted(float(r["error"]) for r in rows) == pytest.approx(errors)
     colours = {k.rsplit("_", 1)[1] for k in rows[0] if k.startswith("E_N_")}
     assert colours == ({"White"} if representation == "table" else {"White", "Black"})
+    _check_the_front_benchmark(a / "benchmark", rows)
     for bad in (["--population", "5"], ["--difficulties", "1.5"], ["--representation", "tree"]):
         with pytest.raises(SystemExit) if bad[0] == "--representation" else contextlib.nullcontext():
             assert front_cli.main(bad + ["--out", str(tmp_path / "bad")]) == 2
     assert front_cli.main(TINY + ["--out", str(tmp_path / "none"), "--resume"]) == 2
 
+
+
+def _check_the_front_benchmark(bench, rows):
+    """The full-protocol stage: every front rule and HC2 on 3 settings of seed 1, HC2 the
+    time reference, the paired tests Holm-adjusted, the figure showing the summary."""
+    import json
+
+    from cdmjax import io
+    summary = {r["rule"]: r for r in io.read_csv(bench / "summary.csv")}
+    assert set(summary) == {r["rule"] for r in rows} | {"hc2"}
+    assert float(summary["hc2"]["relative_time"]) == 1.0
+    for r in summary.values():
+        e = [float(v) for k, v in r.items() if k.startswith("E_N_")]
+        assert float(r["error"]) == pytest.approx(1 - np.mean(e)) and all(x in (0, 1 / 3, 2 / 3, 1) or
+                                                                         x == pytest.approx(round(3 * x) / 3) for x in e)
+    assert json.loads((bench / "protocol.json").read_text())["seed"] == 1
+    paired = io.read_csv(bench / "paired.csv")
+    assert {p["reference"] for p in paired} == {"hc2"} and len(paired) == 4 * min(3, len(rows))
+    for p in paired:  # Holm never lowers a p-value
+        for raw, adj in (("p_exit_mcnemar", "p_exit_holm"), ("p_time_wilcoxon", "p_time_holm")):
+            if p[raw] not in ("", "nan"):
+                assert float(p[adj]) >= float(p[raw])
+    plotted = json.loads((bench / "front.json").read_text())
+    hc2 = summary["hc2"]
+    e82 = 100 * np.mean([float(hc2["E_N_0.82_White"]), float(hc2["E_N_0.82_Black"])])
+    assert any(line["label"] == "HC2" and line["y"] == [pytest.approx(e82)] for line in plotted[1]["lines"])
+    text = (bench / "rules.md").read_text()
+    assert all(f"## {r['rule']}:" in text for r in rows)
+
+
+def test_holm_on_a_case_worked_by_hand():
+    # p sorted 0.01, 0.02, 0.04 of m = 3: 3 x 0.01, max(0.03, 2 x 0.02), max(0.04, 1 x 0.04); NaN left out
+    adj = front.holm([0.04, np.nan, 0.01, 0.02])
+    np.testing.assert_allclose(adj[[0, 2, 3]], [0.04, 0.03, 0.04])
+    assert np.isnan(adj[1])
+    np.testing.assert_allclose(front.holm([0.5, 0.6]), [1.0, 1.0])
+
+
+def test_differences_from_hc2_name_the_flipped_inputs():
+    from cdmjax import mechanisms
+    from cdmjax.mechanisms import table
+    q = 4
+    hc2 = table.rule_table(mechanisms.get("hc2"), q)
+    i, j = table.symmetric_pairs(q)[7]
+    diff = table.differences(table.flip_pair(hc2, (i, j), q), hc2, q)
+    rows = table.input_rows(q)
+    assert [d[0] for d in diff] == [rows[i], rows[j]] and all(a != b for _, a, b in diff)
+    assert table.input_label((2, 0, 1, 0)) == "Q=2 (0 W), g=W, o=B"

@@ -254,3 +254,40 @@ def sweep_heatmap(rows: list[dict], metric: str, centre, grid: dict, out_base) -
     cax = fig.add_axes((0.945, 0.15, 0.012, 0.7))
     fig.colorbar(image, cax=cax).set_label(label, fontsize=8)
     return save(fig, out_base)
+
+
+def front_figure(rows: list[dict], difficulties, out_base) -> list[str]:
+    """The speed-accuracy front per difficulty: E_N against mean T_N (both averaged over
+    the colours) of the front's rules (a line through them, by T_N), of every named rule
+    (a labelled marker) and of the evolved networks (small grey points); rows as
+    analysis.front.summary_rows writes them."""
+    fig, axes = plt.subplots(1, len(difficulties), figsize=(3.4 * len(difficulties), 3.4), squeeze=False)
+
+    def point(r, rho):
+        e = np.mean([float(r[f"E_N_{rho:g}_{d}"]) for d in COLOURS])
+        t = np.mean([float(r[f"T_N_{rho:g}_{d}"]) for d in COLOURS])
+        return t, 100.0 * e
+
+    for ax, rho in zip(axes[0], difficulties):
+        front_pts = sorted(point(r, rho) for r in rows if r["kind"] == "front")
+        if front_pts:
+            ax.plot(*zip(*front_pts), "-o", color="tab:blue", ms=3, lw=1, label="front rules")
+        nets = [point(r, rho) for r in rows if r["kind"] == "network"]
+        if nets:
+            ax.scatter(*zip(*nets), s=8, color="0.6", label="evolved networks")
+        for r in rows:
+            if r["kind"] == "named":
+                t, e = point(r, rho)
+                ax.plot([t], [e], "s", color="tab:red", ms=4, label=LABEL.get(r["rule"], r["rule"]))
+                ax.annotate(LABEL.get(r["rule"], r["rule"]), (t, e), fontsize=7, xytext=(3, 3),
+                            textcoords="offset points")
+        ax.set_title(rf"$\rho^* = {rho:g}$", fontsize=10)
+        ax.set_xlabel(r"mean consensus time $\overline{T}_N$ [s]", fontsize=8)
+        ax.grid(alpha=0.3)
+    axes[0, 0].set_ylabel(r"exit probability $E_N$ [%]", fontsize=9)
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    keep = [(h, lab) for h, lab in zip(handles, labels) if lab in ("front rules", "evolved networks")]
+    if keep:
+        axes[0, 0].legend(*zip(*keep), fontsize=7)
+    fig.tight_layout()
+    return save(fig, out_base)

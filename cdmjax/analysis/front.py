@@ -84,3 +84,144 @@ def objectives(runs: dict, reference_time: np.ndarray, max_bias: float = 0.03) -
     time = np.where(np.isnan(rel).any(axis=(1, 2)), np.inf, np.nan_to_num(rel, nan=0.0).mean(axis=(1, 2)))
     bias = np.abs(e[:, :, 0] - e[:, :, -1]).max(axis=1) if e.shape[2] > 1 else np.zeros(len(e))
     return np.stack([error, time], axis=1), np.maximum(bias - max_bias, 0.0)
+
+
+# --- the front on the full protocol: re-benchmarked beside the named rules ---------------
+
+@dataclasses.dataclass(frozen=True)
+class Rule:
+    """One rule of the full-protocol benchmark: a row name, its registered mechanism and
+    its parameters (a packed table, a genome; None for a rule without)."""
+
+    name: str
+    mechanism: str
+    params: np.ndarray | None = None
+    kind: str = "named"  # "named", "front" or "network"
+
+
+def benchmark_rules(rules: list[Rule], protocol: Protocol, difficulties, cache, progress=None) -> dict:
+    """{(rule name, dominant, rho): runs} of every rule in every cell of the protocol, on
+    the cells' shared settings and run keys (benchmark.run_cell); finished cells are read
+    from `cache` (benchmark.CellCache) and new ones written to it, so a stopped run resumes."""
+    from cdmjax.benchmark import run_cell
+    cells = {}
+    todo = [(r, rho, dom) for r in rules for rho in difficulties for dom in COLOURS]
+    for i, (r, rho, dom) in enumerate(todo):
+        runs = cache.get(r.name, rho, dom, r.params)
+        if runs is None:
+            params = None if r.params is None else jnp.asarray(r.params)
+            runs = run_cell(mechanisms.get(r.mechanism), rho, dom, protocol, mech_params=params)
+            runs = {k: v for k, v in runs.items() if k in ("consensus_time", "exit", "consensus_opinion")}
+            cache.put(r.name, rho, dom, runs, r.params)
+        cells[(r.name, dom, rho)] = runs
+        if progress:
+            progress(i + 1, len(todo), r, rho, dom)
+    return cells
+
+
+def summary_rows(cells: dict, rules: list[Rule], difficulties, reference: str = "hc2") -> list[dict]:
+    """Per rule: E_N and mean T_N in every cell, the error and the time relative to the
+    reference rule (as the front's objectives, here on the full protocol) and the largest
+    colour bias."""
+    from cdmjax import metrics
+    out = []
+    for r in rules:
+        row = dict(rule=r.name, kind=r.kind)
+        errors, ratios, biases = [], [], []
+        for rho in difficulties:
+            e = {}
+            for dom in COLOURS:
+                x, ref = cells[(r.name, dom, rho)], cells[(reference, dom, rho)]
+                e[dom] = metrics.exit_probability(x["exit"])
+                t = metrics.mean_consensus_time(x["consensus_time"])
+                row[f"E_N_{rho:g}_{dom}"], row[f"T_N_{rho:g}_{dom}"] = e[dom], t
+                errors.append(1.0 - e[dom])
+                ratios.append(t / metrics.mean_consensus_time(ref["consensus_time"]))
+            biases.append(abs(e[COLOURS[0]] - e[COLOURS[1]]))
+        row.update(error=float(np.mean(errors)), relative_time=float(np.mean(ratios)), colour_bias=float(max(biases)))
+        out.append(row)
+    return out
+
+
+def nearest(rows: list[dict], name: str, candidates: list[str], k: int = 3) -> list[str]:
+    """The k candidates nearest to rule `name` in the plane of (error, relative time)."""
+    by = {r["rule"]: r for r in rows}
+    a = by[name]
+    dist = {c: np.hypot(by[c]["error"] - a["error"], by[c]["relative_time"] - a["relative_time"])
+            for c in candidates if c != name}
+    return sorted(dist, key=lambda c: (dist[c], c))[:k]
+
+
+def holm(p) -> np.ndarray:
+    """Holm's step-down adjusted p-values (NaN entries kept NaN and not counted).
+
+    scipy offers only Benjamini-Hochberg (false_discovery_control); Holm controls the
+    family-wise error, which a claim that one rule beats another needs."""
+    p = np.asarray(p, float)
+    out = np.full(p.shape, np.nan)
+    ok = np.flatnonzero(~np.isnan(p))
+    order = ok[np.argsort(p[ok], kind="stable")]
+    m = len(order)
+    running = 0.0
+    for i, j in enumerate(order):
+        running = max(running, min(1.0, (m - i) * p[j]))
+        out[j] = running
+    return out
+
+
+def paired_rows(cells: dict, pairs: list[tuple[str, str]], difficulties) -> list[dict]:
+    """Paired tests of each (reference, rule) pair in every cell: exact McNemar on the
+    exits, Wilcoxon signed-rank on the consensus times of the runs where both reached a
+    consensus; Holm-adjusted over all the tests of one reference rule (its family)."""
+    from cdmjax import metrics
+    out = []
+    for ref, other in pairs:
+        for rho in difficulties:
+            for dom in COLOURS:
+                a, b = cells[(other, dom, rho)], cells[(ref, dom, rho)]
+                _, p_e = metrics.mcnemar_exact(a["exit"], b["exit"])
+                _, p_t, n_t = metrics.wilcoxon_paired(a["consensus_time"], b["consensus_time"])
+                out.append(dict(reference=ref, rule=other, rho=rho, dominant=dom,
+                                E_N_diff=metrics.exit_probability(a["exit"]) - metrics.exit_probability(b["exit"]),
+                                T_N_ratio=metrics.mean_consensus_time(a["consensus_time"])
+                                / metrics.mean_consensus_time(b["consensus_time"]),
+                                p_exit_mcnemar=p_e, p_time_wilcoxon=p_t, time_pairs=n_t))
+    for ref in dict.fromkeys(r["reference"] for r in out):
+        family = [r for r in out if r["reference"] == ref]
+        adj = holm([x for r in family for x in (r["p_exit_mcnemar"], r["p_time_wilcoxon"])])
+        for r, (pe, pt) in zip(family, adj.reshape(-1, 2)):
+            r["p_exit_holm"], r["p_time_holm"] = float(pe), float(pt)
+    return out
+
+
+TARGET_E_MARGIN, TARGET_T_RATIO, TARGET_BIAS, TARGET_HARD = 0.01, 1.10, 0.03, (0.67, 0.82)
+
+
+def target_rows(cells: dict, rules: list[str], difficulties, reference: str = "hc2", alpha: float = 0.05) -> list[dict]:
+    """Per rule, the speed-accuracy target against the reference: E_N at least the
+    reference's minus 1 point in every cell, significantly above it (exact McNemar,
+    Holm-adjusted over the rule's hard cells) at rho* 0.67 and 0.82 in both colours, mean
+    T_N at most 1.10 x the reference's in every cell, colour bias at most 3 points."""
+    from cdmjax import metrics
+    out = []
+    for name in rules:
+        e_ok = t_ok = True
+        hard_p, hard_up, bias = [], [], 0.0
+        for rho in difficulties:
+            e = {}
+            for dom in COLOURS:
+                a, b = cells[(name, dom, rho)], cells[(reference, dom, rho)]
+                e[dom] = metrics.exit_probability(a["exit"])
+                e_ok &= e[dom] >= metrics.exit_probability(b["exit"]) - TARGET_E_MARGIN
+                t_ok &= metrics.mean_consensus_time(a["consensus_time"]) <= TARGET_T_RATIO * \
+                    metrics.mean_consensus_time(b["consensus_time"])
+                if any(abs(rho - h) < 1e-9 for h in TARGET_HARD):
+                    hard_p.append(metrics.mcnemar_exact(a["exit"], b["exit"])[1])
+                    hard_up.append(e[dom] > metrics.exit_probability(b["exit"]))
+            bias = max(bias, abs(e[COLOURS[0]] - e[COLOURS[1]]))
+        adj = holm(hard_p)
+        above = bool(len(adj) == 2 * len(TARGET_HARD) and all(up and p < alpha for up, p in zip(hard_up, adj)))
+        out.append(dict(rule=name, accurate_enough=bool(e_ok), significantly_above_on_hard=above,
+                        fast_enough=bool(t_ok), unbiased_enough=bool(bias <= TARGET_BIAS), colour_bias=bias,
+                        meets_target=bool(e_ok and above and t_ok and bias <= TARGET_BIAS)))
+    return out

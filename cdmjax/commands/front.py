@@ -17,7 +17,15 @@ the paper's GA starts. Selection and variation are NSGA-II's (cdmjax/evolution/n
 Writes into --out: checkpoint.npz after every generation (--resume continues from it,
 bit for bit), log.csv (per generation: the front's size, its lowest error and lowest
 relative time, the wall time), front.csv (the last generation's non-dominated feasible
-rules: genome, objectives, E_N and T_N per cell) and setup.json.
+rules: genome, objectives, E_N and T_N per cell) and setup.json. Then, unless
+--benchmark-settings 0, the front's rules on the full protocol (1000 settings per cell,
+400 s, on --benchmark-seed: not the settings they were selected on) beside the named
+rules (--rules) and the networks of --evolved, into benchmark/: summary.csv (E_N and T_N
+per rule and cell, error, time relative to HC2, colour bias), paired.csv (HC2 and HC3
+against their three nearest front rules: exact McNemar on the exits, Wilcoxon on the
+times, Holm-adjusted per reference rule), target.csv (each rule against the target),
+rules.md (each front rule's decisions that differ from HC2's), front.png/pdf/json (E_N
+against T_N per difficulty) and raw/ (the cells, so that a stopped benchmark resumes).
 """
 
 from __future__ import annotations
@@ -31,6 +39,7 @@ import sys
 import time
 from pathlib import Path
 
+import jax.numpy as jnp
 import numpy as np
 
 from cdmjax import io, mechanisms
@@ -42,6 +51,7 @@ from cdmjax.mechanisms import table
 from cdmjax.mechanisms.network import N_GENES
 
 SEEDED_RULES = ("mr", "hc2", "hc3")  # in the first population of tables
+NAMED_RULES = ("vm", "mr", "hc1", "hc2", "hc3", "dc")  # benchmarked beside the front
 ANN_BOUNDS, ANN_INIT = 8.0, 0.5
 LOG_FIELDS = ["generation", "front_size", "feasible", "lowest_error", "lowest_time", "wall_s"]
 
@@ -171,6 +181,19 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--max-bias", type=float, default=d.max_bias, help="colour bias allowed in every difficulty")
     ap.add_argument("--seed", type=int, default=d.seed)
     ap.add_argument("--preset", default=d.preset, type=preset_flag, help="model preset: " + PRESET_HELP)
+    ap.add_argument("--benchmark-settings", type=int, default=1000,
+                    help="settings per cell of the full-protocol benchmark of the front beside the named rules "
+                         "and networks (default 1000; 0 skips it)")
+    ap.add_argument("--benchmark-duration", type=float, default=Protocol.duration,
+                    help=f"its seconds per run (default {Protocol.duration:g}, the benchmark's)")
+    ap.add_argument("--benchmark-seed", type=int, default=None,
+                    help="its seed (default --seed + 1: never the settings the rules were selected on)")
+    ap.add_argument("--rules", default=",".join(NAMED_RULES),
+                    help=f"named rules benchmarked beside the front (default {','.join(NAMED_RULES)}; hc2, the "
+                         "reference, always)")
+    ap.add_argument("--evolved", action="append", default=[],
+                    help="an evolution's folder (or best_individuals.json) whose networks are benchmarked beside "
+                         "the front; repeat it for several")
     ap.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     ap.add_argument("--out", default="results/front")
     return ap
@@ -187,6 +210,14 @@ def main(argv=None) -> int:
         if (out / "checkpoint.npz").exists() and not args.resume:
             raise ValueError(f"{out} holds a front run: pass --resume to continue it, or another --out")
         state, log = load(out, setup) if args.resume else (None, [])
+        bench = None
+        if args.benchmark_settings:
+            bench_seed = setup.seed + 1 if args.benchmark_seed is None else args.benchmark_seed
+            if bench_seed == setup.seed:
+                raise ValueError("--benchmark-seed must differ from --seed: the front is measured on settings "
+                                 "it was not selected on")
+            bench = (Protocol(settings=args.benchmark_settings, duration=args.benchmark_duration, seed=bench_seed,
+                              preset=setup.preset), named_and_evolved(args.rules, args.evolved))
     except (ValueError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -224,7 +255,97 @@ def main(argv=None) -> int:
     rows = front_rows(setup, task, state["genomes"], state["objectives"], state["violation"], runs)
     io.atomic_write_csv(out / "front.csv", rows)
     print(f"front: {len(rows)} rules in {out / 'front.csv'}")
+    if bench is not None:
+        benchmark_front(out / "benchmark", setup, rows, *bench)
     return 0
+
+
+def named_and_evolved(rules: str, evolved: list[str]) -> list[front.Rule]:
+    """The named rules (HC2 always) and the evolved networks, checked before any compute."""
+    from cdmjax.evolution.individuals import load_individuals, network_name, network_of, replicate_tags
+    names = list(dict.fromkeys([r.strip() for r in rules.split(",") if r.strip()] + ["hc2"]))
+    out = []
+    for name in names:
+        if mechanisms.get(name).name.startswith("ann"):
+            raise ValueError("--rules takes rules without genomes; pass networks with --evolved PATH")
+        out.append(front.Rule(name, name))
+    for path, tag in zip(evolved, replicate_tags(evolved)):
+        net = network_of(path)
+        for ind in load_individuals(path):
+            out.append(front.Rule(network_name(int(ind["run"]), tag), net,
+                                  np.asarray(ind["genome"], np.float32), kind="network"))
+    return out
+
+
+def benchmark_front(out: Path, setup: FrontSetup, rows: list[dict], protocol: Protocol,
+                    others: list[front.Rule]) -> None:
+    """The front's rules on the full protocol beside the named rules and networks: every
+    cell on the same settings and keys (cached under out/raw/, so a stopped benchmark
+    resumes), the summary, the paired tests of HC2 and HC3 against their nearest front
+    rules, the target check, the rules as tables and the figure."""
+    from cdmjax.analysis import figures
+    from cdmjax.benchmark import CellCache
+    from cdmjax.config import model_digest
+    mech = "table" if setup.representation == "table" else "ann"
+    genomes = [np.array(r["genome"].split(), float) for r in rows]
+    params = rule_params(setup, np.array(genomes))[1] if genomes else []
+    rules = [front.Rule(r["rule"], mech, np.asarray(p), kind="front") for r, p in zip(rows, params)] + others
+    key = f"{protocol.preset.name}-{model_digest(protocol.preset)}_s{protocol.settings}_seed{protocol.seed}" \
+          f"_d{protocol.duration:g}"
+    start = time.perf_counter()
+
+    def progress(i, n, rule, rho, dom):
+        print(f"[{i}/{n}] {rule.name} rho*={rho:g} {dom} | elapsed {time.perf_counter() - start:.0f} s",
+              file=sys.stderr, flush=True)
+
+    cells = front.benchmark_rules(rules, protocol, setup.difficulties, CellCache(out / "raw" / key), progress)
+    summary = front.summary_rows(cells, rules, setup.difficulties)
+    io.atomic_write_csv(out / "summary.csv", summary)
+    front_names = [r.name for r in rules if r.kind == "front"]
+    pairs = [(ref, other) for ref in ("hc2", "hc3") if ref in {r.name for r in rules}
+             for other in front.nearest(summary, ref, front_names)]
+    paired = front.paired_rows(cells, pairs, setup.difficulties)
+    if paired:
+        io.atomic_write_csv(out / "paired.csv", paired)
+    target = front.target_rows(cells, [r.name for r in rules if r.name != "hc2"], setup.difficulties)
+    io.atomic_write_csv(out / "target.csv", target)
+    q = get_queue_max(setup)
+    io.atomic_write_text(out / "rules.md", rules_markdown(rules, summary, target, q))
+    figures.front_figure(summary, setup.difficulties, out / "front")
+    io.atomic_write_json(out / "protocol.json", dict(protocol.record(), difficulties=list(setup.difficulties),
+                                                     wall_s=round(time.perf_counter() - start, 1)))
+    met = [t["rule"] for t in target if t["meets_target"]]
+    print(f"benchmark: {len(rules)} rules x {2 * len(setup.difficulties)} cells x {protocol.settings} settings in "
+          f"{out}; target met by {', '.join(met) if met else 'no rule'}")
+
+
+def rules_markdown(rules: list[front.Rule], summary: list[dict], target: list[dict], queue_max: int) -> str:
+    """The front's rules as decision tables: the inputs on which each decides otherwise
+    than HC2 (one of each mirror pair for a colour-symmetric table), with its
+    full-protocol error, relative time and whether it meets the target."""
+    hc2 = table.rule_table(mechanisms.get("hc2"), queue_max)
+    by, tgt = {r["rule"]: r for r in summary}, {t["rule"]: t for t in target}
+    lines = ["# The front's rules against HC2", "",
+             "Each rule's decisions that differ from HC2's (input: HC2's -> the rule's; W White, B Black); "
+             "error 1 - E_N and mean T_N / HC2's, averaged over the difficulties and colours, on the "
+             "full-protocol benchmark.", ""]
+    for r in rules:
+        if r.kind != "front":
+            continue
+        t = r.params if r.mechanism == "table" else table.rule_table(mechanisms.get(r.mechanism), queue_max,
+                                                                     jnp.asarray(r.params))
+        diff = table.differences(t, hc2, queue_max)
+        if table.symmetric_bits(t, queue_max) is not None:
+            firsts = {i for i, _ in table.symmetric_pairs(queue_max)}
+            rows = table.input_rows(queue_max)
+            diff = [d for d in diff if rows.index(d[0]) in firsts]
+        s = by[r.name]
+        lines.append(f"## {r.name}: error {s['error']:.3f}, time {s['relative_time']:.3f} x HC2, colour bias "
+                     f"{100 * s['colour_bias']:.1f} pt{'; meets the target' if tgt[r.name]['meets_target'] else ''}")
+        lines.append("")
+        lines += [f"- {table.input_label(row)}: {'BW'[a]} -> {'BW'[b]}" for row, a, b in diff] or ["- HC2 itself"]
+        lines.append("")
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

@@ -45,14 +45,8 @@ def _colour(c) -> str:
     return "W" if c else "B"
 
 
-def input_label(row) -> str:
-    """'Q=2 (0 W), g=W, o=B' for the input (|Q|, White count, g, o)."""
-    size, white, g, o = row
-    return f"Q={size} ({white} W), g={_colour(g)}, o={_colour(o)}"
-
-
 def describe(row, base_decision: int) -> str:
-    return f"{input_label(row)}: {_colour(base_decision)}->{_colour(1 - base_decision)} (and mirror)"
+    return f"{table.input_label(row)}: {_colour(base_decision)}->{_colour(1 - base_decision)} (and mirror)"
 
 
 def variants(base: str, queue_max: int, flips=None, combined: bool = False):
@@ -78,7 +72,7 @@ def variants(base: str, queue_max: int, flips=None, combined: bool = False):
         t = t0
         for pair in pairs:
             t = table.flip_pair(t, pair, queue_max)
-        out.append((" + ".join(input_label(rows[i]) for i, _ in pairs) + " (all flipped)", t))
+        out.append((" + ".join(table.input_label(rows[i]) for i, _ in pairs) + " (all flipped)", t))
     return out
 
 

@@ -70,6 +70,20 @@ def rule_table(mechanism, queue_max: int, params=None) -> jnp.ndarray:
     return tables[0]
 
 
+def input_label(row) -> str:
+    """'Q=2 (0 W), g=W, o=B' for the input (|Q|, White count, g, o)."""
+    size, white, g, o = row
+    return f"Q={size} ({white} W), g={'BW'[g]}, o={'BW'[o]}"
+
+
+def differences(table, base, queue_max: int) -> list[tuple[tuple[int, int, int, int], int, int]]:
+    """(input, base's decision, table's decision) of every input on which two packed
+    tables differ, in `input_rows` order (decisions 1 White, 0 Black)."""
+    rows, n = input_rows(queue_max), len(input_rows(queue_max))
+    a, b = unpack(table, n), unpack(base, n)
+    return [(rows[i], int(b[i]), int(a[i])) for i in np.flatnonzero(a != b)]
+
+
 def mirror(row: tuple[int, int, int, int]) -> tuple[int, int, int, int]:
     """The input with both colours swapped: (|Q|, |Q| - White, 1 - g, 1 - o)."""
     size, white, g, o = row
