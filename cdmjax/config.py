@@ -71,6 +71,12 @@ class SimConfig:
             (tested bit for bit), less work from about 100 robots on.
         neighbour_skin: the lists' margin beyond the rays' reach (ray_range +
             robot_radius), in m.
+        neighbour_cells: 0 (the default) builds the lists from all pairs; C > 0 from a
+            cell list of C x C cells over the arena (neighbours.build_grid: O(N) per
+            swarm instead of O(N^2)), the same lists, with all pairs for a swarm whose
+            cell list overflows (a cell holding more than neighbour_cell_capacity robots,
+            or cells narrower than the lists' radius).
+        neighbour_cell_capacity: robots a cell of the cell list holds.
 
     The switches are static: each value compiles its own kernel, with no work spent on
     the branch not taken. Constructing a SimConfig validates it (ValueError).
@@ -93,6 +99,8 @@ class SimConfig:
     contact_passes: int = struct.field(pytree_node=False, default=1)
     neighbour_slots: int = struct.field(pytree_node=False, default=0)
     neighbour_skin: float = struct.field(pytree_node=False, default=0.1)
+    neighbour_cells: int = struct.field(pytree_node=False, default=0)
+    neighbour_cell_capacity: int = struct.field(pytree_node=False, default=8)
 
     def __post_init__(self):
         self.validate()
@@ -135,6 +143,12 @@ class SimConfig:
         if not (isinstance(self.neighbour_slots, int) and not isinstance(self.neighbour_slots, bool)
                 and self.neighbour_slots >= 0):
             raise ValueError(f"neighbour_slots must be an int >= 0, got {self.neighbour_slots!r}")
+        for name in ("neighbour_cells", "neighbour_cell_capacity"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and not isinstance(v, bool) and v >= (0 if name == "neighbour_cells" else 1)):
+                raise ValueError(f"{name} must be an int >= {0 if name == 'neighbour_cells' else 1}, got {v!r}")
+        if self.neighbour_cells and not self.neighbour_slots:
+            raise ValueError("neighbour_cells builds the neighbour lists: it needs neighbour_slots > 0")
         if not self.neighbour_skin > 0:
             raise ValueError(f"neighbour_skin must be positive, got {self.neighbour_skin}")
         if self.body_model not in BODY_MODELS:
@@ -361,7 +375,7 @@ LEGACY_MODEL_CHANGES = {"refresh_known_sender": False}
 
 # SimConfig fields that say how the kernel computes, never what (tested bit for bit):
 # not part of the model, so results and caches are shared with and without them.
-COMPUTATION_FIELDS = ("neighbour_slots", "neighbour_skin")
+COMPUTATION_FIELDS = ("neighbour_slots", "neighbour_skin", "neighbour_cells", "neighbour_cell_capacity")
 
 
 def model_record(preset: Preset) -> dict:

@@ -34,6 +34,25 @@ def test_lists_hold_the_first_robots_within_the_radius_in_index_order():
     assert np.any(np.asarray(neighbours.build(pos, radius, 3).overflow))  # the small lists do overflow here
 
 
+@pytest.mark.parametrize("n,size,slots,cells,capacity", [
+    (12, 0.8, 11, 2, 12), (12, 0.8, 3, 2, 12),  # one list overflows
+    (200, 6.0, 8, 20, 6), (200, 6.0, 8, 20, 2),  # cells of 2 overflow
+    (50, 2.0, 6, 8, 4), (30, 2.0, 6, 9, 8)])  # cells of 2.0 / 9 m, narrower than the radius
+def test_lists_from_a_cell_list_are_the_all_pairs_lists_or_say_they_overflow(n, size, slots, cells, capacity):
+    radius = 0.3 if cells != 9 else 0.25
+    pos = _positions(n, 6, size, seed=n + cells + capacity)
+    pos = pos.reshape(n, 2, 2, 3)  # two batch axes
+    a, g = neighbours.build(pos, radius, slots), neighbours.build_grid(pos, radius, slots, size, cells, capacity)
+    ok = ~np.asarray(g.overflow)
+    for f in ("idx", "valid"):
+        np.testing.assert_array_equal(np.asarray(getattr(g, f))[..., ok], np.asarray(getattr(a, f))[..., ok])
+    assert np.all(np.asarray(g.overflow) >= np.asarray(a.overflow))  # a list that overflows says so either way
+    counts = np.stack([np.histogram2d(np.asarray(pos[:, 0, i, j]), np.asarray(pos[:, 1, i, j]), bins=cells,
+                                      range=[[0, size], [0, size]])[0].max() for i in range(2) for j in range(3)])
+    cell_overflow = (counts > capacity).reshape(2, 3) | (size / cells < radius)
+    np.testing.assert_array_equal(np.asarray(g.overflow), np.asarray(a.overflow) | cell_overflow)
+
+
 def test_rays_against_fresh_lists_see_the_same_hits_as_against_all_robots():
     params = get_preset("paper").params
     reach = float(params.ray_range + params.robot_radius)
@@ -66,19 +85,22 @@ def test_contacts_against_the_lists_push_exactly_as_against_all_robots():
                                   np.asarray(motion.resolve_contacts(pos, params)))
 
 
-@pytest.mark.parametrize("preset,robots,mech,slots", [
-    ("paper", 20, "vm", 3),  # lists of 3 overflow on about a quarter of the polls: both paths
-    ("argos-code", 20, "hc2", 8),  # vector avoidance and the contact solver (4 passes)
-    pytest.param("paper", 50, "hc2", 8, marks=pytest.mark.slow),  # a grown arena, lists of 8
-    pytest.param("argos", 50, "vm", 8, marks=pytest.mark.slow),  # the contact solver, one pass
+@pytest.mark.parametrize("preset,robots,mech,slots,cells", [
+    ("paper", 20, "vm", 3, 0),  # lists of 3 overflow on about a quarter of the polls: both paths
+    ("argos-code", 20, "hc2", 8, 0),  # vector avoidance and the contact solver (4 passes)
+    ("paper", 20, "vm", 3, 6),  # built from a cell list, whose cells of 3 overflow too
+    pytest.param("argos-code", 20, "hc2", 8, 5, marks=pytest.mark.slow),
+    pytest.param("paper", 50, "hc2", 8, 0, marks=pytest.mark.slow),  # a grown arena, lists of 8
+    pytest.param("argos", 50, "vm", 8, 0, marks=pytest.mark.slow),  # the contact solver, one pass
 ])
-def test_runs_with_lists_equal_all_pairs_runs_bit_for_bit(preset, robots, mech, slots):
+def test_runs_with_lists_equal_all_pairs_runs_bit_for_bit(preset, robots, mech, slots, cells):
     p = resized(get_preset(preset), robots)
     settings = arena.make_settings(jax.random.PRNGKey(4), 12, 0.52, p.config, p.params)
     keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(5), i))(jnp.arange(12))
     m = mechanisms.get(mech)
     a = simulate(m, settings, keys, p.config, p.params, 60.0)
-    b = simulate(m, settings, keys, override(p, neighbour_slots=slots).config, p.params, 60.0)
+    grid = dict(neighbour_cells=cells, neighbour_cell_capacity=3) if cells else {}
+    b = simulate(m, settings, keys, override(p, neighbour_slots=slots, **grid).config, p.params, 60.0)
     for f in RESULT_FIELDS:
         np.testing.assert_array_equal(np.asarray(getattr(b, f)), np.asarray(getattr(a, f)), err_msg=f)
 
@@ -101,11 +123,15 @@ def test_bad_neighbour_settings_are_refused():
         SimConfig(neighbour_slots=2.5)
     with pytest.raises(ValueError, match="neighbour_skin"):
         SimConfig(neighbour_slots=4, neighbour_skin=0.0)
+    with pytest.raises(ValueError, match="needs neighbour_slots"):
+        SimConfig(neighbour_cells=4)
+    with pytest.raises(ValueError, match="neighbour_cell_capacity"):
+        SimConfig(neighbour_slots=4, neighbour_cells=4, neighbour_cell_capacity=0)
 
 
 def test_neighbour_lists_are_not_part_of_the_model():
     p = get_preset("paper")
-    q = override(p, neighbour_slots=8, neighbour_skin=0.2)
+    q = override(p, neighbour_slots=8, neighbour_skin=0.2, neighbour_cells=6, neighbour_cell_capacity=4)
     assert model_record(q) == model_record(p) and model_digest(q) == model_digest(p)
     # records written while the fields were in the record still describe the model
     assert same_model(dict(model_record(p), neighbour_slots=0, neighbour_skin=0.1), p)

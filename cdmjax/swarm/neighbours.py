@@ -75,6 +75,63 @@ def build(position: jnp.ndarray, radius, slots: int) -> Near:
                 overflow=jnp.any(count > slots, axis=0))
 
 
+def build_grid(position: jnp.ndarray, radius, slots: int, arena_size, cells: int, capacity: int) -> Near:
+    """The lists of `build` from a cell list: the same lists, O(N) work per swarm.
+
+    The arena is cut into cells x cells squares of side arena_size / cells; each robot's
+    candidates are the robots of its own and the eight adjacent cells, at most `capacity`
+    per cell, and its list the first `slots` of them within `radius`, in ascending index
+    (a sort of its candidates), as `build` has them. Where that could miss a robot (a
+    cell holds more than `capacity` robots, or a cell is narrower than `radius`),
+    `overflow` is set, as for a list that overflowed, so that the caller uses all pairs
+    for that swarm. `cells` and `capacity` are static; `radius` and `arena_size` may be
+    traced."""
+    n, batch = position.shape[0], position.shape[2:]
+    flat = position.reshape(n, 2, -1)  # (N, 2, B)
+    b = flat.shape[2]
+    px, py = flat[:, 0], flat[:, 1]  # (N, B)
+    side = arena_size / cells
+    cx = jnp.clip(jnp.floor(px / side), 0, cells - 1).astype(jnp.int32)
+    cy = jnp.clip(jnp.floor(py / side), 0, cells - 1).astype(jnp.int32)
+    cell = cx * cells + cy  # (N, B)
+    own = jnp.arange(n, dtype=jnp.int32)[:, None]
+    by_cell = jnp.sort(cell * n + own, axis=0) % n  # (N, B): robots sorted by cell, then index
+    count = jnp.zeros((cells * cells, b), jnp.int32).at[cell, jnp.arange(b)[None]].add(1)  # (C, B)
+    first = jnp.cumsum(count, axis=0) - count  # (C, B): where a cell's robots start in by_cell
+    # candidates: (N, 9, capacity, B) robot indices of the 3 x 3 cells around each robot
+    d = jnp.array([-1, 0, 1], jnp.int32)
+    kx, ky = cx[:, None, None] + d[:, None, None], cy[:, None, None] + d[None, :, None]  # (N, 3, 3, B)
+    inside = (kx >= 0) & (kx < cells) & (ky >= 0) & (ky < cells)
+    k = jnp.where(inside, kx * cells + ky, 0).reshape(n, 9, b)
+    col = jnp.arange(b)[None, None]
+    start, held = first[k, col], jnp.where(inside.reshape(n, 9, b), count[k, col], 0)  # (N, 9, B)
+    slot = jnp.arange(capacity, dtype=jnp.int32)[None, None, :, None]
+    pos_in = jnp.minimum(start[:, :, None] + slot, n - 1)  # (N, 9, capacity, B)
+    cand = by_cell[pos_in.reshape(-1, b), jnp.arange(b)[None]].reshape(n, 9 * capacity, b)
+    present = (slot < held[:, :, None]).reshape(n, 9 * capacity, b)
+    dx = px[:, None] - jnp.take_along_axis(px[:, None], cand, axis=0)
+    dy = py[:, None] - jnp.take_along_axis(py[:, None], cand, axis=0)
+    close = present & (dx * dx + dy * dy <= radius * radius) & (cand != own[:, None])
+    ordered = jnp.sort(jnp.where(close, cand, n), axis=1)[:, :slots]  # ascending index, n: none
+    n_close = jnp.sum(close, axis=1)  # (N, B)
+    m = jnp.arange(slots, dtype=jnp.int32)[None, :, None]
+    idx = jnp.where(ordered < n, ordered, own[:, None]).astype(jnp.int32)
+    overflow = jnp.any(n_close > slots, axis=0) | jnp.any(count > capacity, axis=0) | (side < radius)
+    return Near(idx=idx.reshape((n, slots) + batch), valid=(m < n_close[:, None]).reshape((n, slots) + batch),
+                anchor=position, overflow=overflow.reshape(batch))
+
+
+def lists(position: jnp.ndarray, params, config) -> Near:
+    """The lists a SimConfig asks for: from all pairs (`build`) or, with
+    config.neighbour_cells > 0, from a cell list of that many cells per side
+    (`build_grid`); the same lists either way wherever the cell list does not overflow."""
+    r = radius(params, config.neighbour_skin)
+    if config.neighbour_cells:
+        return build_grid(position, r, config.neighbour_slots, params.arena_size, config.neighbour_cells,
+                          config.neighbour_cell_capacity)
+    return build(position, r, config.neighbour_slots)
+
+
 def ray_reach(params):
     """How far from a robot's centre another robot's centre can be for a ray to hit it."""
     return params.ray_range + params.robot_radius

@@ -99,8 +99,7 @@ def poll(position, heading, params: ModelParams, config: SimConfig, heading_sinc
     if near is None:
         return (*proximity(position, heading, params, heading_sincos, forms=forms), None)
     near = jax.lax.cond(neighbours.fresh(near, position, 0.5 * config.neighbour_skin), lambda: near,
-                        lambda: neighbours.build(position, neighbours.radius(params, config.neighbour_skin),
-                                                 config.neighbour_slots))
+                        lambda: neighbours.lists(position, params, config))
     reading = jax.lax.cond(jnp.any(near.overflow), lambda: proximity(position, heading, params, heading_sincos),
                            lambda: proximity(position, heading, params, heading_sincos, near))
     return (*reading, near)

@@ -146,7 +146,7 @@ def reset(key: jax.Array, setting: Setting, config: SimConfig, params: ModelPara
 
 
 def _build_near(position, config: SimConfig, params: ModelParams):
-    return neighbours.build(position, neighbours.radius(params, config.neighbour_skin), config.neighbour_slots)
+    return neighbours.lists(position, params, config)
 
 
 def step(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: Mechanism,
