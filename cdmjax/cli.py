@@ -24,6 +24,7 @@ USER_COMMANDS = {
     "front": "the speed-accuracy front: multi-objective evolution of decision rules; resumable",
     "snapshots": "networks over the generations of an evolution",
     "compare_strategies": "evolution strategies on one budget",
+    "compare_variants": "evolution variants' networks against a baseline's",
     "replay": "one run as an HTML animation",
     "launch": "any command as several processes (jax.distributed)",
 }

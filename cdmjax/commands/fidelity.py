@@ -26,7 +26,7 @@ import numpy as np
 
 from cdmjax.commands._flags import renamed
 from cdmjax import benchmark, io, mechanisms, metrics
-from cdmjax.config import get_preset, model_digest, override, validate_difficulty
+from cdmjax.config import PRESET_HELP, preset_flag, get_preset, model_digest, override, validate_difficulty
 from cdmjax.swarm.arena import BLACK, BLACK_OPINION, COLOURS, WHITE, WHITE_OPINION
 
 # Table 1 of the paper at rho* = 0.25: (mean T_N in s, E_N in %) per (mechanism, dominant).
@@ -72,7 +72,7 @@ def parser() -> argparse.ArgumentParser:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     d = benchmark.Protocol
     ap.add_argument("--settings", type=int, default=d.settings, help=f"settings per cell (default {d.settings})")
-    ap.add_argument("--preset", default="beeground", help="base preset (default beeground)")
+    ap.add_argument("--preset", default="beeground", type=preset_flag, help="base preset (default beeground): " + PRESET_HELP)
     ap.add_argument("--variants", default=",".join(VARIANTS), help=f"comma-separated, of: {', '.join(VARIANTS)}")
     ap.add_argument("--difficulties", default="0.25", help="comma-separated rho* (default 0.25)")
     renamed(ap, "--rho", "--difficulties")

@@ -31,7 +31,7 @@ import numpy as np
 
 from cdmjax import io, mechanisms
 from cdmjax.benchmark import DOMINANTS, PAPER_DIFFICULTIES, Protocol, cell_settings
-from cdmjax.config import validate_difficulty
+from cdmjax.config import PRESET_HELP, preset_flag, validate_difficulty
 from cdmjax.evolution.loop import NETWORKS
 from cdmjax.mechanisms import table
 from cdmjax.metrics import mcnemar_exact, summarize, wilcoxon_paired
@@ -113,7 +113,7 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--settings", type=int, default=300, help="settings per cell (default 300)")
     ap.add_argument("--duration", type=float, default=400.0)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--preset", default="paper")
+    ap.add_argument("--preset", default="paper", type=preset_flag, help="model preset: " + PRESET_HELP)
     ap.add_argument("--flips", default="", help="only the flips of these inputs, 'Q,white,g,o;...' (each with "
                     "its mirror; default: all 30)")
     ap.add_argument("--combined", action="store_true", help="with --flips: also the rule with all of them flipped")

@@ -27,6 +27,7 @@ import sys
 
 import jax
 
+from cdmjax.config import PRESET_HELP, preset_flag
 from cdmjax.perf import (REPEATS, cpu_model, measure_benchmark, measure_evolution, measure_numpy, projection,
                          step_cost)
 
@@ -59,7 +60,7 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--duration", type=float, default=20.0, help="simulated seconds per measurement (default 20)")
     ap.add_argument("--numpy-duration", type=float, default=5.0, help="seconds simulated by the NumPy reference")
     ap.add_argument("--mechanism", default="hc2", help="rule of the benchmark kernel (default hc2)")
-    ap.add_argument("--preset", default="paper")
+    ap.add_argument("--preset", default="paper", type=preset_flag, help="model preset: " + PRESET_HELP)
     ap.add_argument("--repeats", type=int, default=REPEATS, help="timed calls per measurement, best kept (default 3)")
     ap.add_argument("--step-cost", default="",
                     help="also print XLA's cost analysis of one unblocked step (flops and bytes per run) at these "

@@ -1,0 +1,154 @@
+"""Evolution variants against a baseline: the networks' claims, the rules they are
+measured against, and the test of each variant's counts against the baseline's.
+
+    python -m experiments.compare_variants \\
+        --variant paper=docs/results/evolution/snapshots/best_gen0200.json:docs/results/variants/paper-gen200/benchmark \\
+        --variant listen-receive-only=docs/results/variants/listen-receive-only \\
+        --out docs/results/variants
+
+Each --variant is NAME=EVOLVED[:BENCHMARK]: the evolved individuals (a best_individuals.json,
+a snapshot, or the evolution's folder) and the benchmark of them beside VM and MR
+(default EVOLVED/benchmark); the first is the baseline. Writes variants.csv and
+variants.md into --out: per variant and difficulty the networks more accurate than VM
+and MR in both colours (with the benchmark's two-level 95 % interval on the rate), the
+median colour bias, VM's and MR's E_N (a variant of the model moves them too), the
+median best F of the evolution's last generation, and a two-sided Fisher exact test of
+the count against the baseline's (the networks' successes as two binomial samples; the
+settings' own noise is in the intervals, not in this test).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+from scipy import stats
+
+from cdmjax import io
+from cdmjax.evolution.individuals import load_individuals
+
+HARD = (0.52, 0.67, 0.82)
+
+
+def parse_variant(text: str) -> tuple[str, Path, Path]:
+    """(name, evolved, benchmark folder) of NAME=EVOLVED[:BENCHMARK]; ValueError otherwise."""
+    name, eq, rest = text.partition("=")
+    if not eq or not name or not rest:
+        raise ValueError(f"--variant is NAME=EVOLVED[:BENCHMARK], got {text!r}")
+    evolved, _, bench = rest.partition(":")
+    evolved = Path(evolved)
+    bench = Path(bench) if bench else (evolved if evolved.is_dir() else evolved.parent) / "benchmark"
+    for need in (bench / "evolved_vs_rules.csv", bench / "summary.csv", bench / "evolved_replicates.csv"):
+        if not need.exists():
+            raise FileNotFoundError(f"variant {name}: no {need.name} in {bench} (run the benchmark with --evolved)")
+    load_individuals(evolved)  # a clear error for a missing or foreign file
+    return name, evolved, bench
+
+
+def variant_rows(variants: list[tuple[str, Path, Path]]) -> list[dict]:
+    """One row per variant and difficulty, the first variant the baseline of the tests."""
+    rows = []
+    for name, evolved, bench in variants:
+        fitness = [float(i["fitness"]) for i in load_individuals(evolved)]
+        claims = {float(r["rho"]): r for r in io.read_csv(bench / "evolved_vs_rules.csv")}
+        pooled = {float(r["rho"]): r for r in io.read_csv(bench / "evolved_replicates.csv")
+                  if r["claim"] == "more_accurate" and r["replicate"] in ("pooled", "all")}
+        e_n = {}
+        for r in io.read_csv(bench / "summary.csv"):
+            if r["mechanism"] in ("vm", "mr"):
+                e_n.setdefault((r["mechanism"], float(r["rho"])), []).append(float(r["exit_probability"]))
+        for rho, c in sorted(claims.items()):
+            p = pooled.get(rho, {})
+            rows.append(dict(variant=name, rho=rho, networks=int(c["networks"]),
+                             more_accurate=int(c["more_accurate_both_colours"]),
+                             rate_lo=float(p["rate_lo"]) if p else float("nan"),
+                             rate_hi=float(p["rate_hi"]) if p else float("nan"),
+                             at_100=int(c["at_100_both_colours"]), median_colour_bias=float(c["median_colour_bias"]),
+                             vm_E_N=float(np.mean(e_n[("vm", rho)])), mr_E_N=float(np.mean(e_n[("mr", rho)])),
+                             median_best_F=float(np.median(fitness)),
+                             settings=int(io.read_csv(bench / "summary.csv")[0]["settings"])))
+    base = {r["rho"]: r for r in rows if r["variant"] == variants[0][0]}
+    for r in rows:
+        b = base.get(r["rho"])
+        if b is None or r["variant"] == b["variant"]:
+            r["p_fisher_vs_baseline"] = float("nan")
+            continue
+        table = [[r["more_accurate"], r["networks"] - r["more_accurate"]],
+                 [b["more_accurate"], b["networks"] - b["more_accurate"]]]
+        r["p_fisher_vs_baseline"] = float(stats.fisher_exact(table).pvalue)
+    return rows
+
+
+def pooled_rows(rows: list[dict], baseline: str) -> list[dict]:
+    """Per variant, its more-accurate network-difficulties over rho* 0.52, 0.67 and 0.82
+    together, and Fisher's test of that total against the baseline's (the difficulties
+    share their networks, so this test is optimistic; read it as a summary)."""
+    out = []
+    for name in dict.fromkeys(r["variant"] for r in rows):
+        hard = [r for r in rows if r["variant"] == name and any(abs(r["rho"] - h) < 1e-9 for h in HARD)]
+        out.append(dict(variant=name, hits=sum(r["more_accurate"] for r in hard), trials=sum(r["networks"] for r in hard)))
+    base = next(o for o in out if o["variant"] == baseline)
+    for o in out:
+        o["p_fisher_vs_baseline"] = float("nan") if o is base else float(stats.fisher_exact(
+            [[o["hits"], o["trials"] - o["hits"]], [base["hits"], base["trials"] - base["hits"]]]).pvalue)
+    return out
+
+
+def markdown(rows: list[dict], pooled: list[dict]) -> str:
+    names = list(dict.fromkeys(r["variant"] for r in rows))
+    lines = ["# Evolution variants against the baseline", "",
+             f"Baseline: {names[0]}. Per difficulty: networks more accurate than VM and MR in both colours, of "
+             "the variant's networks [two-level 95 % interval of the rate]; median colour bias; VM's and MR's "
+             "E_N (mean of the colours) in the same benchmark; Fisher's exact p of the count against the "
+             "baseline's.", "",
+             "| variant | median best F | rho* | more accurate [95 %] | median bias | VM E_N | MR E_N | p vs baseline |",
+             "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        p = "" if np.isnan(r["p_fisher_vs_baseline"]) else f"{r['p_fisher_vs_baseline']:.2f}"
+        lines.append(f"| {r['variant']} | {r['median_best_F']:.2f} | {r['rho']:g} | {r['more_accurate']} / "
+                     f"{r['networks']} [{r['rate_lo']:.1f}, {r['rate_hi']:.1f}] | {100 * r['median_colour_bias']:.1f} pt "
+                     f"| {100 * r['vm_E_N']:.1f} % | {100 * r['mr_E_N']:.1f} % | {p} |")
+    lines += ["", "Over rho* 0.52, 0.67 and 0.82 together (network-difficulties more accurate than VM and MR; "
+              "the difficulties share their networks, so the test is a summary):", "",
+              "| variant | more accurate | p vs baseline |", "|---|---|---|"]
+    for o in pooled:
+        p = "" if np.isnan(o["p_fisher_vs_baseline"]) else f"{o['p_fisher_vs_baseline']:.3f}"
+        lines.append(f"| {o['variant']} | {o['hits']} / {o['trials']} | {p} |")
+    return "\n".join(lines) + "\n"
+
+
+def parser() -> argparse.ArgumentParser:
+    """The flags of `cdmjax compare_variants`."""
+    ap = argparse.ArgumentParser(prog="cdmjax compare_variants", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--variant", action="append", default=[], help="NAME=EVOLVED[:BENCHMARK]; the first is the baseline")
+    ap.add_argument("--out", default="results/variants")
+    return ap
+
+
+def main(argv=None) -> int:
+    args = parser().parse_args(argv)
+    try:
+        if len(args.variant) < 2:
+            raise ValueError("give a baseline and at least one variant (--variant twice or more)")
+        variants = [parse_variant(v) for v in args.variant]
+        if len({v[0] for v in variants}) != len(variants):
+            raise ValueError("two variants share a name")
+        io.check_out_folder(Path(args.out))
+    except (ValueError, FileNotFoundError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    rows = variant_rows(variants)
+    pooled = pooled_rows(rows, variants[0][0])
+    out = Path(args.out)
+    io.atomic_write_csv(out / "variants.csv", rows)
+    text = markdown(rows, pooled)
+    io.atomic_write_text(out / "variants.md", text)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,54 @@
+"""compare_variants on hand-made benchmark folders: counts, rules and Fisher's test."""
+
+import json
+
+import pytest
+
+from cdmjax import io
+from cdmjax.commands import compare_variants
+
+
+def _variant(root, name, hits, vm_e, fitness):
+    """A variant folder: ten individuals and a benchmark with `hits` networks more accurate per rho*."""
+    d = root / name
+    (d / "benchmark").mkdir(parents=True)
+    doc = {"format": "cdmjax.best_individuals/1", "n_genes": 19,
+           "individuals": [{"run": r, "fitness": f, "generation": 200, "genome": [0.1] * 19} for r, f in enumerate(fitness)]}
+    (d / "best_individuals.json").write_text(json.dumps(doc))
+    rhos = sorted(hits)
+    io.atomic_write_csv(d / "benchmark" / "evolved_vs_rules.csv", [
+        dict(rho=rho, networks=10, more_accurate_both_colours=hits[rho], at_100_both_colours=0,
+             median_colour_bias=0.1) for rho in rhos])
+    io.atomic_write_csv(d / "benchmark" / "evolved_replicates.csv", [
+        dict(rho=rho, claim="more_accurate", replicate="all", rate_lo=0.0, rate_hi=0.5) for rho in rhos])
+    io.atomic_write_csv(d / "benchmark" / "summary.csv", [
+        dict(mechanism=m, dominant=dom, rho=rho, settings=300, exit_probability=vm_e if m == "vm" else 0.5)
+        for m in ("vm", "mr") for dom in ("White", "Black") for rho in rhos])
+    return d
+
+
+def test_counts_rules_and_fisher_against_the_baseline(tmp_path, capsys):
+    base = _variant(tmp_path, "base", {0.52: 2, 0.67: 3, 0.82: 1}, 0.9, [1.0] * 9 + [0.5])
+    var = _variant(tmp_path, "var", {0.52: 8, 0.67: 3, 0.82: 1}, 0.8, [0.8] * 10)
+    assert compare_variants.main(["--variant", f"base={base}", "--variant", f"var={var}",
+                                  "--out", str(tmp_path / "out")]) == 0
+    rows = {(r["variant"], float(r["rho"])): r for r in io.read_csv(tmp_path / "out" / "variants.csv")}
+    r = rows[("var", 0.52)]
+    # 8 of 10 against 2 of 10: two-sided Fisher p = 2 * (C(10,8)C(10,2) + C(10,9)C(10,1) + C(10,10)C(10,0)) / C(20,10)
+    assert float(r["p_fisher_vs_baseline"]) == pytest.approx(2 * (45 * 45 + 10 * 10 + 1) / 184756)
+    assert float(rows[("var", 0.67)]["p_fisher_vs_baseline"]) == 1.0
+    assert rows[("base", 0.52)]["p_fisher_vs_baseline"] in ("", "nan")
+    assert float(r["vm_E_N"]) == 0.8 and float(r["median_best_F"]) == 0.8
+    assert float(rows[("base", 0.82)]["median_best_F"]) == 1.0
+    md = (tmp_path / "out" / "variants.md").read_text()
+    assert "| var | 12 / 30 |" in md and "| base | 6 / 30 |  |" in md
+
+
+def test_bad_variants_are_refused_before_reading(tmp_path, capsys):
+    base = _variant(tmp_path, "base", {0.52: 2}, 0.9, [1.0] * 10)
+    for args, message in ((["--variant", f"base={base}"], "at least one variant"),
+                          (["--variant", f"base={base}", "--variant", "nameonly"], "NAME=EVOLVED"),
+                          (["--variant", f"base={base}", "--variant", f"x={tmp_path / 'none'}"], "no evolved_vs_rules"),
+                          (["--variant", f"base={base}", "--variant", f"base={base}"], "share a name")):
+        assert compare_variants.main(args + ["--out", str(tmp_path / "out")]) == 2
+        assert message in capsys.readouterr().err and not (tmp_path / "out").exists()
