@@ -102,13 +102,14 @@ def markdown(rows: list[dict], pooled: list[dict]) -> str:
              f"Baseline: {names[0]}. Per difficulty: networks more accurate than VM and MR in both colours, of "
              "the variant's networks [two-level 95 % interval of the rate]; median colour bias; VM's and MR's "
              "E_N (mean of the colours) in the same benchmark; Fisher's exact p of the count against the "
-             "baseline's.", "",
-             "| variant | median best F | rho* | more accurate [95 %] | median bias | VM E_N | MR E_N | p vs baseline |",
-             "|---|---|---|---|---|---|---|---|"]
+             "baseline's. At rho* 0.25, where VM and MR are at 97-100 %, read \"at 100 %\" (both colours), "
+             "the paper's claim there.", "",
+             "| variant | median best F | rho* | more accurate [95 %] | at 100 % | median bias | VM E_N | MR E_N "
+             "| p vs baseline |", "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         p = "" if np.isnan(r["p_fisher_vs_baseline"]) else f"{r['p_fisher_vs_baseline']:.2f}"
         lines.append(f"| {r['variant']} | {r['median_best_F']:.2f} | {r['rho']:g} | {r['more_accurate']} / "
-                     f"{r['networks']} [{r['rate_lo']:.1f}, {r['rate_hi']:.1f}] | {100 * r['median_colour_bias']:.1f} pt "
+                     f"{r['networks']} [{r['rate_lo']:.1f}, {r['rate_hi']:.1f}] | {r['at_100']} | {100 * r['median_colour_bias']:.1f} pt "
                      f"| {100 * r['vm_E_N']:.1f} % | {100 * r['mr_E_N']:.1f} % | {p} |")
     lines += ["", "Over rho* 0.52, 0.67 and 0.82 together (network-difficulties more accurate than VM and MR; "
               "the difficulties share their networks, so the test is a summary):", "",
