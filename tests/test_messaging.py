@@ -124,3 +124,31 @@ def test_a_round_with_the_cpu_forms_is_the_plain_round():
         for f in ("ids", "ops", "quals", "count"):
             np.testing.assert_array_equal(np.asarray(getattr(c, f)), np.asarray(getattr(a, f)), err_msg=f)
         assert int(np.asarray(a.count).sum()) > 0
+
+
+def test_a_round_over_neighbour_lists_is_the_all_pairs_round():
+    """deliver_listed over lists built from a cell list with the communication range:
+    the same queues as deliver over all pairs, round after round, batched, with and
+    without refreshes and qualities, robots moving between rounds."""
+    import jax
+
+    from cdmjax.swarm import neighbours, sensors
+
+    r = np.random.default_rng(7)
+    n, q, b, size, comm, slots = 40, 4, 6, 3.0, 0.7, 16
+    for refresh, with_quality in ((False, False), (True, True), (True, False)):
+        a = c = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x[..., None], x.shape + (b,)), messaging.empty(n, q))
+        pos = jnp.asarray(r.uniform(0.05, size - 0.05, (n, 2, b)), jnp.float32)
+        for _ in range(8):
+            pos = jnp.clip(pos + jnp.asarray(r.normal(0, 0.1, (n, 2, b)), jnp.float32), 0.0, size)
+            op = jnp.asarray(r.integers(0, 2, (n, b)), jnp.int32)
+            snd, lis = (jnp.asarray(r.random((n, b)) < 0.5) for _ in range(2))
+            qual = jnp.asarray(r.random((n, b)), jnp.float32) if with_quality else None
+            near = neighbours.build_grid(pos, comm, slots, size, 4, 12)
+            assert not np.any(np.asarray(near.overflow))
+            in_range = sensors.pairwise_sq_distance(pos) <= comm ** 2
+            a = messaging.deliver(a, op, snd, lis, in_range, refresh=refresh, quality=qual)
+            c = messaging.deliver_listed(c, op, snd, lis, near, refresh=refresh, quality=qual)
+        for f in ("ids", "ops", "quals", "count"):
+            np.testing.assert_array_equal(np.asarray(getattr(c, f)), np.asarray(getattr(a, f)), err_msg=f)
+        assert int((np.asarray(a.count) > q).sum()) > 0  # queues did evict their oldest entries

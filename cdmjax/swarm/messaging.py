@@ -138,3 +138,59 @@ def view(queue: Queue):
     full = filled(queue)
     return (jnp.where(full, queue.ops, 0), jnp.where(full, queue.quals, 0.0).astype(queue.quals.dtype),
             jnp.minimum(queue.count, queue.ids.shape[1]))
+
+
+def deliver_listed(queue: Queue, opinion, sender, listener, near, refresh: bool = False, quality=None) -> Queue:
+    """`deliver` over neighbour lists instead of all pairs: the same queues when each
+    robot's list (neighbours.Near, ascending index) holds exactly the robots within
+    communication range (neighbours.build_grid with radius comm_range, not overflowed).
+
+    The work is over (N, K, *batch) pairs of robots and list slots, K the lists' length,
+    instead of (N, N, *batch): senders are visited in ascending index, as `deliver`
+    visits them, so the unique-sender test, the refresh and the FIFO insertion order are
+    the same."""
+    queue_ids, queue_ops, queue_quals, queue_count = queue.ids, queue.ops, queue.quals, queue.count
+    q, k = queue_ids.shape[1], near.idx.shape[1]
+    nb = queue_ids.ndim - 2
+    j = near.idx  # (N, K, *b): the listed robots
+
+    def of(x):  # (N, *b) values of the listed robots, (N, K, *b)
+        return jnp.take_along_axis(x[:, None], j, axis=0)
+
+    full = filled(queue)
+    heard = listener[:, None] & of(sender) & near.valid  # (N, K, *b)
+    known = functools.reduce(jnp.logical_or, [(queue_ids[:, s][:, None] == j) & full[:, s][:, None] for s in range(q)])
+    op_j = of(opinion)
+    qual_j = None if quality is None else of(quality)
+    if refresh:  # (N, Q, *b): the opinion + 1 (0: none) and quality the slot's sender sent now
+        sent = jnp.zeros(queue_ops.shape, queue_ops.dtype)
+        sent_q = None if quality is None else jnp.zeros(queue_quals.shape, quality.dtype)
+        for s in range(k):
+            hit = heard[:, s][:, None] & (queue_ids == j[:, s][:, None]) & full
+            sent = jnp.where(hit, op_j[:, s][:, None] + 1, sent)
+            if quality is not None:
+                sent_q = jnp.where(hit, qual_j[:, s][:, None], sent_q)
+        queue_ops = jnp.where(sent > 0, sent - 1, queue_ops)
+        if quality is not None:
+            queue_quals = jnp.where(sent > 0, sent_q, queue_quals).astype(queue_quals.dtype)
+    new = heard & ~known
+    counts, n_new = [], jnp.zeros(new.shape[:1] + new.shape[2:], jnp.int32)
+    for s in range(k):  # the prefix sum over the list: new senders' order of insertion
+        n_new = n_new + new[:, s]
+        counts.append(n_new)
+    rank = jnp.stack(counts, axis=1) - 1
+    target = jnp.where(new & (rank >= (n_new - q)[:, None]), (queue_count[:, None] + rank) % q, q)
+    entry = j * 2 + op_j + 1
+    slots = trailing(jnp.arange(q, dtype=jnp.int32), nb)[None]  # (1, Q, 1...)
+    got = jnp.zeros(queue_ids.shape, jnp.int32)
+    got_q = None if quality is None else jnp.zeros(queue_quals.shape, quality.dtype)
+    for s in range(k):
+        hit = target[:, s][:, None] == slots
+        got = jnp.where(hit, entry[:, s][:, None], got)
+        if quality is not None:
+            got_q = jnp.where(hit, qual_j[:, s][:, None], got_q)
+    any_hit = got > 0
+    if quality is not None:
+        queue_quals = jnp.where(any_hit, got_q, queue_quals).astype(queue_quals.dtype)
+    return Queue(jnp.where(any_hit, (got - 1) >> 1, queue_ids), jnp.where(any_hit, (got - 1) & 1, queue_ops),
+                 queue_quals, queue_count + n_new.astype(jnp.int32))
