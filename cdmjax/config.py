@@ -77,6 +77,13 @@ class SimConfig:
             cell list overflows (a cell holding more than neighbour_cell_capacity robots,
             or cells narrower than the lists' radius).
         neighbour_cell_capacity: robots a cell of the cell list holds.
+        comm_slots: 0 (the default) delivers each broadcast round over all pairs of
+            robots; K > 0 over lists of the robots within comm_range built from a cell
+            list at every round (comm_cells x comm_cells cells of comm_cell_capacity
+            robots; messaging.deliver_listed), the same queues, with all pairs for the
+            round of a batch where a list or a cell overflows.
+        comm_cells: cells per side of the broadcast's cell list (needs comm_slots).
+        comm_cell_capacity: robots a cell of the broadcast's cell list holds.
 
     The switches are static: each value compiles its own kernel, with no work spent on
     the branch not taken. Constructing a SimConfig validates it (ValueError).
@@ -101,6 +108,9 @@ class SimConfig:
     neighbour_skin: float = struct.field(pytree_node=False, default=0.1)
     neighbour_cells: int = struct.field(pytree_node=False, default=0)
     neighbour_cell_capacity: int = struct.field(pytree_node=False, default=8)
+    comm_slots: int = struct.field(pytree_node=False, default=0)
+    comm_cells: int = struct.field(pytree_node=False, default=0)
+    comm_cell_capacity: int = struct.field(pytree_node=False, default=12)
 
     def __post_init__(self):
         self.validate()
@@ -143,12 +153,14 @@ class SimConfig:
         if not (isinstance(self.neighbour_slots, int) and not isinstance(self.neighbour_slots, bool)
                 and self.neighbour_slots >= 0):
             raise ValueError(f"neighbour_slots must be an int >= 0, got {self.neighbour_slots!r}")
-        for name in ("neighbour_cells", "neighbour_cell_capacity"):
-            v = getattr(self, name)
-            if not (isinstance(v, int) and not isinstance(v, bool) and v >= (0 if name == "neighbour_cells" else 1)):
-                raise ValueError(f"{name} must be an int >= {0 if name == 'neighbour_cells' else 1}, got {v!r}")
+        for name in ("neighbour_cells", "neighbour_cell_capacity", "comm_slots", "comm_cells", "comm_cell_capacity"):
+            v, low = getattr(self, name), 1 if name.endswith("capacity") else 0
+            if not (isinstance(v, int) and not isinstance(v, bool) and v >= low):
+                raise ValueError(f"{name} must be an int >= {low}, got {v!r}")
         if self.neighbour_cells and not self.neighbour_slots:
             raise ValueError("neighbour_cells builds the neighbour lists: it needs neighbour_slots > 0")
+        if bool(self.comm_slots) != bool(self.comm_cells):
+            raise ValueError("comm_slots and comm_cells go together: the broadcast's lists come from its cell list")
         if not self.neighbour_skin > 0:
             raise ValueError(f"neighbour_skin must be positive, got {self.neighbour_skin}")
         if self.body_model not in BODY_MODELS:
@@ -375,7 +387,8 @@ LEGACY_MODEL_CHANGES = {"refresh_known_sender": False}
 
 # SimConfig fields that say how the kernel computes, never what (tested bit for bit):
 # not part of the model, so results and caches are shared with and without them.
-COMPUTATION_FIELDS = ("neighbour_slots", "neighbour_skin", "neighbour_cells", "neighbour_cell_capacity")
+COMPUTATION_FIELDS = ("neighbour_slots", "neighbour_skin", "neighbour_cells", "neighbour_cell_capacity",
+                      "comm_slots", "comm_cells", "comm_cell_capacity")
 
 
 def model_record(preset: Preset) -> dict:

@@ -105,6 +105,24 @@ def test_runs_with_lists_equal_all_pairs_runs_bit_for_bit(preset, robots, mech, 
         np.testing.assert_array_equal(np.asarray(getattr(b, f)), np.asarray(getattr(a, f)), err_msg=f)
 
 
+@pytest.mark.parametrize("preset,robots,mech,slots,capacity", [
+    ("paper", 20, "hc2", 16, 12),  # lists of 16 within 0.7 m in a 2 m arena: hardly a round overflows
+    ("paper", 20, "vm", 10, 8),  # lists of 10: a third of the swarms overflow at the start, all pairs then
+    pytest.param("paper", 50, "dc", 16, 12, marks=pytest.mark.slow),  # qualities travel; a grown arena
+])
+def test_runs_with_broadcast_lists_equal_all_pairs_runs_bit_for_bit(preset, robots, mech, slots, capacity):
+    p = resized(get_preset(preset), robots)
+    settings = arena.make_settings(jax.random.PRNGKey(8), 12, 0.52, p.config, p.params)
+    keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(9), i))(jnp.arange(12))
+    m = mechanisms.get(mech)
+    a = simulate(m, settings, keys, p.config, p.params, 60.0)
+    cells = max(1, int(float(p.params.arena_size) / 0.75))
+    b = simulate(m, settings, keys, override(p, comm_slots=slots, comm_cells=cells, comm_cell_capacity=capacity).config,
+                 p.params, 60.0)
+    for f in RESULT_FIELDS:
+        np.testing.assert_array_equal(np.asarray(getattr(b, f)), np.asarray(getattr(a, f)), err_msg=f)
+
+
 def test_a_trajectory_with_lists_is_the_all_pairs_trajectory():
     p = resized(get_preset("paper"), 50)
     setting = jax.tree_util.tree_map(lambda x: x[0], arena.make_settings(jax.random.PRNGKey(6), 1, 0.52,
@@ -127,11 +145,16 @@ def test_bad_neighbour_settings_are_refused():
         SimConfig(neighbour_cells=4)
     with pytest.raises(ValueError, match="neighbour_cell_capacity"):
         SimConfig(neighbour_slots=4, neighbour_cells=4, neighbour_cell_capacity=0)
+    with pytest.raises(ValueError, match="go together"):
+        SimConfig(comm_slots=8)
+    with pytest.raises(ValueError, match="comm_slots must be"):
+        SimConfig(comm_slots=-1, comm_cells=2)
 
 
 def test_neighbour_lists_are_not_part_of_the_model():
     p = get_preset("paper")
-    q = override(p, neighbour_slots=8, neighbour_skin=0.2, neighbour_cells=6, neighbour_cell_capacity=4)
+    q = override(p, neighbour_slots=8, neighbour_skin=0.2, neighbour_cells=6, neighbour_cell_capacity=4,
+                 comm_slots=8, comm_cells=2, comm_cell_capacity=9)
     assert model_record(q) == model_record(p) and model_digest(q) == model_digest(p)
     # records written while the fields were in the record still describe the model
     assert same_model(dict(model_record(p), neighbour_slots=0, neighbour_skin=0.1), p)

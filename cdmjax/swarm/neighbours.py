@@ -1,4 +1,4 @@
-"""Neighbour lists for the proximity rays and the contact solver (SimConfig.neighbour_slots > 0).
+"""Neighbour lists for the proximity rays, the contact solver and the broadcast (SimConfig.neighbour_slots, comm_slots).
 
 The rays of robot i can only hit a robot whose centre lies within ray_range +
 robot_radius of i. A list keeps, per robot, the first M robots (ascending index)
@@ -10,19 +10,20 @@ moved further, and the all-pairs rays are used instead while a list overflowed (
 robot had more than M robots within reach + skin), so the outcomes never depend on M.
 The contact solver (body_model "contact") uses the same lists while every robot is
 within (reach + skin - 2 robot_radius) / 2 of its anchor, which keeps every pair in
-contact on them, and all pairs otherwise. The broadcast keeps all pairs: its 0.7 m range
-would need lists rebuilt about once per broadcast round (robots move 10 cm between
-rounds), which costs what the round itself costs.
+contact on them, and all pairs otherwise.
+
+The lists are built from all pairs (`build`, N^2 distances per swarm) or from a cell
+list (`build_grid`, SimConfig.neighbour_cells): robots binned into cells of at least the
+lists' radius, each robot's candidates from its own and the eight adjacent cells, sorted
+by index, so the same lists in O(N) per swarm. The broadcast (SimConfig.comm_slots)
+builds lists of the robots within comm_range from its own cell list at every round, and
+delivers over them (messaging.deliver_listed). Every path falls back to all pairs for a
+batch whose lists or cells overflow, so no neighbour is ever lost.
 
 Since the simulator traces the rays against the robots within reach only
 (the CPU form of `backend.Forms.nearest_hits`), which needs no list, the lists no longer
 pay for the rays at any swarm size measured (20-200 robots, docs/devices.md); they restrict the
 contact solver's pairs too.
-
-Why lists rebuilt from all pairs and not a grid of cells: the kernel's swarms are a
-batch axis of its arrays, and a cell grid needs each swarm's robots sorted by cell and
-gathered per cell, scalar work per swarm on a CPU; the lists' rebuild is elementwise
-over the batch and, at the speed of these robots, is needed only every few polls.
 """
 
 from __future__ import annotations

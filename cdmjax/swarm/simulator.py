@@ -250,13 +250,22 @@ def _broadcast(state: SwarmState, t, body: motion.Body, roles: phases.Roles, mec
     """The queues after this step's broadcast round (every broadcast_period, after the
     move): each sender's opinion (and, for a mechanism that uses them, its quality) to
     every listener within comm_range."""
+    quality = state.phase.quality if mechanism.uses_quality else None
+
     def round_(queue):
         in_range = forms.once(lambda p, r: sensors.pairwise_sq_distance(p) <= r**2, body.position, params.comm_range)
         return messaging.deliver(queue, state.opinion, roles.sender, roles.listener, in_range,
-                                 refresh=config.refresh_known_sender,
-                                 quality=state.phase.quality if mechanism.uses_quality else None, forms=forms)
+                                 refresh=config.refresh_known_sender, quality=quality, forms=forms)
 
-    return _on_schedule(t, config, config.broadcast_period, round_, state.queue)
+    def listed_round(queue):  # the same round over the robots within range, found by a cell list
+        near = neighbours.build_grid(body.position, params.comm_range, config.comm_slots, params.arena_size,
+                                     config.comm_cells, config.comm_cell_capacity)
+        return jax.lax.cond(jnp.any(near.overflow), round_, lambda queue: messaging.deliver_listed(
+            queue, state.opinion, roles.sender, roles.listener, near, refresh=config.refresh_known_sender,
+            quality=quality), queue)
+
+    return _on_schedule(t, config, config.broadcast_period, listed_round if config.comm_slots else round_,
+                        state.queue)
 
 
 def _decisions(mechanism: Mechanism, deciding, words: _Words, queue: messaging.Queue, g, o, own_quality,
