@@ -85,40 +85,33 @@ def test_contacts_against_the_lists_push_exactly_as_against_all_robots():
                                   np.asarray(motion.resolve_contacts(pos, params)))
 
 
-@pytest.mark.parametrize("preset,robots,mech,slots,cells", [
-    ("paper", 20, "vm", 3, 0),  # lists of 3 overflow on about a quarter of the polls: both paths
-    ("argos-code", 20, "hc2", 8, 0),  # vector avoidance and the contact solver (4 passes)
-    ("paper", 20, "vm", 3, 6),  # built from a cell list, whose cells of 3 overflow too
-    pytest.param("argos-code", 20, "hc2", 8, 5, marks=pytest.mark.slow),
-    pytest.param("paper", 50, "hc2", 8, 0, marks=pytest.mark.slow),  # a grown arena, lists of 8
-    pytest.param("argos", 50, "vm", 8, 0, marks=pytest.mark.slow),  # the contact solver, one pass
+def _broadcast_lists(slots, capacity):
+    return lambda p: dict(comm_slots=slots, comm_cells=max(1, int(float(p.params.arena_size) / 0.75)),
+                          comm_cell_capacity=capacity)
+
+
+@pytest.mark.parametrize("preset,robots,mech,lists", [
+    # the rays' and the contact solver's lists
+    ("paper", 20, "vm", dict(neighbour_slots=3)),  # lists of 3 overflow on about a quarter of the polls: both paths
+    ("argos-code", 20, "hc2", dict(neighbour_slots=8)),  # vector avoidance and the contact solver (4 passes)
+    ("paper", 20, "vm", dict(neighbour_slots=3, neighbour_cells=6, neighbour_cell_capacity=3)),  # from a cell list
+    pytest.param("argos-code", 20, "hc2", dict(neighbour_slots=8, neighbour_cells=5, neighbour_cell_capacity=3),
+                 marks=pytest.mark.slow),
+    pytest.param("paper", 50, "hc2", dict(neighbour_slots=8), marks=pytest.mark.slow),  # a grown arena
+    pytest.param("argos", 50, "vm", dict(neighbour_slots=8), marks=pytest.mark.slow),  # the contact solver, one pass
+    # the broadcast's lists within 0.7 m, from cells of at least 0.75 m
+    ("paper", 20, "hc2", _broadcast_lists(16, 12)),  # lists of 16 in a 2 m arena: hardly a round overflows
+    ("paper", 20, "vm", _broadcast_lists(10, 8)),  # lists of 10: some swarms overflow at the start, all pairs then
+    pytest.param("paper", 50, "dc", _broadcast_lists(16, 12), marks=pytest.mark.slow),  # qualities travel
 ])
-def test_runs_with_lists_equal_all_pairs_runs_bit_for_bit(preset, robots, mech, slots, cells):
+def test_runs_with_lists_equal_all_pairs_runs_bit_for_bit(preset, robots, mech, lists):
     p = resized(get_preset(preset), robots)
     settings = arena.make_settings(jax.random.PRNGKey(4), 12, 0.52, p.config, p.params)
     keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(5), i))(jnp.arange(12))
     m = mechanisms.get(mech)
     a = simulate(m, settings, keys, p.config, p.params, 60.0)
-    grid = dict(neighbour_cells=cells, neighbour_cell_capacity=3) if cells else {}
-    b = simulate(m, settings, keys, override(p, neighbour_slots=slots, **grid).config, p.params, 60.0)
-    for f in RESULT_FIELDS:
-        np.testing.assert_array_equal(np.asarray(getattr(b, f)), np.asarray(getattr(a, f)), err_msg=f)
-
-
-@pytest.mark.parametrize("preset,robots,mech,slots,capacity", [
-    ("paper", 20, "hc2", 16, 12),  # lists of 16 within 0.7 m in a 2 m arena: hardly a round overflows
-    ("paper", 20, "vm", 10, 8),  # lists of 10: a third of the swarms overflow at the start, all pairs then
-    pytest.param("paper", 50, "dc", 16, 12, marks=pytest.mark.slow),  # qualities travel; a grown arena
-])
-def test_runs_with_broadcast_lists_equal_all_pairs_runs_bit_for_bit(preset, robots, mech, slots, capacity):
-    p = resized(get_preset(preset), robots)
-    settings = arena.make_settings(jax.random.PRNGKey(8), 12, 0.52, p.config, p.params)
-    keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(9), i))(jnp.arange(12))
-    m = mechanisms.get(mech)
-    a = simulate(m, settings, keys, p.config, p.params, 60.0)
-    cells = max(1, int(float(p.params.arena_size) / 0.75))
-    b = simulate(m, settings, keys, override(p, comm_slots=slots, comm_cells=cells, comm_cell_capacity=capacity).config,
-                 p.params, 60.0)
+    changes = lists(p) if callable(lists) else lists
+    b = simulate(m, settings, keys, override(p, **changes).config, p.params, 60.0)
     for f in RESULT_FIELDS:
         np.testing.assert_array_equal(np.asarray(getattr(b, f)), np.asarray(getattr(a, f)), err_msg=f)
 
