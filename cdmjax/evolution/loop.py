@@ -1,14 +1,18 @@
-"""The evolutionary loop: independent runs batched together, one jitted call per generation.
+"""The evolutionary loop: independent runs batched together, three jitted calls per generation.
 
-A generation of all R runs (ask, evaluate G genomes in E environments each, tell) is
-one jitted function over arrays of shape (R, G, ...): the R x G x E simulations form
-one flat batch of the simulation kernel. Random keys are derived from (seed, run,
+A generation of all R runs is ask, evaluate G genomes in E environments each, tell, over
+arrays of shape (R, G, ...): the R x G x E simulations form one flat batch of the
+simulation kernel. The evaluation is its own compiled kernel, with the run keys and the
+generation as arguments, shared by every Evolution of the same task, model and execution
+(another strategy, another seed, a fresh instance, the persistent compilation cache);
+ask and tell are small kernels of their own. Random keys are derived from (seed, run,
 generation), so a resumed run is bit-identical to an uninterrupted one.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 from pathlib import Path
 from typing import Any
@@ -107,9 +111,17 @@ class Evolution:
         # across processes (jax.distributed) every process holds the whole state; the state
         # comes out replicated over the batch mesh, as a checkpoint is restored, so that a
         # resumed run's step is the same compiled kernel as a fresh run's
-        self._init = jax.jit(lambda: devices.gather_results(self._init_impl()), out_shardings=devices.replicated())
-        self._step = jax.jit(lambda state: devices.gather_results(self._step_impl(state)),
-                             out_shardings=devices.replicated())
+        rep = devices.replicated()
+        self._first = jax.jit(lambda run_keys: devices.gather_results(self._first_population(run_keys)),
+                              out_shardings=rep)
+        self._start = jax.jit(lambda run_keys, pop, fitness: devices.gather_results(
+            self._start_state(run_keys, pop, fitness)), out_shardings=rep)
+        self._ask = jax.jit(lambda run_keys, states, generation: devices.gather_results(
+            self._ask_impl(run_keys, states, generation)), out_shardings=rep)
+        self._tell = jax.jit(lambda run_keys, states, population, fitness, generation: devices.gather_results(
+            self._tell_impl(run_keys, states, population, fitness, generation)), out_shardings=rep)
+        self._kernel = evaluation_kernel(self.task, self.config, setup.preset, setup.fresh_environments,
+                                         self.execution)
         mech, q = mechanisms.get(setup.network), self.config.queue_size
         self._unsure = None if mech.fallback is None else jax.jit(
             lambda pop: jnp.sum(jax.vmap(lambda p: mech.unsure_params(p, q))(pop), axis=1))
@@ -121,40 +133,43 @@ class Evolution:
         return s.runs * s.population * per_level * self.config.n_robots
 
     def _environments(self, run_key, generation):
-        tag = jnp.where(self.setup.fresh_environments, generation, _FIXED_ENV)
-        return environments(jax.random.fold_in(jax.random.fold_in(run_key, 1), tag), self.task,
-                            self.config, self.params)
+        return run_environments(run_key, generation, self.task, self.config, self.params,
+                                self.setup.fresh_environments)
 
     def _evaluate(self, population, generation):
-        settings, keys = jax.vmap(self._environments, in_axes=(0, None))(self.run_keys, generation)
-        return evaluate(population, settings, keys, self.task, self.config, self.params, self.execution)
+        """F (R, G) of a population (R, G, D) in the environments of `generation` (the
+        shared evaluation kernel)."""
+        return self._kernel(population, self.run_keys, jnp.asarray(generation, jnp.int32))
 
-    def _gen_keys(self, generation):
+    @staticmethod
+    def _gen_keys(run_keys, generation):
         return jax.vmap(lambda k: jax.random.split(jax.random.fold_in(jax.random.fold_in(k, 0), generation)))(
-            self.run_keys)
+            run_keys)
 
-    def _ask_eval_tell(self, states, generation):
-        keys = self._gen_keys(generation)
-        population, states = jax.vmap(self.es.ask, in_axes=(0, 0, None))(keys[:, 0], states, self.es_params)
-        fitness = self._evaluate(population, generation)
+    def _ask_impl(self, run_keys, states, generation):
+        keys = self._gen_keys(run_keys, generation)
+        return jax.vmap(self.es.ask, in_axes=(0, 0, None))(keys[:, 0], states, self.es_params)
+
+    def _tell_impl(self, run_keys, states, population, fitness, generation):
+        keys = self._gen_keys(run_keys, generation)
         states, _ = jax.vmap(self.es.tell, in_axes=(0, 0, 0, 0, None))(
             keys[:, 1], population, -fitness, states, self.es_params)
         return EvolutionState(states, population, fitness, generation + 1)
 
-    def _init_impl(self) -> EvolutionState:
+    def _first_population(self, run_keys):
         # Every strategy's first generation is the same U[-r, r] population (setup.init_range,
         # the paper's r = 0.5 by default; the same genomes for one seed whatever the
-        # strategy). A population-based algorithm starts from it; a distribution-based one
-        # (CMA_ES, Open_ES, ...) centres its search on that generation's best genome: a
-        # zero mean gives every network output 0.5 (a flat start).
+        # strategy).
         s = self.setup
-        keys = self._gen_keys(jnp.int32(0))
+        keys = self._gen_keys(run_keys, jnp.int32(0))
         init_range = getattr(self.es_params, "init_range", s.init_range)
-        if s.init_from:
-            pop = jnp.asarray(self._source_population)
-        else:
-            pop = jax.vmap(lambda k: paper_ga.initial_population(k, s.population, N_GENES, init_range))(keys[:, 0])
-        fitness = self._evaluate(pop, jnp.int32(0))
+        return jax.vmap(lambda k: paper_ga.initial_population(k, s.population, N_GENES, init_range))(keys[:, 0])
+
+    def _start_state(self, run_keys, pop, fitness) -> EvolutionState:
+        # A population-based algorithm starts from the first generation; a
+        # distribution-based one (CMA_ES, Open_ES, ...) centres its search on that
+        # generation's best genome: a zero mean gives every network output 0.5 (a flat start).
+        keys = self._gen_keys(run_keys, jnp.int32(0))
         if self.population_based:
             states = jax.vmap(self.es.init, in_axes=(0, 0, 0, None))(keys[:, 1], pop, -fitness, self.es_params)
         else:
@@ -162,16 +177,23 @@ class Evolution:
             states = jax.vmap(self.es.init, in_axes=(0, 0, None))(keys[:, 1], best, self.es_params)
         return EvolutionState(states, pop, fitness, jnp.int32(1))
 
-    def _step_impl(self, state: EvolutionState) -> EvolutionState:
-        return self._ask_eval_tell(state.strategy_state, state.generation)
+    def _init_impl(self) -> EvolutionState:
+        """The first generation, evaluated (unjitted: `init` runs its three kernels)."""
+        if self.setup.init_from:
+            pop = devices.put_replicated(np.asarray(self._source_population, np.float32))
+        else:
+            pop = self._first(self.run_keys)
+        return self._start(self.run_keys, pop, self._evaluate(pop, 0))
 
     def init(self) -> EvolutionState:
         """Evaluate the first generation of every run."""
-        return self._init()
+        return self._init_impl()
 
     def step(self, state: EvolutionState) -> EvolutionState:
         """One more generation of every run."""
-        return self._step(state)
+        population, states = self._ask(self.run_keys, state.strategy_state, state.generation)
+        return self._tell(self.run_keys, states, population, self._evaluate(population, state.generation),
+                          state.generation)
 
     def unsure_genomes(self, population: jnp.ndarray) -> np.ndarray | None:
         """(R,) how many genomes of each run's population (R, G, D) the network's prepared
@@ -205,7 +227,10 @@ class Evolution:
 
     def state_template(self) -> EvolutionState:
         """Shapes and dtypes of the state, without computing it (for restoring checkpoints)."""
-        return jax.eval_shape(self._init_impl)
+        s = self.setup
+        pop = jax.ShapeDtypeStruct((s.runs, s.population, N_GENES), jnp.float32)
+        fitness = jax.ShapeDtypeStruct((s.runs, s.population), jnp.float32)
+        return jax.eval_shape(self._start_state, self.run_keys, pop, fitness)
 
     def best_individuals(self, state: EvolutionState) -> list[dict]:
         """The best genome of each run's last evaluated generation."""
@@ -216,6 +241,28 @@ class Evolution:
             i = int(np.argmax(fit[r]))
             out.append(dict(run=r, fitness=float(fit[r, i]), generation=int(state.generation), genome=pop[r, i]))
         return out
+
+
+def run_environments(run_key, generation, task, config, params, fresh: bool):
+    """The settings and run keys one run evaluates its genomes in at `generation`
+    (0-based): redrawn each generation, or one set for the whole run (`fresh` False)."""
+    tag = jnp.where(fresh, generation, _FIXED_ENV)
+    return environments(jax.random.fold_in(jax.random.fold_in(run_key, 1), tag), task, config, params)
+
+
+@functools.lru_cache(maxsize=64)
+def evaluation_kernel(task, config, preset: str, fresh: bool, execution):
+    """The jitted evaluation F (R, G) of (population (R, G, D), run keys (R,), generation),
+    one per (task, model, execution): every Evolution of the same task and model shares it,
+    whatever its strategy and seed. The model's numbers are the preset's, constants of the
+    kernel; the run keys and the generation are its arguments."""
+    params = get_preset(preset).params
+
+    def run(population, run_keys, generation):
+        settings, keys = jax.vmap(lambda k: run_environments(k, generation, task, config, params, fresh))(run_keys)
+        return devices.gather_results(evaluate(population, settings, keys, task, config, params, execution))
+
+    return jax.jit(run, out_shardings=devices.replicated())
 
 
 def source_population(setup: EvolutionSetup) -> np.ndarray:
