@@ -48,7 +48,7 @@ from cdmjax.benchmark import Protocol
 from cdmjax.config import PRESET_HELP, preset_flag, get_preset, validate_difficulty
 from cdmjax.evolution import nsga2
 from cdmjax.mechanisms import table
-from cdmjax.mechanisms.network import N_GENES
+from cdmjax.mechanisms.network import N_GENES, decision_table
 
 SEEDED_RULES = ("mr", "hc2", "hc3")  # in the first population of tables
 NAMED_RULES = ("vm", "mr", "hc1", "hc2", "hc3", "dc")  # benchmarked beside the front
@@ -332,8 +332,7 @@ def rules_markdown(rules: list[front.Rule], summary: list[dict], target: list[di
     for r in rules:
         if r.kind != "front":
             continue
-        t = r.params if r.mechanism == "table" else table.rule_table(mechanisms.get(r.mechanism), queue_max,
-                                                                     jnp.asarray(r.params))
+        t = r.params if r.mechanism == "table" else decision_table(jnp.asarray(r.params), queue_max)
         diff = table.differences(t, hc2, queue_max)
         if table.symmetric_bits(t, queue_max) is not None:
             firsts = {i for i, _ in table.symmetric_pairs(queue_max)}
