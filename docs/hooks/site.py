@@ -66,7 +66,8 @@ FOLDERS = {
     "target": "single networks against the speed-accuracy target on the full protocol; [Results](../results.md)",
     "throughput": "earlier speed measurements and interleaved comparisons; "
                   "[Levers measured](../performance-history.md)",
-    "variants": "evolution variants (`--difficulty 0.52`) and their benchmarks; [Evolution](../evolution.md)",
+    "variants": "evolution variants (`--difficulty 0.52`; the model's open choices one at a time, 200 generations) "
+                "and their benchmarks, compared in `variants.md` (`cdmjax compare_variants`); [Evolution](../evolution.md)",
 }
 LINKED = (".md", ".png")  # files the site renders; the rest are listed by name
 
