@@ -111,15 +111,8 @@ class Evolution:
         # across processes (jax.distributed) every process holds the whole state; the state
         # comes out replicated over the batch mesh, as a checkpoint is restored, so that a
         # resumed run's step is the same compiled kernel as a fresh run's
-        rep = devices.replicated()
-        self._first = jax.jit(lambda run_keys: devices.gather_results(self._first_population(run_keys)),
-                              out_shardings=rep)
-        self._start = jax.jit(lambda run_keys, pop, fitness: devices.gather_results(
-            self._start_state(run_keys, pop, fitness)), out_shardings=rep)
-        self._ask = jax.jit(lambda run_keys, states, generation: devices.gather_results(
-            self._ask_impl(run_keys, states, generation)), out_shardings=rep)
-        self._tell = jax.jit(lambda run_keys, states, population, fitness, generation: devices.gather_results(
-            self._tell_impl(run_keys, states, population, fitness, generation)), out_shardings=rep)
+        self._first, self._start = _replicated_jit(self._first_population), _replicated_jit(self._start_state)
+        self._ask, self._tell = _replicated_jit(self._ask_impl), _replicated_jit(self._tell_impl)
         self._kernel = evaluation_kernel(self.task, self.config, setup.preset, setup.fresh_environments,
                                          self.execution)
         mech, q = mechanisms.get(setup.network), self.config.queue_size
@@ -177,17 +170,13 @@ class Evolution:
             states = jax.vmap(self.es.init, in_axes=(0, 0, None))(keys[:, 1], best, self.es_params)
         return EvolutionState(states, pop, fitness, jnp.int32(1))
 
-    def _init_impl(self) -> EvolutionState:
-        """The first generation, evaluated (unjitted: `init` runs its three kernels)."""
+    def init(self) -> EvolutionState:
+        """Evaluate the first generation of every run."""
         if self.setup.init_from:
             pop = devices.put_replicated(np.asarray(self._source_population, np.float32))
         else:
             pop = self._first(self.run_keys)
         return self._start(self.run_keys, pop, self._evaluate(pop, 0))
-
-    def init(self) -> EvolutionState:
-        """Evaluate the first generation of every run."""
-        return self._init_impl()
 
     def step(self, state: EvolutionState) -> EvolutionState:
         """One more generation of every run."""
@@ -260,9 +249,15 @@ def evaluation_kernel(task, config, preset: str, fresh: bool, execution):
 
     def run(population, run_keys, generation):
         settings, keys = jax.vmap(lambda k: run_environments(k, generation, task, config, params, fresh))(run_keys)
-        return devices.gather_results(evaluate(population, settings, keys, task, config, params, execution))
+        return evaluate(population, settings, keys, task, config, params, execution)
 
-    return jax.jit(run, out_shardings=devices.replicated())
+    return _replicated_jit(run)
+
+
+def _replicated_jit(fn):
+    """`fn` jitted with its outputs whole in every process (jax.distributed) and replicated
+    over the batch mesh, as a restored checkpoint is placed."""
+    return jax.jit(lambda *args: devices.gather_results(fn(*args)), out_shardings=devices.replicated())
 
 
 def source_population(setup: EvolutionSetup) -> np.ndarray:
