@@ -145,15 +145,21 @@ def make_settings(
     cluster_scale = float(cluster_scale)
     if cluster_scale < 0 or math.isnan(cluster_scale):
         raise ValueError(f"cluster_scale must be >= 0 tiles (0: uniform tiles), got {cluster_scale}")
-    n_minority = minority_tiles(rho, config.grid_tiles**2)
-    batch = _make_batch(key, n_settings, jnp.int32(n_minority), config, params, cluster_scale)
+    n_minority = jnp.int32(minority_tiles(rho, config.grid_tiles**2))
+    chunks = [_make_chunk(key, jnp.int32(start), n_minority, config, params, cluster_scale)
+              for start in range(0, max(n_settings, 1), SETTINGS_CHUNK)]
+    batch = jax.tree_util.tree_map(lambda *x: jnp.concatenate(x)[:n_settings], *chunks)
     return batch if dominant == WHITE else mirror(batch)
 
 
-# The tile count is traced (the patterns compare ranks with it), so that one compiled
-# kernel draws the settings of every difficulty.
-@partial(jax.jit, static_argnums=(1, 3, 5))
-def _make_batch(key, n_settings: int, n_minority, config: SimConfig, params: ModelParams,
-                cluster_scale: float = 0.0):
-    keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(jnp.arange(n_settings))
+# Settings are drawn SETTINGS_CHUNK at a time (setting i from fold_in(key, i) alone, so the
+# chunks are the batch's rows), and the first index and the tile count are traced (the
+# patterns compare ranks with it): one compiled kernel draws every batch size and every
+# difficulty of a configuration.
+SETTINGS_CHUNK = 128
+
+
+@partial(jax.jit, static_argnums=(3, 5))
+def _make_chunk(key, start, n_minority, config: SimConfig, params: ModelParams, cluster_scale: float = 0.0):
+    keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(start + jnp.arange(SETTINGS_CHUNK))
     return jax.vmap(lambda k: make_setting(k, n_minority, config, params, cluster_scale))(keys)
