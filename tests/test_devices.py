@@ -41,14 +41,21 @@ def _same(a, b):
 
 
 @pytest.mark.heavy
+def test_results_do_not_depend_on_the_device_count_and_block_size_together():
+    """One process per case (a device count is fixed at start): 1 device in one block
+    against 3 devices in blocks of 1 run (batches of 6 and 5 runs: the 5 padded). The
+    two factors apart, with -m slow; blocks alone on one device in test_simulator.py."""
+    one, blocked = run_with(1), run_with(3, block=1)
+    assert (one["devices"], blocked["devices"]) == (1, 3)
+    assert (one["block"], blocked["block"]) == (256, 1)
+    assert _same(blocked, one)
+
+
+@pytest.mark.slow
 def test_results_do_not_depend_on_the_device_count_or_the_block_size():
-    """One process per case (a device count is fixed at start): 1 and 3 devices (batches of
-    6 and 5 runs over 3 devices: the 5 padded), and 3 devices with blocks of 1 run."""
     one, three, blocked = run_with(1), run_with(3), run_with(3, block=1)
-    assert (one["devices"], three["devices"]) == (1, 3)
-    assert _same(three, one)
-    assert (three["block"], blocked["block"]) == (256, 1)
-    assert _same(blocked, three)
+    assert three["devices"] == 3 and three["block"] == 256
+    assert _same(three, one) and _same(blocked, three)
 
 
 @pytest.mark.slow

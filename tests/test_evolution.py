@@ -321,12 +321,14 @@ def test_a_second_stage_starts_from_the_first_stages_last_population(tmp_path):
     from cdmjax.commands import evolve
     first, second = tmp_path / "first", tmp_path / "second"
     assert evolve.main(TINY_ARGS + ["--generations", "3", "--out", str(first)]) == 0
-    stage2 = TINY_ARGS + ["--fitness", "area-mean", "--seed", "1", "--evolved", str(first), "--out", str(second)]
+    # the same task as the first stage (its compiled evaluation serves both); a second stage
+    # with another fitness is the same path with one more flag
+    stage2 = TINY_ARGS + ["--seed", "1", "--evolved", str(first), "--out", str(second)]
     assert evolve.main(stage2 + ["--generations", "1"]) == 0
     one = EvolutionSetup(**saved_setup(json.loads((first / "setup.json").read_text())))
     a, _ = load_checkpoint(first / "checkpoint.npz", Evolution(one))
     two = EvolutionSetup(**saved_setup(json.loads((second / "setup.json").read_text())))
-    assert two.init_from == str(first / "checkpoint.npz") and two.fitness == "area-mean"
+    assert two.init_from == str(first / "checkpoint.npz") and (two.seed, one.seed) == (1, 0)
     b, _ = load_checkpoint(second / "checkpoint.npz", Evolution(two))
     np.testing.assert_array_equal(np.asarray(b.population), np.asarray(a.population))
     assert int(b.generation) == 1 and not np.array_equal(np.asarray(b.fitness), np.asarray(a.fitness))
@@ -372,8 +374,11 @@ def test_bad_multi_difficulty_setups_are_refused(kw, match):
         EvolutionSetup(**kw).validate()
 
 
-@pytest.mark.heavy
+@pytest.mark.slow
 def test_multi_difficulty_late_evolution_end_to_end_resumes_and_re_simulates(tmp_path):
+    # -m slow: its evolution and analysis kernels serve no other test; the default run checks a
+    # multi-difficulty evaluation against separate simulations (above), the late fitness, resume
+    # and analyze's re-simulation on the paper's task
     from cdmjax.commands import analyze, evolve
     args = ["--runs", "2", "--population", "4", "--difficulties", "0.25,0.82", "--durations", "20,30",
             "--fitness", "late", "--late-window", "10", "--patterns", "1", "--out", str(tmp_path / "e")]

@@ -92,7 +92,9 @@ def _broadcast_lists(slots, capacity):
 
 @pytest.mark.parametrize("preset,robots,mech,lists", [
     # the rays' and the contact solver's lists
-    ("paper", 20, "vm", dict(neighbour_slots=3)),  # lists of 3 overflow on about a quarter of the polls: both paths
+    # lists of 3 overflow on about a quarter of the polls: both paths (-m slow: the case below
+    # runs the same lists, built from a cell list)
+    pytest.param("paper", 20, "vm", dict(neighbour_slots=3), marks=pytest.mark.slow),
     ("argos-code", 20, "hc2", dict(neighbour_slots=8)),  # vector avoidance and the contact solver (4 passes)
     ("paper", 20, "vm", dict(neighbour_slots=3, neighbour_cells=6, neighbour_cell_capacity=3)),  # from a cell list
     pytest.param("argos-code", 20, "hc2", dict(neighbour_slots=8, neighbour_cells=5, neighbour_cell_capacity=3),
@@ -100,7 +102,8 @@ def _broadcast_lists(slots, capacity):
     pytest.param("paper", 50, "hc2", dict(neighbour_slots=8), marks=pytest.mark.slow),  # a grown arena
     pytest.param("argos", 50, "vm", dict(neighbour_slots=8), marks=pytest.mark.slow),  # the contact solver, one pass
     # the broadcast's lists within 0.7 m, from cells of at least 0.75 m
-    ("paper", 20, "hc2", _broadcast_lists(16, 12)),  # lists of 16 in a 2 m arena: hardly a round overflows
+    # lists of 16 in a 2 m arena: hardly a round overflows (-m slow: the case below runs both paths)
+    pytest.param("paper", 20, "hc2", _broadcast_lists(16, 12), marks=pytest.mark.slow),
     ("paper", 20, "vm", _broadcast_lists(10, 8)),  # lists of 10: some swarms overflow at the start, all pairs then
     pytest.param("paper", 50, "dc", _broadcast_lists(16, 12), marks=pytest.mark.slow),  # qualities travel
 ])
@@ -116,6 +119,7 @@ def test_runs_with_lists_equal_all_pairs_runs_bit_for_bit(preset, robots, mech, 
         np.testing.assert_array_equal(np.asarray(getattr(b, f)), np.asarray(getattr(a, f)), err_msg=f)
 
 
+@pytest.mark.slow  # every step's state at 50 robots; the default run compares whole runs (above)
 def test_a_trajectory_with_lists_is_the_all_pairs_trajectory():
     p = resized(get_preset("paper"), 50)
     setting = jax.tree_util.tree_map(lambda x: x[0], arena.make_settings(jax.random.PRNGKey(6), 1, 0.52,

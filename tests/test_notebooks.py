@@ -54,9 +54,9 @@ def test_every_notebook_has_a_check():
     assert {p.name for p in NOTEBOOKS} == set(CHECKS)
 
 
-# The evolution and new-rule notebooks compile the most kernels: -m slow. `.ci/run`'s
-# documentation build executes every notebook at its full settings as well.
-SLOW_NOTEBOOKS = {"02_new_rule.ipynb", "03_evolve.ipynb"}
+# The quick start runs by default; the others compile kernels no other test needs: -m slow.
+# `.ci/run`'s documentation build executes every notebook at its full settings as well.
+SLOW_NOTEBOOKS = {"02_new_rule.ipynb", "03_evolve.ipynb", "04_shap.ipynb"}
 
 
 @pytest.mark.parametrize("path", [pytest.param(p, marks=pytest.mark.slow) if p.name in SLOW_NOTEBOOKS else p

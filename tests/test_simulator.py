@@ -289,8 +289,7 @@ def test_blocked_rollout_equals_one_batch(preset):
     for block in (None, 2):
         for es in (False, True):
             results[block, es] = simulator.simulate(mech, s, keys, preset.config, preset.params, 100.0,
-                                                    early_stop=es, chunk_steps=100,
-                                                    execution=devices.Execution(block_size=block))
+                                                    early_stop=es, execution=devices.Execution(block_size=block))
     for es in (False, True):
         for f in ("consensus_time", "correct_time", "exit", "final_correct_fraction"):
             np.testing.assert_array_equal(np.asarray(getattr(results[None, es], f)),
@@ -335,7 +334,7 @@ def test_per_run_model_parameters_equal_separate_calls(preset):
     mech = mechanisms.get("hc2")
     comm = np.array([0.3, 0.7, 0.1, 0.3, 0.5, 0.7], np.float32)
     straight = np.array([40.0, 10.0, 40.0, 5.0, 40.0, 40.0], np.float32)  # used by reset too
-    mixed = simulator.simulate(mech, s, keys, c, prm, 150.0, early_stop=True, chunk_steps=100,
+    mixed = simulator.simulate(mech, s, keys, c, prm, 150.0, early_stop=True,
                                execution=devices.Execution(block_size=2),
                                run_params=dict(comm_range=comm, straight_mean=straight))
     for i in range(6):
@@ -346,7 +345,7 @@ def test_per_run_model_parameters_equal_separate_calls(preset):
             if f == "final_correct_fraction":  # the mixed batch may have stopped early
                 continue
             np.testing.assert_array_equal(np.asarray(getattr(mixed, f))[i], np.asarray(getattr(alone, f))[0], err_msg=f)
-    plain = simulator.simulate(mech, s, keys, c, prm, 150.0, early_stop=True, chunk_steps=100)
+    plain = simulator.simulate(mech, s, keys, c, prm, 150.0)  # the kernel of `alone` (early stop keeps T_N)
     changed = np.asarray(mixed.consensus_time) != np.asarray(plain.consensus_time)
     assert changed[:5].sum() >= 4  # the per-run values were used (run 5 has the defaults)
     with pytest.raises(ValueError, match="not a scalar ModelParams field"):
