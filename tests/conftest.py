@@ -71,7 +71,7 @@ def flat_state(state) -> dict:
                 quality=p.quality, queue_ids=q.ids, queue_ops=q.ops, queue_quals=q.quals, queue_count=q.count)
 
 
-CLEAR_CACHES_ABOVE_GB = 2.0
+CLEAR_CACHES_ABOVE_GB = 4.0
 
 
 def _resident_gb() -> float:

@@ -264,7 +264,7 @@ def test_broadcast_reaches_only_listeners_within_range_and_decision_clears_queue
     assert int(s3.opinion[3]) == 0  # undecided robots keep their opinion
 
 
-@pytest.mark.parametrize("rule", ["vm", "hc2"])
+@pytest.mark.parametrize("rule", ["vm", pytest.param("hc2", marks=pytest.mark.slow)])
 def test_batched_step_equals_each_swarm_stepped_alone(preset, rule):
     """The batch-minor kernel layout: one step of B swarms == B single-swarm steps."""
     s, keys = settings_and_keys(preset, 3)

@@ -64,24 +64,28 @@ def test_open_es_adam_uses_adam_and_needs_an_even_population():
         EvolutionSetup(strategy="Open_ES_Adam", population=7).validate()
 
 
+# The benchmark of the best networks (four more kernels) with -m slow; the default run
+# evolves, draws the curves, resumes and refuses bad input.
 @pytest.mark.heavy
-def test_comparison_end_to_end_resumes_and_refuses_bad_input(tmp_path, capsys):
+@pytest.mark.parametrize("bench", [0, pytest.param(4, marks=pytest.mark.slow)])
+def test_comparison_end_to_end_resumes_and_refuses_bad_input(tmp_path, capsys, bench):
     out = tmp_path / "cmp"
     args = ["--strategies", "paper_ga,Open_ES_Adam", "--seeds", "2", "--generations", "2", "--population", "6",
-            "--patterns", "1", "--benchmark-settings", "4", "--benchmark-difficulties", "0.52",
+            "--patterns", "1", "--benchmark-settings", str(bench), "--benchmark-difficulties", "0.52",
             "--benchmark-duration", "20", "--out", str(out), "--", "--duration", "8"]
     assert compare_strategies.main(args) == 0
     md = (out / "strategies.md").read_text()
-    assert "| paper_ga | " in md and "| Open_ES_Adam | " in md and "rho* 0.52" in md
-    assert (out / "curves.png").exists() and (out / "paper_ga" / "benchmark" / "summary.csv").exists()
+    assert "| paper_ga | " in md and "| Open_ES_Adam | " in md and ("rho* 0.52" in md) == bool(bench)
+    assert (out / "curves.png").exists() and (out / "paper_ga" / "benchmark" / "summary.csv").exists() == bool(bench)
     (panel,) = json.loads((out / "curves.json").read_text())
     for line in panel["lines"][:2]:  # each strategy's median best F over its seeds, per generation
         name = line["label"].split(" ")[0]
         log = io.read_csv(out / name / "log.csv")
         best = np.array([[float(r["best_fitness"]) for r in log if int(r["run"]) == k] for k in (0, 1)])
         assert line["x"] == [6.0, 12.0] and line["y"] == [pytest.approx(v) for v in np.median(best, axis=0)]
-    counts = json.loads((out / "benchmark_counts.json").read_text())
-    assert counts["paper_ga"]["0.52"]["networks"] == 2
+    if bench:
+        counts = json.loads((out / "benchmark_counts.json").read_text())
+        assert counts["paper_ga"]["0.52"]["networks"] == 2
     before = (out / "strategies.csv").read_text()
     capsys.readouterr()
     assert compare_strategies.main(args) == 0  # finished evolutions and cells are reused
