@@ -71,31 +71,16 @@ def flat_state(state) -> dict:
                 quality=p.quality, queue_ids=q.ids, queue_ops=q.ops, queue_quals=q.quals, queue_count=q.count)
 
 
-CLEAR_CACHES_ABOVE_GB = 4.0
-
-
-def _resident_gb() -> float:
-    with open("/proc/self/statm") as f:  # Linux; elsewhere the caches are dropped after every module
-        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**30
-
-
 @pytest.fixture(scope="module", autouse=True)
 def _fresh_jax_caches():
-    """Drop JAX's compiled executables after a test module once the process holds more
-    than CLEAR_CACHES_ABOVE_GB. One process compiling every kernel variant of the suite
-    crashed XLA's CPU compiler (a segfault inside backend_compile, twice at the same test,
-    which passes alone); dropping the caches bounds what accumulates. Below the bound the
-    modules share what they compiled (the small operations the tests run one by one are
-    most of the suite's compiles)."""
+    """Drop JAX's compiled executables after each test module. One process compiling
+    every kernel variant of the suite crashed XLA's CPU compiler (a segfault inside
+    backend_compile, twice at the same test, which passes alone); dropping the caches
+    bounds what accumulates, at the price of recompiling a few shared kernels."""
     yield
     import jax
 
-    try:
-        held = _resident_gb()
-    except (OSError, ValueError, IndexError):
-        held = float("inf")
-    if held > CLEAR_CACHES_ABOVE_GB:
-        jax.clear_caches()
+    jax.clear_caches()
 
 
 # every decision input of a queue of q, for the rules' tests (test_mechanisms, test_table)
