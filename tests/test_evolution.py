@@ -147,6 +147,15 @@ def test_resume_is_bit_identical_to_a_straight_run(tmp_path, capsys):
     assert ja["individuals"] == jb["individuals"]
     assert _log_without_wall(a) == _log_without_wall(b)
     assert evolve.main(TINY_ARGS + ["--generations", "4", "--out", str(tmp_path / "none"), "--resume"]) == 2
+    # analyze re-simulates each best network in the environments of its generation and checks its F
+    from cdmjax.commands.analyze import evaluation_rows
+    rows = evaluation_rows(a)
+    assert [r["network"] for r in rows] == ["evo0", "evo1"] and {r["evaluations"] for r in rows} == {2}
+    assert [r["fitness"] for r in rows] == pytest.approx([i["fitness"] for i in ja["individuals"]], abs=1e-6)
+    ja["individuals"][1]["fitness"] += 0.25
+    (a / "best_individuals.json").write_text(json.dumps(ja))
+    with pytest.raises(ValueError, match="run 1: re-simulated fitness"):
+        evaluation_rows(a)
 
 
 def _log_without_wall(folder):
@@ -378,7 +387,7 @@ def test_bad_multi_difficulty_setups_are_refused(kw, match):
 def test_multi_difficulty_late_evolution_end_to_end_resumes_and_re_simulates(tmp_path):
     # -m slow: its evolution and analysis kernels serve no other test; the default run checks a
     # multi-difficulty evaluation against separate simulations (above), the late fitness, resume
-    # and analyze's re-simulation on the paper's task
+    # and analyze's re-simulation on the paper's task (test_resume_is_bit_identical_to_a_straight_run)
     from cdmjax.commands import analyze, evolve
     args = ["--runs", "2", "--population", "4", "--difficulties", "0.25,0.82", "--durations", "20,30",
             "--fitness", "late", "--late-window", "10", "--patterns", "1", "--out", str(tmp_path / "e")]
