@@ -130,6 +130,13 @@ def mirror(setting: Setting) -> Setting:
     )
 
 
+# Settings are drawn SETTINGS_CHUNK at a time (setting i from fold_in(key, i) alone, so the
+# chunks are the batch's rows), and the first index and the tile count are traced (the
+# patterns compare ranks with it): one compiled kernel draws every batch size and every
+# difficulty of a configuration.
+SETTINGS_CHUNK = 128
+
+
 def make_settings(
     key: jax.Array, n_settings: int, rho: float, config: SimConfig, params: ModelParams,
     dominant: str = WHITE, cluster_scale: float = 0.0,
@@ -150,13 +157,6 @@ def make_settings(
               for start in range(0, max(n_settings, 1), SETTINGS_CHUNK)]
     batch = jax.tree_util.tree_map(lambda *x: jnp.concatenate(x)[:n_settings], *chunks)
     return batch if dominant == WHITE else mirror(batch)
-
-
-# Settings are drawn SETTINGS_CHUNK at a time (setting i from fold_in(key, i) alone, so the
-# chunks are the batch's rows), and the first index and the tile count are traced (the
-# patterns compare ranks with it): one compiled kernel draws every batch size and every
-# difficulty of a configuration.
-SETTINGS_CHUNK = 128
 
 
 @partial(jax.jit, static_argnums=(3, 5))
