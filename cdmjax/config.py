@@ -17,6 +17,10 @@ import jax.numpy as jnp
 from flax import struct
 
 BODY_MODELS = ("overlap", "contact")
+NEIGHBOURS = ("auto", "all_pairs", "grid")
+# The swarm size from which SimConfig.neighbours "auto" finds neighbours by cell lists
+# (where they run faster than all pairs; docs/devices.md).
+GRID_FROM = 250
 SWITCHES = ("listen_during_exploration", "broadcast_while_receiving", "avoid_from_heading", "refresh_known_sender",
             "walk_timers_twice", "vector_avoidance")
 
@@ -64,26 +68,19 @@ class SimConfig:
             each pushes every overlapping pair apart and keeps the bodies inside the
             walls. One pass suffices while robots avoid by turning on the spot; robots
             that pivot forward into each other (vector_avoidance) need more.
-        neighbour_slots: 0 (the default) traces the proximity rays, and resolves
-            contacts, against every other robot; M > 0 against neighbour lists of M
-            slots (cdmjax/swarm/neighbours.py), rebuilt when a robot has moved more than
-            neighbour_skin / 2, with all pairs while a list overflows: the same outcomes
-            (tested bit for bit), less work from about 100 robots on.
+        neighbours: how each robot finds the robots it senses, touches and hears
+            (cdmjax/swarm/neighbours.py): "all_pairs" tests every pair of robots;
+            "grid" uses neighbour lists built from a cell list of the arena, O(N) work
+            per swarm at constant density, with all pairs, a few rows at a time, for a
+            batch whose lists or cells overflow (counted, RunResult.neighbour_overflows);
+            "auto" (the default) is "grid" from GRID_FROM robots on. The same outcomes
+            either way (tested bit for bit).
+        neighbour_slots: slots M of the rays' and the contact solver's lists (the grid).
         neighbour_skin: the lists' margin beyond the rays' reach (ray_range +
-            robot_radius), in m.
-        neighbour_cells: 0 (the default) builds the lists from all pairs; C > 0 from a
-            cell list of C x C cells over the arena (neighbours.build_grid: O(N) per
-            swarm instead of O(N^2)), the same lists, with all pairs for a swarm whose
-            cell list overflows (a cell holding more than neighbour_cell_capacity robots,
-            or cells narrower than the lists' radius).
-        neighbour_cell_capacity: robots a cell of the cell list holds.
-        comm_slots: 0 (the default) delivers each broadcast round over all pairs of
-            robots; K > 0 over lists of the robots within comm_range built from a cell
-            list at every round (comm_cells x comm_cells cells of comm_cell_capacity
-            robots; messaging.deliver_listed), the same queues, with all pairs for the
-            round of a batch where a list or a cell overflows.
-        comm_cells: cells per side of the broadcast's cell list (needs comm_slots).
-        comm_cell_capacity: robots a cell of the broadcast's cell list holds.
+            robot_radius), in m; a list is rebuilt once a robot moved half of it.
+        neighbour_capacity: robots a row of three cells of the lists' cell list holds.
+        comm_slots: slots K of the broadcast's lists of the robots within comm_range.
+        comm_capacity: robots a row of three cells of the broadcast's cell list holds.
 
     The switches are static: each value compiles its own kernel, with no work spent on
     the branch not taken. Constructing a SimConfig validates it (ValueError).
@@ -104,16 +101,20 @@ class SimConfig:
     walk_timers_twice: bool = struct.field(pytree_node=False, default=False)
     vector_avoidance: bool = struct.field(pytree_node=False, default=False)
     contact_passes: int = struct.field(pytree_node=False, default=1)
-    neighbour_slots: int = struct.field(pytree_node=False, default=0)
+    neighbours: str = struct.field(pytree_node=False, default="auto")
+    neighbour_slots: int = struct.field(pytree_node=False, default=8)
     neighbour_skin: float = struct.field(pytree_node=False, default=0.1)
-    neighbour_cells: int = struct.field(pytree_node=False, default=0)
-    neighbour_cell_capacity: int = struct.field(pytree_node=False, default=8)
-    comm_slots: int = struct.field(pytree_node=False, default=0)
-    comm_cells: int = struct.field(pytree_node=False, default=0)
-    comm_cell_capacity: int = struct.field(pytree_node=False, default=12)
+    neighbour_capacity: int = struct.field(pytree_node=False, default=16)
+    comm_slots: int = struct.field(pytree_node=False, default=32)
+    comm_capacity: int = struct.field(pytree_node=False, default=64)
 
     def __post_init__(self):
         self.validate()
+
+    @property
+    def grid(self) -> bool:
+        """Whether the kernel finds neighbours by the cell lists (`neighbours`)."""
+        return self.neighbours == "grid" or (self.neighbours == "auto" and self.n_robots >= GRID_FROM)
 
     def every(self, period: float) -> int:
         """Number of steps between two events of the given period.
@@ -150,17 +151,12 @@ class SimConfig:
             steps_of(getattr(self, name), self.dt, name)
         if not (isinstance(self.contact_passes, int) and self.contact_passes >= 1):
             raise ValueError(f"contact_passes must be an int >= 1, got {self.contact_passes!r}")
-        if not (isinstance(self.neighbour_slots, int) and not isinstance(self.neighbour_slots, bool)
-                and self.neighbour_slots >= 0):
-            raise ValueError(f"neighbour_slots must be an int >= 0, got {self.neighbour_slots!r}")
-        for name in ("neighbour_cells", "neighbour_cell_capacity", "comm_slots", "comm_cells", "comm_cell_capacity"):
-            v, low = getattr(self, name), 1 if name.endswith("capacity") else 0
-            if not (isinstance(v, int) and not isinstance(v, bool) and v >= low):
-                raise ValueError(f"{name} must be an int >= {low}, got {v!r}")
-        if self.neighbour_cells and not self.neighbour_slots:
-            raise ValueError("neighbour_cells builds the neighbour lists: it needs neighbour_slots > 0")
-        if bool(self.comm_slots) != bool(self.comm_cells):
-            raise ValueError("comm_slots and comm_cells go together: the broadcast's lists come from its cell list")
+        if self.neighbours not in NEIGHBOURS:
+            raise ValueError(f"neighbours must be one of {NEIGHBOURS}, got {self.neighbours!r}")
+        for name in ("neighbour_slots", "neighbour_capacity", "comm_slots", "comm_capacity"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
+                raise ValueError(f"{name} must be an int >= 1, got {v!r}")
         if not self.neighbour_skin > 0:
             raise ValueError(f"neighbour_skin must be positive, got {self.neighbour_skin}")
         if self.body_model not in BODY_MODELS:
@@ -387,8 +383,9 @@ LEGACY_MODEL_CHANGES = {"refresh_known_sender": False}
 
 # SimConfig fields that say how the kernel computes, never what (tested bit for bit):
 # not part of the model, so results and caches are shared with and without them.
-COMPUTATION_FIELDS = ("neighbour_slots", "neighbour_skin", "neighbour_cells", "neighbour_cell_capacity",
-                      "comm_slots", "comm_cells", "comm_cell_capacity")
+COMPUTATION_FIELDS = ("neighbours", "neighbour_slots", "neighbour_skin", "neighbour_capacity", "comm_slots",
+                      "comm_capacity", "neighbour_cells", "neighbour_cell_capacity", "comm_cells",
+                      "comm_cell_capacity")  # the last four: fields of earlier records
 
 
 def model_record(preset: Preset) -> dict:

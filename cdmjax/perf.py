@@ -3,6 +3,8 @@ and experiments.gpu_check print. One robot-step is one robot advanced by one ste
 
 from __future__ import annotations
 
+import resource
+
 import time
 
 import jax
@@ -52,30 +54,36 @@ def time_best(fn, repeats: int = REPEATS):
 
 
 def measure_benchmark(mechanism: str, batch: int, duration: float, preset: str, robots: int | None = None,
-                      repeats: int = REPEATS, grow_arena: bool = False, neighbour_slots: int = 0,
+                      repeats: int = REPEATS, grow_arena: bool = False, neighbours: str = "auto",
                       execution=None) -> dict:
     """Benchmark kernel: one batched rollout of a hand-coded rule (optionally with another
     swarm size, in the preset's arena or, with `grow_arena`, one of the same density, and
-    with the rays' neighbour lists of `neighbour_slots` slots), under `execution` (blocks,
-    devices, backend policy; default: the process's)."""
+    with SimConfig.neighbours `neighbours`), under `execution` (blocks, devices, backend
+    policy; default: the process's). The row counts the neighbour overflows (polls and
+    rounds that ran all pairs) of the last call."""
     p = get_preset(preset)
     if robots:
         p = resized(p, robots, fixed_arena=not grow_arena)
-    if neighbour_slots:
-        p = override(p, neighbour_slots=neighbour_slots)
+    p = override(p, neighbours=neighbours)
     settings = arena.make_settings(jax.random.PRNGKey(0), batch, 0.25, p.config, p.params)
     keys = jax.random.split(jax.random.PRNGKey(1), batch)
     mech = mechanisms.get(mechanism)
     mp = None
     if mech.name in NETWORKS:  # one random genome per run
         mp = jax.random.uniform(jax.random.PRNGKey(3), (batch, N_GENES), minval=-2, maxval=2)
-    wall, comp = time_best(lambda: jax.block_until_ready(
-        simulator.simulate(mech, settings, keys, p.config, p.params, duration, mech_params=mp,
-                           execution=execution).final_correct_fraction), repeats)
+    last = {}
+
+    def call():
+        last["result"] = jax.block_until_ready(simulator.simulate(mech, settings, keys, p.config, p.params, duration,
+                                                                  mech_params=mp, execution=execution))
+
+    wall, comp = time_best(call, repeats)
     steps = batch * p.config.n_steps(duration) * p.config.n_robots
     return dict(kernel="benchmark", mechanism=mechanism, batch=batch, robots=p.config.n_robots,
                 **_execution_fields(execution),
-                arena_m=float(p.params.arena_size), neighbour_slots=neighbour_slots, wall_s=wall, compile_s=comp,
+                arena_m=float(p.params.arena_size), neighbours="grid" if p.config.grid else "all_pairs",
+                neighbour_overflows=int(np.sum(np.asarray(last["result"].neighbour_overflows))), wall_s=wall,
+                compile_s=comp, peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
                 robot_steps=steps, robot_steps_per_s=steps / wall, unsure_runs=unsure_runs(mech, mp, p.config))
 
 

@@ -127,9 +127,9 @@ def test_a_round_with_the_cpu_forms_is_the_plain_round():
 
 
 def test_a_round_over_neighbour_lists_is_the_all_pairs_round():
-    """deliver_listed over lists built from a cell list with the communication range:
-    the same queues as deliver over all pairs, round after round, batched, with and
-    without refreshes and qualities, robots moving between rounds."""
+    """deliver_listed over lists built from a cell list with the communication range,
+    and deliver_by_rows: the same queues as deliver over all pairs, round after round,
+    batched, with and without refreshes and qualities, robots moving between rounds."""
     import jax
 
     from cdmjax.swarm import neighbours, sensors
@@ -144,11 +144,15 @@ def test_a_round_over_neighbour_lists_is_the_all_pairs_round():
             op = jnp.asarray(r.integers(0, 2, (n, b)), jnp.int32)
             snd, lis = (jnp.asarray(r.random((n, b)) < 0.5) for _ in range(2))
             qual = jnp.asarray(r.random((n, b)), jnp.float32) if with_quality else None
-            near = neighbours.build_grid(pos, comm, slots, size, 4, 12)
+            near = neighbours.build_grid(pos, comm, slots, size, 4, 24)
             assert not np.any(np.asarray(near.overflow))
             in_range = sensors.pairwise_sq_distance(pos) <= comm ** 2
+            old = a
             a = messaging.deliver(a, op, snd, lis, in_range, refresh=refresh, quality=qual)
             c = messaging.deliver_listed(c, op, snd, lis, near, refresh=refresh, quality=qual)
+            rows = messaging.deliver_by_rows(old, op, snd, lis, pos, comm, refresh=refresh, quality=qual)
+            for f in ("ids", "ops", "quals", "count"):  # all pairs a few listeners at a time: the same round
+                np.testing.assert_array_equal(np.asarray(getattr(rows, f)), np.asarray(getattr(a, f)), err_msg=f)
         for f in ("ids", "ops", "quals", "count"):
             np.testing.assert_array_equal(np.asarray(getattr(c, f)), np.asarray(getattr(a, f)), err_msg=f)
         assert int((np.asarray(a.count) > q).sum()) > 0  # queues did evict their oldest entries

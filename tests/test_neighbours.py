@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from cdmjax import mechanisms
-from cdmjax.config import SimConfig, get_preset, model_digest, model_record, override, resized, same_model
+from cdmjax.config import GRID_FROM, SimConfig, get_preset, model_digest, model_record, override, resized, same_model
 from cdmjax.swarm import arena, motion, neighbours, sensors
 from cdmjax.swarm.simulator import simulate, trajectory
 
@@ -34,23 +34,53 @@ def test_lists_hold_the_first_robots_within_the_radius_in_index_order():
     assert np.any(np.asarray(neighbours.build(pos, radius, 3).overflow))  # the small lists do overflow here
 
 
-@pytest.mark.parametrize("n,size,slots,cells,capacity", [
+def _row_overflow(pos, radius, size, max_cells, capacity):
+    """(*batch) bool, counted here: some robot's three rows of three cells hold more than
+    `capacity` robots, or the cells are narrower than the radius."""
+    cells = int(min(max_cells, max(1, np.floor(size / radius))))
+    p = np.asarray(pos).reshape(pos.shape[0], 2, -1)
+    out = []
+    for k in range(p.shape[2]):
+        c = np.clip(np.floor(p[:, :, k] / (size / cells)), 0, cells - 1).astype(int)
+        worst = 0
+        for cx, cy in c:
+            for dx in (-1, 0, 1):
+                if 0 <= cx + dx < cells:
+                    worst = max(worst, int(np.sum((c[:, 0] == cx + dx) & (np.abs(c[:, 1] - cy) <= 1))))
+        out.append(worst > capacity or size / cells < radius)
+    return np.array(out).reshape(pos.shape[2:])
+
+
+@pytest.mark.parametrize("n,size,slots,max_cells,capacity", [
     (12, 0.8, 11, 2, 12), (12, 0.8, 3, 2, 12),  # one list overflows
-    (200, 6.0, 8, 20, 6), (200, 6.0, 8, 20, 2),  # cells of 2 overflow
-    (50, 2.0, 6, 8, 4), (30, 2.0, 6, 9, 8)])  # cells of 2.0 / 9 m, narrower than the radius
-def test_lists_from_a_cell_list_are_the_all_pairs_lists_or_say_they_overflow(n, size, slots, cells, capacity):
-    radius = 0.3 if cells != 9 else 0.25
-    pos = _positions(n, 6, size, seed=n + cells + capacity)
+    (200, 6.0, 8, 20, 12), (200, 6.0, 8, 20, 4),  # rows of 4 overflow
+    (50, 2.0, 6, 8, 12), (30, 2.0, 6, 3, 30)])  # cells of 2.0 / 6 m (6 fit the radius), or 3 capped
+def test_lists_from_a_cell_list_are_the_all_pairs_lists_or_say_they_overflow(n, size, slots, max_cells, capacity):
+    radius = 0.3
+    pos = _positions(n, 6, size, seed=n + max_cells + capacity)
     pos = pos.reshape(n, 2, 2, 3)  # two batch axes
-    a, g = neighbours.build(pos, radius, slots), neighbours.build_grid(pos, radius, slots, size, cells, capacity)
+    a = neighbours.build(pos, radius, slots)
+    g = neighbours.build_grid(pos, radius, slots, size, max_cells, capacity)
     ok = ~np.asarray(g.overflow)
     for f in ("idx", "valid"):
         np.testing.assert_array_equal(np.asarray(getattr(g, f))[..., ok], np.asarray(getattr(a, f))[..., ok])
-    assert np.all(np.asarray(g.overflow) >= np.asarray(a.overflow))  # a list that overflows says so either way
-    counts = np.stack([np.histogram2d(np.asarray(pos[:, 0, i, j]), np.asarray(pos[:, 1, i, j]), bins=cells,
-                                      range=[[0, size], [0, size]])[0].max() for i in range(2) for j in range(3)])
-    cell_overflow = (counts > capacity).reshape(2, 3) | (size / cells < radius)
-    np.testing.assert_array_equal(np.asarray(g.overflow), np.asarray(a.overflow) | cell_overflow)
+    np.testing.assert_array_equal(np.asarray(g.overflow),
+                                  np.asarray(a.overflow) | _row_overflow(pos, radius, size, max_cells, capacity))
+
+
+def test_all_pairs_by_rows_are_all_pairs_bit_for_bit():
+    # compiled, as in the kernel (op by op, eagerly, XLA rounds some products apart)
+    pos = _positions(30, 5, 0.7, seed=9)  # crowded: many hits and overlaps
+    heading = jax.random.uniform(jax.random.PRNGKey(10), (30, 5), maxval=2 * np.pi)
+    for preset in ("paper", "argos"):
+        params = get_preset(preset).params
+        rows = jax.jit(lambda p, h: sensors.proximity(p, h, params, by_rows=True))(pos, heading)
+        pairs = jax.jit(lambda p, h: sensors.proximity(p, h, params))(pos, heading)
+        for x, y in zip(rows, pairs):
+            np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+        assert np.asarray(pairs[1]).mean() > 0.3
+        np.testing.assert_array_equal(np.asarray(jax.jit(lambda p: motion.resolve_contacts(p, params, by_rows=True))(pos)),
+                                      np.asarray(jax.jit(lambda p: motion.resolve_contacts(p, params))(pos)))
 
 
 def test_rays_against_fresh_lists_see_the_same_hits_as_against_all_robots():
@@ -85,74 +115,64 @@ def test_contacts_against_the_lists_push_exactly_as_against_all_robots():
                                   np.asarray(motion.resolve_contacts(pos, params)))
 
 
-def _broadcast_lists(slots, capacity):
-    return lambda p: dict(comm_slots=slots, comm_cells=max(1, int(float(p.params.arena_size) / 0.75)),
-                          comm_cell_capacity=capacity)
-
-
-@pytest.mark.parametrize("preset,robots,mech,lists", [
-    # the rays' and the contact solver's lists
-    # lists of 3 overflow on about a quarter of the polls: both paths (-m slow: the case below
-    # runs the same lists, built from a cell list)
-    pytest.param("paper", 20, "vm", dict(neighbour_slots=3), marks=pytest.mark.slow),
-    ("argos-code", 20, "hc2", dict(neighbour_slots=8)),  # vector avoidance and the contact solver (4 passes)
-    ("paper", 20, "vm", dict(neighbour_slots=3, neighbour_cells=6, neighbour_cell_capacity=3)),  # from a cell list
-    pytest.param("argos-code", 20, "hc2", dict(neighbour_slots=8, neighbour_cells=5, neighbour_cell_capacity=3),
+@pytest.mark.parametrize("preset,robots,mech,grid", [
+    ("paper", 20, "vm", {}),  # the default capacities: hardly a poll or round overflows
+    # small lists and rows: many polls and rounds overflow, all pairs by rows then
+    ("argos-code", 20, "hc2", dict(neighbour_slots=2, neighbour_capacity=3, comm_slots=4, comm_capacity=6)),
+    pytest.param("paper", 20, "vm", dict(neighbour_slots=2, neighbour_capacity=2, comm_slots=3, comm_capacity=4),
                  marks=pytest.mark.slow),
-    pytest.param("paper", 50, "hc2", dict(neighbour_slots=8), marks=pytest.mark.slow),  # a grown arena
-    pytest.param("argos", 50, "vm", dict(neighbour_slots=8), marks=pytest.mark.slow),  # the contact solver, one pass
-    # the broadcast's lists within 0.7 m, from cells of at least 0.75 m
-    # lists of 16 in a 2 m arena: hardly a round overflows (-m slow: the case below runs both paths)
-    pytest.param("paper", 20, "hc2", _broadcast_lists(16, 12), marks=pytest.mark.slow),
-    ("paper", 20, "vm", _broadcast_lists(10, 8)),  # lists of 10: some swarms overflow at the start, all pairs then
-    pytest.param("paper", 50, "dc", _broadcast_lists(16, 12), marks=pytest.mark.slow),  # qualities travel
+    pytest.param("paper", 50, "hc2", {}, marks=pytest.mark.slow),  # a grown arena
+    pytest.param("argos", 50, "vm", {}, marks=pytest.mark.slow),  # the contact solver, one pass
+    pytest.param("paper", 50, "dc", {}, marks=pytest.mark.slow),  # qualities travel
 ])
-def test_runs_with_lists_equal_all_pairs_runs_bit_for_bit(preset, robots, mech, lists):
+def test_runs_with_the_grid_equal_all_pairs_runs_bit_for_bit(preset, robots, mech, grid):
     p = resized(get_preset(preset), robots)
     settings = arena.make_settings(jax.random.PRNGKey(4), 12, 0.52, p.config, p.params)
     keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(5), i))(jnp.arange(12))
     m = mechanisms.get(mech)
-    a = simulate(m, settings, keys, p.config, p.params, 60.0)
-    changes = lists(p) if callable(lists) else lists
-    b = simulate(m, settings, keys, override(p, **changes).config, p.params, 60.0)
+    a = simulate(m, settings, keys, override(p, neighbours="all_pairs").config, p.params, 60.0)
+    b = simulate(m, settings, keys, override(p, neighbours="grid", **grid).config, p.params, 60.0)
     for f in RESULT_FIELDS:
         np.testing.assert_array_equal(np.asarray(getattr(b, f)), np.asarray(getattr(a, f)), err_msg=f)
+    assert not np.any(np.asarray(a.neighbour_overflows))
+    overflows = np.asarray(b.neighbour_overflows)
+    assert overflows.any() if grid else overflows.sum() <= 12  # the small ones overflow, the default hardly
 
 
 @pytest.mark.slow  # every step's state at 50 robots; the default run compares whole runs (above)
-def test_a_trajectory_with_lists_is_the_all_pairs_trajectory():
+def test_a_trajectory_with_the_grid_is_the_all_pairs_trajectory():
     p = resized(get_preset("paper"), 50)
     setting = jax.tree_util.tree_map(lambda x: x[0], arena.make_settings(jax.random.PRNGKey(6), 1, 0.52,
                                                                          p.config, p.params))
     m = mechanisms.get("hc2")
-    ta, ra = trajectory(m, setting, jax.random.PRNGKey(7), p.config, p.params, 40.0)
-    tb, rb = trajectory(m, setting, jax.random.PRNGKey(7), override(p, neighbour_slots=6).config, p.params, 40.0)
+    ta, ra = trajectory(m, setting, jax.random.PRNGKey(7), override(p, neighbours="all_pairs").config, p.params, 40.0)
+    tb, rb = trajectory(m, setting, jax.random.PRNGKey(7), override(p, neighbours="grid").config, p.params, 40.0)
     for f in ("position", "heading", "opinion", "decided"):
         np.testing.assert_array_equal(np.asarray(getattr(tb, f)), np.asarray(getattr(ta, f)), err_msg=f)
 
 
+def test_the_grid_is_the_default_from_grid_from_robots_on():
+    assert not SimConfig(n_robots=GRID_FROM - 2).grid and SimConfig(n_robots=GRID_FROM).grid
+    assert SimConfig(neighbours="grid").grid and not SimConfig(n_robots=1000, neighbours="all_pairs").grid
+
+
 def test_bad_neighbour_settings_are_refused():
-    with pytest.raises(ValueError, match="neighbour_slots"):
-        SimConfig(neighbour_slots=-1)
+    with pytest.raises(ValueError, match="neighbours must be one of"):
+        SimConfig(neighbours="cells")
+    for name in ("neighbour_slots", "neighbour_capacity", "comm_slots", "comm_capacity"):
+        with pytest.raises(ValueError, match=f"{name} must be an int >= 1"):
+            SimConfig(**{name: 0})
     with pytest.raises(ValueError, match="neighbour_slots"):
         SimConfig(neighbour_slots=2.5)
     with pytest.raises(ValueError, match="neighbour_skin"):
-        SimConfig(neighbour_slots=4, neighbour_skin=0.0)
-    with pytest.raises(ValueError, match="needs neighbour_slots"):
-        SimConfig(neighbour_cells=4)
-    with pytest.raises(ValueError, match="neighbour_cell_capacity"):
-        SimConfig(neighbour_slots=4, neighbour_cells=4, neighbour_cell_capacity=0)
-    with pytest.raises(ValueError, match="go together"):
-        SimConfig(comm_slots=8)
-    with pytest.raises(ValueError, match="comm_slots must be"):
-        SimConfig(comm_slots=-1, comm_cells=2)
+        SimConfig(neighbour_skin=0.0)
 
 
-def test_neighbour_lists_are_not_part_of_the_model():
+def test_neighbour_search_is_not_part_of_the_model():
     p = get_preset("paper")
-    q = override(p, neighbour_slots=8, neighbour_skin=0.2, neighbour_cells=6, neighbour_cell_capacity=4,
-                 comm_slots=8, comm_cells=2, comm_cell_capacity=9)
+    q = override(p, neighbours="grid", neighbour_slots=4, neighbour_skin=0.2, neighbour_capacity=4, comm_slots=8,
+                 comm_capacity=9)
     assert model_record(q) == model_record(p) and model_digest(q) == model_digest(p)
     # records written while the fields were in the record still describe the model
-    assert same_model(dict(model_record(p), neighbour_slots=0, neighbour_skin=0.1), p)
+    assert same_model(dict(model_record(p), neighbour_slots=0, neighbour_skin=0.1, neighbour_cells=0), p)
     assert not same_model(dict(model_record(p), comm_range=0.5), p)

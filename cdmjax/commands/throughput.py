@@ -49,9 +49,13 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--robots-batch", type=int, default=1024, help="batch of the --robots measurements (default 1024)")
     ap.add_argument("--grow-arena", action="store_true",
                     help="with --robots: grow the arena at 10 cm tiles to keep the density (default: same arena)")
-    ap.add_argument("--neighbour-slots", type=int, default=0,
-                    help="with --robots: also time each swarm size with the rays' neighbour lists of this many "
-                         "slots (SimConfig.neighbour_slots; same outcomes), right after its all-pairs kernel")
+    ap.add_argument("--neighbours", default="auto", choices=("auto", "all_pairs", "grid", "both"),
+                    help="with --robots: how robots find their neighbours (SimConfig.neighbours; same outcomes); "
+                         "both: each swarm size with all pairs (up to --all-pairs-up-to robots), then with the "
+                         "cell lists (default auto)")
+    ap.add_argument("--all-pairs-up-to", type=int, default=200,
+                    help="with --neighbours both: the largest swarm timed with all pairs too (default 200; all "
+                         "pairs at 500 robots and more take longer to compile than to be worth timing)")
     ap.add_argument("--mechanisms", default="", help="also time the benchmark kernel of each of these "
                     "mechanisms at batch 1024, e.g. vm,mr,hc1,hc2,dc,ann (the ANN with a random genome)")
     ap.add_argument("--networks", default="ann", help="networks of the evolution kernel, each timed at every "
@@ -80,15 +84,11 @@ def main(argv=None) -> int:
         rows.append(measure_benchmark(args.mechanism, b, args.duration, args.preset, repeats=args.repeats))
         say(rows[-1])
     for n in [int(x) for x in args.robots.split(",") if x]:
-        rows.append(measure_benchmark(args.mechanism, args.robots_batch, args.duration, args.preset, robots=n,
-                                      repeats=args.repeats, grow_arena=args.grow_arena))
-        rows[-1]["kernel"] = f"bench-N{n}"
-        say(rows[-1])
-        if args.neighbour_slots:
+        both = ("all_pairs", "grid") if n <= args.all_pairs_up_to else ("grid",)
+        for how in (both if args.neighbours == "both" else (args.neighbours,)):
             rows.append(measure_benchmark(args.mechanism, args.robots_batch, args.duration, args.preset, robots=n,
-                                          repeats=args.repeats, grow_arena=args.grow_arena,
-                                          neighbour_slots=args.neighbour_slots))
-            rows[-1]["kernel"] = f"bench-N{n}-near{args.neighbour_slots}"
+                                          repeats=args.repeats, grow_arena=args.grow_arena, neighbours=how))
+            rows[-1]["kernel"] = f"bench-N{n}-{rows[-1]['neighbours']}"
             say(rows[-1])
     for m in [x.strip() for x in args.mechanisms.split(",") if x.strip()]:
         rows.append(measure_benchmark(m, 1024, args.duration, args.preset, repeats=args.repeats))

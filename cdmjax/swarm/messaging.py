@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import functools
 
+import jax
 import jax.numpy as jnp
 from flax import struct
 
+from cdmjax.swarm import neighbours
 from cdmjax.swarm.backend import PLAIN_FORMS, Forms
 from cdmjax.swarm.layout import off_diagonal, trailing
 
@@ -148,7 +150,8 @@ def deliver_listed(queue: Queue, opinion, sender, listener, near, refresh: bool 
     The work is over (N, K, *batch) pairs of robots and list slots, K the lists' length,
     instead of (N, N, *batch): senders are visited in ascending index, as `deliver`
     visits them, so the unique-sender test, the refresh and the FIFO insertion order are
-    the same."""
+    the same. `queue` and `listener` may hold some robots' rows only (the rows of
+    `near`), `opinion`, `sender` and `quality` are every robot's."""
     queue_ids, queue_ops, queue_quals, queue_count = queue.ids, queue.ops, queue.quals, queue.count
     q, k = queue_ids.shape[1], near.idx.shape[1]
     nb = queue_ids.ndim - 2
@@ -162,35 +165,75 @@ def deliver_listed(queue: Queue, opinion, sender, listener, near, refresh: bool 
     known = functools.reduce(jnp.logical_or, [(queue_ids[:, s][:, None] == j) & full[:, s][:, None] for s in range(q)])
     op_j = of(opinion)
     qual_j = None if quality is None else of(quality)
+
+    def take(hit, value, out):  # out with value where hit (a pick of `_picks`' kind)
+        return jnp.where(hit, value, out) if out is not None else None
+
     if refresh:  # (N, Q, *b): the opinion + 1 (0: none) and quality the slot's sender sent now
-        sent = jnp.zeros(queue_ops.shape, queue_ops.dtype)
-        sent_q = None if quality is None else jnp.zeros(queue_quals.shape, quality.dtype)
-        for s in range(k):
+        def refreshed(s, sent):
             hit = heard[:, s][:, None] & (queue_ids == j[:, s][:, None]) & full
-            sent = jnp.where(hit, op_j[:, s][:, None] + 1, sent)
-            if quality is not None:
-                sent_q = jnp.where(hit, qual_j[:, s][:, None], sent_q)
+            return take(hit, op_j[:, s][:, None] + 1, sent[0]), take(hit, _at(qual_j, s), sent[1])
+
+        sent, sent_q = _over_slots(k, refreshed, (jnp.zeros(queue_ops.shape, queue_ops.dtype),
+                                                  None if quality is None else jnp.zeros(queue_quals.shape,
+                                                                                         quality.dtype)))
         queue_ops = jnp.where(sent > 0, sent - 1, queue_ops)
         if quality is not None:
             queue_quals = jnp.where(sent > 0, sent_q, queue_quals).astype(queue_quals.dtype)
     new = heard & ~known
-    counts, n_new = [], jnp.zeros(new.shape[:1] + new.shape[2:], jnp.int32)
-    for s in range(k):  # the prefix sum over the list: new senders' order of insertion
-        n_new = n_new + new[:, s]
-        counts.append(n_new)
-    rank = jnp.stack(counts, axis=1) - 1
-    target = jnp.where(new & (rank >= (n_new - q)[:, None]), (queue_count[:, None] + rank) % q, q)
+    n_new = jnp.sum(new, axis=1, dtype=jnp.int32)  # (N, *b)
     entry = j * 2 + op_j + 1
     slots = trailing(jnp.arange(q, dtype=jnp.int32), nb)[None]  # (1, Q, 1...)
-    got = jnp.zeros(queue_ids.shape, jnp.int32)
-    got_q = None if quality is None else jnp.zeros(queue_quals.shape, quality.dtype)
-    for s in range(k):
-        hit = target[:, s][:, None] == slots
-        got = jnp.where(hit, entry[:, s][:, None], got)
-        if quality is not None:
-            got_q = jnp.where(hit, qual_j[:, s][:, None], got_q)
+
+    def insert(s, carry):  # the list's new senders in order: each to its FIFO slot (only the last Q survive)
+        before, got, got_q = carry
+        rank = before + new[:, s] - 1
+        target = jnp.where(new[:, s] & (rank >= n_new - q), (queue_count + rank) % q, q)
+        hit = target[:, None] == slots
+        return before + new[:, s], take(hit, entry[:, s][:, None], got), take(hit, _at(qual_j, s), got_q)
+
+    _, got, got_q = _over_slots(k, insert, (jnp.zeros(n_new.shape, jnp.int32), jnp.zeros(queue_ids.shape, jnp.int32),
+                                            None if quality is None else jnp.zeros(queue_quals.shape, quality.dtype)))
     any_hit = got > 0
     if quality is not None:
         queue_quals = jnp.where(any_hit, got_q, queue_quals).astype(queue_quals.dtype)
     return Queue(jnp.where(any_hit, (got - 1) >> 1, queue_ids), jnp.where(any_hit, (got - 1) & 1, queue_ops),
-                 queue_quals, queue_count + n_new.astype(jnp.int32))
+                 queue_quals, queue_count + n_new)
+
+
+def deliver_by_rows(queue: Queue, opinion, sender, listener, position, comm_range, refresh: bool = False,
+                    quality=None) -> Queue:
+    """`deliver` over all pairs, a few listeners at a time (neighbours.by_rows): each
+    listener's row of the round over a list of every robot within comm_range, so the same
+    queues in memory of a few rows. The fallback of a round whose lists overflow."""
+    n, nb = position.shape[0], position.ndim - 2
+    every = jnp.broadcast_to(trailing(jnp.arange(n, dtype=jnp.int32), nb)[None], (1, n) + position.shape[2:])
+
+    def row(i):  # listener i's queue after the round, with a leading axis of one
+        rx, ry = position[None, :, 0] - position[i, 0][None, None], position[None, :, 1] - position[i, 1][None, None]
+        in_range = (rx * rx + ry * ry <= comm_range**2) & (every != i)  # (1, j, *b), as pairwise_sq_distance
+        near = neighbours.Near(idx=every, valid=in_range, anchor=None, overflow=None)
+        mine = jax.tree_util.tree_map(lambda x: x[i][None], queue)
+        return deliver_listed(mine, opinion, sender, listener[i][None], near, refresh, quality)
+
+    return jax.tree_util.tree_map(lambda x: x[:, 0], neighbours.by_rows(row, n))
+
+
+# Lists up to this long are delivered slot by slot in line (elementwise, fused with
+# their users); longer ones, all robots in `deliver_by_rows`, in a rolled loop.
+_UNROLL = 64
+
+
+def _over_slots(k: int, body, carry):
+    """`body(s, carry)` for the list slots s = 0..k-1 in order: the same integer and
+    select operations either way, in line for short lists, a rolled loop for long."""
+    if k <= _UNROLL:
+        for s in range(k):
+            carry = body(s, carry)
+        return carry
+    return jax.lax.fori_loop(0, k, body, carry)
+
+
+def _at(values, s):
+    """values[:, s][:, None] ((N, 1, *b), the slot's value for every slot of a queue), or None."""
+    return None if values is None else values[:, s][:, None]

@@ -11,7 +11,7 @@ from cdmjax.mechanisms.base import pick
 from cdmjax.swarm import neighbours, trig
 from cdmjax.swarm.backend import PLAIN_FORMS, Forms
 from cdmjax.swarm.rng import split_uniform, exponential
-from cdmjax.swarm.layout import off_diagonal
+from cdmjax.swarm.layout import off_diagonal, trailing
 
 STRAIGHT, ROTATE, AVOID, UNSTUCK = 0, 1, 2, 3
 
@@ -160,23 +160,36 @@ def act(walk: Walk, body: Body, params: ModelParams, config: SimConfig, near=Non
             else:
                 position = jax.lax.cond(neighbours.fresh(near, position, margin) & ~jnp.any(near.overflow),
                                         lambda p: resolve_contacts(p, params, near),
-                                        lambda p: resolve_contacts(p, params), position)
+                                        lambda p: resolve_contacts(p, params, by_rows=True), position)
     return walk, Body(position, heading, sin_h, cos_h)
 
 
-def resolve_contacts(position: jnp.ndarray, params: ModelParams, near=None) -> jnp.ndarray:
+def resolve_contacts(position: jnp.ndarray, params: ModelParams, near=None, by_rows: bool = False) -> jnp.ndarray:
     """Push overlapping bodies apart along their centre line, then keep them inside the walls.
 
     position (N, 2, *batch); `near`: neighbour lists holding every robot within contact
-    distance, to test those pairs only."""
+    distance, to test those pairs only; `by_rows`: every pair, a few robots at a time
+    (neighbours.by_rows), the same pushes in memory of a few rows."""
     r, size = params.robot_radius, params.arena_size
+    n, nb = position.shape[0], position.ndim - 2
+    if by_rows:  # robot i's push from every robot: row i of the pairs below
+        def push_on(i):
+            rel = position[i][None, None] - position[None]  # (1, j, 2, *batch): i minus j
+            return _push(rel, trailing(jnp.arange(n) != i, nb)[None], r)[0]
+
+        return jnp.clip(position + neighbours.by_rows(push_on, n), r, size - r)
     if near is None:
         rel = position[:, None] - position[None, :]  # (i, j, 2, *batch): i minus j
-        others = off_diagonal(position.shape[0], position.ndim - 2)
+        others = off_diagonal(n, nb)
     else:  # (i, slot, 2, *batch): i minus its listed neighbour
         rx, ry = neighbours.offsets(position, near)
         rel, others = jnp.stack([-rx, -ry], axis=2), near.valid
+    return jnp.clip(position + _push(rel, others, r), r, size - r)
+
+
+def _push(rel, others, r):
+    """(i, 2, *batch): the sum of the pushes on each robot i from the robots j it overlaps,
+    rel (i, j, 2, *batch) its centre minus theirs, others (i, j, *batch) the pairs."""
     d = jnp.sqrt(rel[:, :, 0] * rel[:, :, 0] + rel[:, :, 1] * rel[:, :, 1] + 1e-12)
     overlap = jnp.where(others, jnp.maximum(2 * r - d, 0.0), 0.0)
-    push = jnp.sum((0.5 * overlap / d)[:, :, None] * rel, axis=1)
-    return jnp.clip(position + push, r, size - r)
+    return jnp.sum((0.5 * overlap / d)[:, :, None] * rel, axis=1)

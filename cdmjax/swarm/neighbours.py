@@ -1,38 +1,40 @@
-"""Neighbour lists for the proximity rays, the contact solver and the broadcast (SimConfig.neighbour_slots, comm_slots).
+"""The spatial neighbour search of large swarms (SimConfig.neighbours "grid"): cell
+lists, the neighbour lists built from them, and all pairs a few rows at a time.
 
 The rays of robot i can only hit a robot whose centre lies within ray_range +
-robot_radius of i. A list keeps, per robot, the first M robots (ascending index)
-within that reach plus a skin at the time it was built; while no robot has moved more
-than skin / 2 since then, every robot within reach is on its list, so the rays traced
-against the list give the same hits within range as against all robots (see
-sensors.proximity for what may differ beyond it). A list is rebuilt when a robot has
-moved further, and the all-pairs rays are used instead while a list overflowed (a
-robot had more than M robots within reach + skin), so the outcomes never depend on M.
-The contact solver (body_model "contact") uses the same lists while every robot is
-within (reach + skin - 2 robot_radius) / 2 of its anchor, which keeps every pair in
-contact on them, and all pairs otherwise.
+robot_radius of i, and two bodies touch only within 2 robot_radius. A list keeps, per
+robot, the first M robots (ascending index) within that reach plus a skin at the time
+it was built; while no robot has moved more than skin / 2 since then, every robot
+within reach is on its list, so the rays traced against the list give the same hits
+within range as against all robots (see sensors.proximity for what may differ beyond
+it), and the contact solver, while every robot is within (reach + skin - 2
+robot_radius) / 2 of its anchor, the same pushes. A list is rebuilt when a robot has
+moved further. The broadcast builds lists of the robots within comm_range at every
+round and delivers over them (messaging.deliver_listed).
 
-The lists are built from all pairs (`build`, N^2 distances per swarm) or from a cell
-list (`build_grid`, SimConfig.neighbour_cells): robots binned into cells of at least the
-lists' radius, each robot's candidates from its own and the eight adjacent cells, sorted
-by index, so the same lists in O(N) per swarm. The broadcast (SimConfig.comm_slots)
-builds lists of the robots within comm_range from its own cell list at every round, and
-delivers over them (messaging.deliver_listed). Every path falls back to all pairs for a
-batch whose lists or cells overflow, so no neighbour is ever lost.
-
-Since the simulator traces the rays against the robots within reach only
-(the CPU form of `backend.Forms.nearest_hits`), which needs no list, the lists no longer
-pay for the rays at any swarm size measured (20-200 robots, docs/devices.md); they restrict the
-contact solver's pairs too.
+The lists come from a cell list (`build_grid`): the arena cut into squares of at least
+the lists' radius, robots sorted by cell, each robot's candidates the robots of its own
+and the eight adjacent cells, kept in ascending index: O(N) work per swarm at constant
+density. Capacities are fixed (the robots a row of three cells holds, the slots of a
+list); where one is exceeded somewhere in a batch, that batch's poll or round runs all
+pairs instead (`by_rows`, O(N) memory per row), and the swarms whose lists or cells
+overflowed count it (RunResult.neighbour_overflows), so no neighbour is ever lost and
+the outcomes are those of all pairs, bit for bit.
 """
 
 from __future__ import annotations
+
+import math
 
 import jax
 import jax.numpy as jnp
 from flax import struct
 
+from cdmjax.swarm.backend import PLAIN_FORMS, Forms
 from cdmjax.swarm.layout import trailing
+
+# robots whose rows of an all-pairs fallback are computed together (`by_rows`)
+ROWS = 8
 
 
 @struct.dataclass
@@ -44,7 +46,8 @@ class Near:
             unused slots.
         valid: (N, M, *batch) bool, the slot holds a neighbour.
         anchor: (N, 2, *batch) positions the list was built at.
-        overflow: (*batch) bool, some robot had more than M robots within reach.
+        overflow: (*batch) bool, some robot had more than M robots within the radius
+            (or, from a cell list, a row of cells held more than its capacity).
     """
 
     idx: jnp.ndarray
@@ -54,7 +57,8 @@ class Near:
 
 
 def build(position: jnp.ndarray, radius, slots: int) -> Near:
-    """Lists of the first `slots` robots within `radius` of each robot, position (N, 2, *batch)."""
+    """Lists of the first `slots` robots within `radius` of each robot, position (N, 2, *batch),
+    from all pairs: the definition `build_grid`'s lists are tested against."""
     n, nb = position.shape[0], position.ndim - 2
     own = trailing(jnp.arange(n, dtype=jnp.int32), nb)  # (N, 1...)
     slot = trailing(jnp.arange(slots, dtype=jnp.int32), nb)[None]  # (1, M, 1...)
@@ -76,61 +80,83 @@ def build(position: jnp.ndarray, radius, slots: int) -> Near:
                 overflow=jnp.any(count > slots, axis=0))
 
 
-def build_grid(position: jnp.ndarray, radius, slots: int, arena_size, cells: int, capacity: int) -> Near:
+def grid_cells(n_robots: int) -> int:
+    """The most cells per side a cell list of a swarm of `n_robots` uses (static): about
+    four cells per robot; the cells it uses follow the arena (`build_grid`)."""
+    return max(3, math.ceil(2 * math.sqrt(n_robots)))
+
+
+def build_grid(position: jnp.ndarray, radius, slots: int, arena_size, max_cells: int, capacity: int,
+               forms: Forms = PLAIN_FORMS) -> Near:
     """The lists of `build` from a cell list: the same lists, O(N) work per swarm.
 
-    The arena is cut into cells x cells squares of side arena_size / cells; each robot's
-    candidates are the robots of its own and the eight adjacent cells, at most `capacity`
-    per cell, and its list the first `slots` of them within `radius`, in ascending index
-    (a sort of its candidates), as `build` has them. Where that could miss a robot (a
-    cell holds more than `capacity` robots, or a cell is narrower than `radius`),
-    `overflow` is set, as for a list that overflowed, so that the caller uses all pairs
-    for that swarm. `cells` and `capacity` are static; `radius` and `arena_size` may be
-    traced."""
+    The arena is cut into c x c squares, c = min(max_cells, floor(arena_size / radius))
+    (traced: the cells follow the arena), so that a cell is at least `radius` wide; the
+    robots are sorted by cell, and each robot's candidates are the robots of the three
+    rows of three cells around its own (consecutive in that order), at most `capacity`
+    per row. The candidates within `radius` are inserted into the list in ascending
+    index, the first `slots` kept, as `build` has them. Where that could miss a robot (a
+    row holds more than `capacity` robots, a robot more than `slots` within `radius`, or
+    a cell is narrower than `radius` after rounding), `overflow` is set, as for a list
+    that overflowed, so that the caller uses all pairs for that swarm's batch.
+    `max_cells`, `slots` and `capacity` are static; `radius` and `arena_size` may be
+    traced. `forms`: the backend's (the CPU's store the candidates once, where XLA
+    recomputed their gathers in each slot's insertion)."""
     n, batch = position.shape[0], position.shape[2:]
     flat = position.reshape(n, 2, -1)  # (N, 2, B)
     b = flat.shape[2]
     px, py = flat[:, 0], flat[:, 1]  # (N, B)
+    cells = jnp.clip(jnp.floor(arena_size / radius), 1, max_cells).astype(jnp.int32)
     side = arena_size / cells
     cx = jnp.clip(jnp.floor(px / side), 0, cells - 1).astype(jnp.int32)
     cy = jnp.clip(jnp.floor(py / side), 0, cells - 1).astype(jnp.int32)
-    cell = cx * cells + cy  # (N, B)
     own = jnp.arange(n, dtype=jnp.int32)[:, None]
-    by_cell = jnp.sort(cell * n + own, axis=0) % n  # (N, B): robots sorted by cell, then index
-    count = jnp.zeros((cells * cells, b), jnp.int32).at[cell, jnp.arange(b)[None]].add(1)  # (C, B)
-    first = jnp.cumsum(count, axis=0) - count  # (C, B): where a cell's robots start in by_cell
-    # candidates: (N, 9, capacity, B) robot indices of the 3 x 3 cells around each robot
-    d = jnp.array([-1, 0, 1], jnp.int32)
-    kx, ky = cx[:, None, None] + d[:, None, None], cy[:, None, None] + d[None, :, None]  # (N, 3, 3, B)
-    inside = (kx >= 0) & (kx < cells) & (ky >= 0) & (ky < cells)
-    k = jnp.where(inside, kx * cells + ky, 0).reshape(n, 9, b)
-    col = jnp.arange(b)[None, None]
-    start, held = first[k, col], jnp.where(inside.reshape(n, 9, b), count[k, col], 0)  # (N, 9, B)
+    col = jnp.arange(b)[None]
+    by_cell = jnp.sort((cx * cells + cy) * n + own, axis=0) % n  # (N, B): robots sorted by cell, then index
+    count = jnp.zeros((max_cells * max_cells, b), jnp.int32).at[cx * cells + cy, col].add(1)
+    through = jnp.cumsum(count, axis=0)  # (C^2, B): robots in the cells up to each
+    # the three rows around a robot's cell: cells (cx + d, lo..hi), consecutive in by_cell
+    kx = cx[:, None] + jnp.array([-1, 0, 1], jnp.int32)[None, :, None]  # (N, 3, B)
+    row = jnp.clip(kx, 0, cells - 1) * cells
+    lo, hi = jnp.maximum(cy - 1, 0)[:, None], jnp.minimum(cy + 1, cells - 1)[:, None]
+    start = through[row + lo, col[:, None]] - count[row + lo, col[:, None]]
+    held = jnp.where((kx >= 0) & (kx < cells), through[row + hi, col[:, None]] - start, 0)  # (N, 3, B)
     slot = jnp.arange(capacity, dtype=jnp.int32)[None, None, :, None]
-    pos_in = jnp.minimum(start[:, :, None] + slot, n - 1)  # (N, 9, capacity, B)
-    cand = by_cell[pos_in.reshape(-1, b), jnp.arange(b)[None]].reshape(n, 9 * capacity, b)
-    present = (slot < held[:, :, None]).reshape(n, 9 * capacity, b)
-    dx = px[:, None] - jnp.take_along_axis(px[:, None], cand, axis=0)
-    dy = py[:, None] - jnp.take_along_axis(py[:, None], cand, axis=0)
-    close = present & (dx * dx + dy * dy <= radius * radius) & (cand != own[:, None])
-    ordered = jnp.sort(jnp.where(close, cand, n), axis=1)[:, :slots]  # ascending index, n: none
-    n_close = jnp.sum(close, axis=1)  # (N, B)
+    at = jnp.minimum(start[:, :, None] + slot, n - 1).reshape(n, 3 * capacity, b)  # places in by_cell order
+    present = (slot < held[:, :, None]).reshape(n, 3 * capacity, b)
+
+    def candidates(at, present):  # (N, 3 capacity, B): each candidate within radius, else n
+        cand = by_cell[at, col[:, None]]
+        dx, dy = px[:, None] - px[cand, col[:, None]], py[:, None] - py[cand, col[:, None]]
+        return jnp.where(present & (dx * dx + dy * dy <= radius * radius) & (cand != own[:, None]), cand, n)
+
+    found = forms.once(candidates, at, present)
+    # Insertion into an ascending list, slot by slot (n: an empty slot): a candidate goes where it
+    # keeps the order, the last entry falls off; an x of n changes nothing.
+    def insert(k, lst):
+        lower = [jnp.minimum(v, found[:, k]) for v in lst]
+        return tuple(lower[:1] + [jnp.maximum(lst[m - 1], lower[m]) for m in range(1, slots)])
+
+    idx = jnp.stack(jax.lax.fori_loop(0, 3 * capacity, insert, (jnp.full((n, b), n, jnp.int32),) * slots), axis=1)
+    n_close = jnp.sum(found < n, axis=1)  # (N, B)
     m = jnp.arange(slots, dtype=jnp.int32)[None, :, None]
-    idx = jnp.where(ordered < n, ordered, own[:, None]).astype(jnp.int32)
-    overflow = jnp.any(n_close > slots, axis=0) | jnp.any(count > capacity, axis=0) | (side < radius)
-    return Near(idx=idx.reshape((n, slots) + batch), valid=(m < n_close[:, None]).reshape((n, slots) + batch),
-                anchor=position, overflow=overflow.reshape(batch))
+    overflow = jnp.any(n_close > slots, axis=0) | jnp.any(held > capacity, axis=(0, 1)) | (side < radius)
+    return Near(idx=jnp.where(idx < n, idx, own[:, None]).reshape((n, slots) + batch),
+                valid=(m < n_close[:, None]).reshape((n, slots) + batch), anchor=position,
+                overflow=overflow.reshape(batch))
 
 
-def lists(position: jnp.ndarray, params, config) -> Near:
-    """The lists a SimConfig asks for: from all pairs (`build`) or, with
-    config.neighbour_cells > 0, from a cell list of that many cells per side
-    (`build_grid`); the same lists either way wherever the cell list does not overflow."""
-    r = radius(params, config.neighbour_skin)
-    if config.neighbour_cells:
-        return build_grid(position, r, config.neighbour_slots, params.arena_size, config.neighbour_cells,
-                          config.neighbour_cell_capacity)
-    return build(position, r, config.neighbour_slots)
+def lists(position: jnp.ndarray, params, config, forms: Forms = PLAIN_FORMS) -> Near:
+    """The rays' and the contact solver's lists a SimConfig asks for, from a cell list."""
+    return build_grid(position, radius(params, config.neighbour_skin), config.neighbour_slots, params.arena_size,
+                      grid_cells(config.n_robots), config.neighbour_capacity, forms)
+
+
+def by_rows(row, n: int, rows: int = ROWS):
+    """`jnp.stack([row(i) for i in range(n)])`, a pytree of robot i's row of an all-pairs
+    computation, computed `rows` robots at a time (`lax.map`): the arithmetic of all
+    pairs in memory of `rows` rows. The fallback of a poll or round whose lists overflow."""
+    return jax.lax.map(row, jnp.arange(n, dtype=jnp.int32), batch_size=min(rows, n))
 
 
 def ray_reach(params):

@@ -18,7 +18,7 @@ _FAR = 1e6
 
 
 def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams, heading_sincos=None, near=None,
-              forms: Forms = PLAIN_FORMS):
+              forms: Forms = PLAIN_FORMS, by_rows: bool = False):
     """Nearest hit along each proximity ray of every robot of a swarm.
 
     Args:
@@ -37,6 +37,8 @@ def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams, 
             ray against the robots within reach only: the same `detected`, the same
             distances within ray_range and `nearest` where detected; a distance beyond
             ray_range may be larger (as with `near`).
+        by_rows: (static) every robot against every robot, a few robots' rays at a
+            time (neighbours.by_rows): all pairs' values, in memory of a few rows.
     Returns:
         distance: (N, R, *batch) distance from the robot centre to the nearest wall or
             other robot body along each ray (a large number when nothing is in range).
@@ -67,7 +69,7 @@ def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams, 
     def pairs(rx, ry, radius):
         return rx, ry, (rx * rx + ry * ry - radius**2)[None]  # (1, i, j, *batch)
 
-    def trace(rx, ry, c2, others):  # the hits (R, i, j, *batch) of rays dx, dy (R, i, *batch) on robots j
+    def trace(rx, ry, c2, others, dx=dx, dy=dy):  # the hits (R, i, j, *batch) of rays dx, dy (R, i, *batch) on robots j
         b = dx[:, :, None] * rx[None] + dy[:, :, None] * ry[None]
         disc = b * b - c2
         s = jnp.where(c2 < 0, 0.0, b - jnp.sqrt(jnp.maximum(disc, 0.0)))
@@ -84,7 +86,18 @@ def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams, 
             rx, ry, c2 = pairs(rx, ry, params.robot_radius)
         return jnp.minimum(d_wall, jnp.min(trace(rx, ry, c2, others), axis=2))
 
-    distance = forms.nearest_hits(position, params, trace, all_pairs, d_wall) if near is None else all_pairs()
+    def row(i):  # robot i's rays against every robot: row i of all_pairs, (R, *batch)
+        others = trailing(jnp.arange(n) != i, nb)[None]  # (1, j, 1...)
+        rx, ry, c2 = pairs(px[None] - px[i][None, None], py[None] - py[i][None, None], params.robot_radius)
+        hits = trace(rx, ry, c2, others, dx[:, i][:, None], dy[:, i][:, None])  # (R, 1, j, *batch)
+        return jnp.minimum(d_wall[:, i], jnp.min(hits, axis=2)[:, 0])
+
+    if by_rows:
+        distance = jnp.moveaxis(neighbours.by_rows(row, n), 0, 1)
+    elif near is None:
+        distance = forms.nearest_hits(position, params, trace, all_pairs, d_wall)
+    else:
+        distance = all_pairs()
     detected = jnp.any(distance <= params.ray_range, axis=0)
     nearest = jnp.argmin(distance, axis=0).astype(jnp.int32)
     return jnp.moveaxis(distance, 0, 1), detected, nearest
@@ -93,14 +106,15 @@ def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams, 
 def poll(position, heading, params: ModelParams, config: SimConfig, heading_sincos=None, near=None,
          forms: Forms = PLAIN_FORMS):
     """One poll of the proximity rays: `proximity`'s (distance, detected, nearest) and the
-    rays' neighbour lists (None without them, config.neighbour_slots = 0). The lists are
-    rebuilt once a robot moved too far, and the rays traced against every robot while a
-    list overflows: the same readings as without lists."""
+    rays' neighbour lists (None without them: SimConfig.grid false). The lists are
+    rebuilt once a robot moved too far, and the rays traced against every robot, by
+    rows, while a list overflows: the same readings as without lists."""
     if near is None:
         return (*proximity(position, heading, params, heading_sincos, forms=forms), None)
     near = jax.lax.cond(neighbours.fresh(near, position, 0.5 * config.neighbour_skin), lambda: near,
-                        lambda: neighbours.lists(position, params, config))
-    reading = jax.lax.cond(jnp.any(near.overflow), lambda: proximity(position, heading, params, heading_sincos),
+                        lambda: neighbours.lists(position, params, config, forms))
+    reading = jax.lax.cond(jnp.any(near.overflow),
+                           lambda: proximity(position, heading, params, heading_sincos, by_rows=True),
                            lambda: proximity(position, heading, params, heading_sincos, near))
     return (*reading, near)
 

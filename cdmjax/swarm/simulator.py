@@ -48,8 +48,11 @@ class SwarmState:
         queue: message queues (messaging.Queue).
         key: the run's PRNG key (fixed; each step's numbers are hashed from it and the
             step index, cdmjax/swarm/rng.py).
-        near: the proximity rays' neighbour lists (neighbours.Near) when
-            config.neighbour_slots > 0, else None.
+        near: the proximity rays' neighbour lists (neighbours.Near) when config.grid,
+            else None.
+        overflows: (*batch) int32, the polls and broadcast rounds at which the swarm's
+            lists or cells overflowed, so that its batch ran all pairs (config.grid;
+            else None).
     """
 
     body: motion.Body
@@ -59,6 +62,7 @@ class SwarmState:
     queue: messaging.Queue
     key: jax.Array
     near: Any = None
+    overflows: Any = None
 
 
 @struct.dataclass
@@ -107,6 +111,9 @@ class RunResult:
             (simulate's `late_window`); without one, equal to final_correct_fraction.
         steps: steps simulated (smaller than the duration when stopped early: then the
             steps of the runs simulated together with it, its device's share or block).
+        neighbour_overflows: the polls and broadcast rounds at which the run's neighbour
+            lists or cells overflowed, so that all pairs ran for its batch instead
+            (SimConfig.grid; always 0 without the grid).
     """
 
     consensus_time: jnp.ndarray
@@ -117,6 +124,7 @@ class RunResult:
     final_correct_fraction: jnp.ndarray
     late_correct_fraction: jnp.ndarray
     steps: jnp.ndarray
+    neighbour_overflows: jnp.ndarray
 
 
 def reset(key: jax.Array, setting: Setting, config: SimConfig, params: ModelParams) -> SwarmState:
@@ -141,12 +149,9 @@ def reset(key: jax.Array, setting: Setting, config: SimConfig, params: ModelPara
         phase=phases.start(jax.random.uniform(k_exp, (n,)), params),
         queue=messaging.empty(n, q),
         key=k_run,
-        near=_build_near(setting.position.astype(jnp.float32), config, params) if config.neighbour_slots else None,
+        near=neighbours.lists(setting.position.astype(jnp.float32), params, config) if config.grid else None,
+        overflows=jnp.int32(0) if config.grid else None,
     )
-
-
-def _build_near(position, config: SimConfig, params: ModelParams):
-    return neighbours.lists(position, params, config)
 
 
 def step(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: Mechanism,
@@ -192,16 +197,16 @@ def _step(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: M
           params: ModelParams, u_motion, u_decision, words: _Words, forms: backend.Forms, with_inputs: bool = False):
     """One step of the model, in its order: sense, walk, move, ground, phase, broadcast,
     decide, restart (`step_with_noise` with the decisions' keys as `_Words`)."""
-    walk, near = _sense(state, t, config, params, forms)
+    walk, near, overflows = _sense(state, t, config, params, forms)
     walk = motion.transition(walk, u_motion, state.body.heading, params, config, forms)
     walk, body = motion.act(walk, state.body, params, config, near, forms)
     g = _ground(body, setting, params, forms)
     phase, roles = phases.advance(state.phase, state.opinion, g, _due(t, config, config.ground_period), params,
                                   config)
-    queue = _broadcast(state, t, body, roles, mechanism, config, params, forms)
+    queue, overflows = _broadcast(state, t, body, roles, mechanism, config, params, overflows, forms)
     decided = _decisions(mechanism, roles.deciding, words, queue, g, state.opinion, state.phase.quality,
                          mech_params, config.queue_size, forms)
-    new_state = state.replace(body=body, walk=walk, near=near, opinion=jnp.where(roles.deciding, decided, state.opinion),
+    new_state = state.replace(body=body, walk=walk, near=near, overflows=overflows, opinion=jnp.where(roles.deciding, decided, state.opinion),
                               phase=phases.restart(phase, roles, u_decision, params, mechanism.modulated, forms),
                               queue=messaging.clear(queue, roles.deciding))
     if with_inputs:
@@ -226,17 +231,20 @@ def _on_schedule(t, config: SimConfig, period: float, event, state):
 
 def _sense(state: SwarmState, t, config: SimConfig, params: ModelParams, forms: backend.Forms):
     """The proximity sensors, polled every proximity_period (the reading held in between):
-    the walk with the new reading, and the rays' neighbour lists (None without them)."""
+    the walk with the new reading, the rays' neighbour lists and the overflow counts
+    (None without lists)."""
     def poll(walk_near):
-        walk, near = walk_near
+        walk, near, overflows = walk_near
         body = state.body
         distance, detected, nearest, near = sensors.poll(body.position, body.heading, params, config,
                                                          (body.sin_heading, body.cos_heading), near, forms)
         if config.vector_avoidance:  # the reading is the pivot decision and its direction
             detected, nearest = sensors.vector_reading(distance, params)
-        return walk.replace(detected=detected, nearest=nearest), near
+        if near is not None:
+            overflows = overflows + near.overflow
+        return walk.replace(detected=detected, nearest=nearest), near, overflows
 
-    return _on_schedule(t, config, config.proximity_period, poll, (state.walk, state.near))
+    return _on_schedule(t, config, config.proximity_period, poll, (state.walk, state.near, state.overflows))
 
 
 def _ground(body: motion.Body, setting: Setting, params: ModelParams, forms: backend.Forms):
@@ -246,10 +254,10 @@ def _ground(body: motion.Body, setting: Setting, params: ModelParams, forms: bac
 
 
 def _broadcast(state: SwarmState, t, body: motion.Body, roles: phases.Roles, mechanism: Mechanism,
-               config: SimConfig, params: ModelParams, forms: backend.Forms) -> messaging.Queue:
+               config: SimConfig, params: ModelParams, overflows, forms: backend.Forms):
     """The queues after this step's broadcast round (every broadcast_period, after the
     move): each sender's opinion (and, for a mechanism that uses them, its quality) to
-    every listener within comm_range."""
+    every listener within comm_range; and the overflow counts, with this round's."""
     quality = state.phase.quality if mechanism.uses_quality else None
 
     def round_(queue):
@@ -257,15 +265,24 @@ def _broadcast(state: SwarmState, t, body: motion.Body, roles: phases.Roles, mec
         return messaging.deliver(queue, state.opinion, roles.sender, roles.listener, in_range,
                                  refresh=config.refresh_known_sender, quality=quality, forms=forms)
 
-    def listed_round(queue):  # the same round over the robots within range, found by a cell list
-        near = neighbours.build_grid(body.position, params.comm_range, config.comm_slots, params.arena_size,
-                                     config.comm_cells, config.comm_cell_capacity)
-        return jax.lax.cond(jnp.any(near.overflow), round_, lambda queue: messaging.deliver_listed(
-            queue, state.opinion, roles.sender, roles.listener, near, refresh=config.refresh_known_sender,
-            quality=quality), queue)
+    if not config.grid:
+        return _on_schedule(t, config, config.broadcast_period, round_, state.queue), overflows
 
-    return _on_schedule(t, config, config.broadcast_period, listed_round if config.comm_slots else round_,
-                        state.queue)
+    def listed_round(queue_overflows):  # the same round over the robots within range, found by a cell list
+        queue, overflows = queue_overflows
+        near = neighbours.build_grid(body.position, params.comm_range, config.comm_slots, params.arena_size,
+                                     neighbours.grid_cells(config.n_robots), config.comm_capacity, forms)
+        def all_pairs(queue):  # a few listeners at a time
+            return messaging.deliver_by_rows(queue, state.opinion, roles.sender, roles.listener, body.position,
+                                             params.comm_range, refresh=config.refresh_known_sender, quality=quality)
+
+        def listed(queue):
+            return messaging.deliver_listed(queue, state.opinion, roles.sender, roles.listener, near,
+                                            refresh=config.refresh_known_sender, quality=quality)
+
+        return jax.lax.cond(jnp.any(near.overflow), all_pairs, listed, queue), overflows + near.overflow
+
+    return _on_schedule(t, config, config.broadcast_period, listed_round, (state.queue, overflows))
 
 
 def _decisions(mechanism: Mechanism, deciding, words: _Words, queue: messaging.Queue, g, o, own_quality,
@@ -575,14 +592,15 @@ def _rollout(mechanism, config, early_stop, chunk_steps, settings, keys, per_run
             t_end, states, trackers = jax.lax.while_loop(cond, chunk_body, (jnp.int32(0), *init))
             steps = jnp.full(keys.shape[:1], jnp.minimum(t_end, n_steps), jnp.int32)
 
-        return _results(trackers, states.opinion, settings.dominant, steps, config.dt, late_steps)
+        return _results(trackers, states.opinion, settings.dominant, steps, config.dt, late_steps, states.overflows)
 
     return with_form(mechanism, mech_params, config.queue_size, run)
 
 
-def _results(trackers: Tracker, opinion, dominant, steps, dt, late_steps=None) -> RunResult:
+def _results(trackers: Tracker, opinion, dominant, steps, dt, late_steps=None, overflows=None) -> RunResult:
     """RunResult of a batch from its trackers and final opinions (N, B); `late_steps`, the
-    late window's length in steps (traced), None without one."""
+    late window's length in steps (traced), None without one; `overflows`, the runs'
+    neighbour overflow counts (None without the grid)."""
     reached = trackers.consensus_step >= 0
     exit_ = trackers.correct_step >= 0
     final = jnp.mean(opinion == dominant[None], axis=0)
@@ -595,6 +613,7 @@ def _results(trackers: Tracker, opinion, dominant, steps, dt, late_steps=None) -
         final_correct_fraction=final,
         late_correct_fraction=trackers.late_sum / late_steps if late_steps is not None else final,
         steps=steps,
+        neighbour_overflows=jnp.zeros_like(steps) if overflows is None else overflows,
     )
 
 
@@ -635,6 +654,6 @@ def _trajectory(mechanism, config, n_steps, policy, settings, keys, mech_params,
 
         (end, trackers_end), trace = jax.lax.scan(body, (states, trackers), jnp.arange(n_steps))
         steps = jnp.full(keys.shape[:1], n_steps, jnp.int32)
-        return trace, _results(trackers_end, end.opinion, settings.dominant, steps, config.dt)
+        return trace, _results(trackers_end, end.opinion, settings.dominant, steps, config.dt, overflows=end.overflows)
 
     return with_form(mechanism, mech_params, config.queue_size, run)
