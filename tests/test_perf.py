@@ -82,12 +82,15 @@ def test_the_gpu_check_runs_its_main_path_on_the_cpu(tmp_path, capsys):
     from cdmjax.commands import gpu_check
 
     assert gpu_check.main(["--quick", "--batches", "64", "--other-policy-batches", "64", "--duration", "2",
-                           "--repeats", "1", "--out", str(tmp_path / "g.json")]) == 0
+                           "--repeats", "1", "--robots", "20", "--robots-batch", "8", "--budget-s", "900",
+                           "--out", str(tmp_path / "g.json")]) == 0
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert out == json.loads((tmp_path / "g.json").read_text())
     assert out["comparison"]["passed"] and out["comparison"]["identical_run_share"] == 1.0
     assert [(r["kernel"], r["policy"]) for r in out["rows"]] == [("benchmark", "cpu"), ("evolution", "cpu"),
-                                                                ("benchmark", "plain"), ("evolution", "plain")]
+                                                                ("benchmark", "plain"), ("evolution", "plain"),
+                                                                ("bench-N20-all_pairs", "cpu"), ("bench-N20-grid", "cpu")]
+    assert [r["neighbour_overflows"] for r in out["rows"][-2:]] == [0, 0] and out["rows"][-1]["neighbours"] == "grid"
     for r in out["rows"]:
         assert r["robot_steps_per_s"] == pytest.approx(r["robot_steps"] / r["wall_s"])
     assert out["projection"]["evolution_robot_steps"] == 10 * 600 * 50 * 6 * 20 * 4000

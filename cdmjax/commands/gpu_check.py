@@ -24,10 +24,13 @@ other ("cpu"), stopping a kernel's batches at the first that runs out of memory 
 starting no measurement once --budget-s has passed. It prints one Markdown table
 (rate, compile time, peak device memory so far) and one JSON object (also written to
 --out after every row, so that a run cut short keeps what it measured) with the
-projected time of the paper's whole protocol at the best rates.
+projected time of the paper's whole protocol at the best rates. Last, the benchmark
+kernel at --robots swarm sizes (arena grown to keep the density, batch --robots-batch)
+with all pairs up to 200 robots and with the cell lists: the swarm-size rows of
+`docs/devices.md` on the device.
 
     python -m experiments.gpu_check --quick      # about 2 minutes on one H100 (target)
-    python -m experiments.gpu_check              # about 5 minutes
+    python -m experiments.gpu_check              # about 6 minutes
 """
 
 from __future__ import annotations
@@ -145,8 +148,11 @@ def _out_of_memory(e: Exception) -> bool:
     return "resource_exhausted" in text or "out of memory" in text or "oom" in text.split()
 
 
-def timings(batches, other_batches, duration: float, repeats: int, budget_s: float, start: float, record) -> list:
-    """Rows of the benchmark and evolution kernels at each batch and policy (see the module doc)."""
+def timings(batches, other_batches, duration: float, repeats: int, budget_s: float, start: float, record,
+            robots=(), robots_batch: int = 1024) -> list:
+    """Rows of the benchmark and evolution kernels at each batch and policy, then of the
+    benchmark kernel at each swarm size of `robots` in a grown arena, with all pairs (up
+    to 200 robots) and with the grid (see the module doc)."""
     from cdmjax.perf import measure_benchmark, measure_evolution
     from cdmjax.swarm import backend, devices
 
@@ -178,6 +184,27 @@ def timings(batches, other_batches, duration: float, repeats: int, budget_s: flo
                 record(rows)
                 print(f"{kernel:>9} {policy:>5} batch {row['batch']:>7}: {row['robot_steps_per_s'] / 1e9:.3f} G "
                       f"robot-steps/s (compile {row['compile_s']:.1f} s)", file=sys.stderr, flush=True)
+    for n in robots:
+        for how in (("all_pairs", "grid") if n <= 200 else ("grid",)):
+            kernel = f"bench-N{n}-{how}"
+            if time.perf_counter() - start > budget_s:
+                rows.append(dict(kernel=kernel, policy=own, batch=robots_batch, skipped="time budget spent"))
+                record(rows)
+                continue
+            try:
+                row = measure_benchmark("hc2", robots_batch, duration, "paper", robots=n, grow_arena=True,
+                                        neighbours=how, repeats=repeats)
+            except Exception as e:  # noqa: BLE001  (out of memory skips this swarm size)
+                if not _out_of_memory(e):
+                    raise
+                rows.append(dict(kernel=kernel, policy=own, batch=robots_batch, skipped="out of memory"))
+                record(rows)
+                continue
+            rows.append(dict(row, kernel=kernel, peak_memory_bytes=peak_memory_bytes()))
+            record(rows)
+            print(f"{kernel:>9} batch {robots_batch:>7}: {row['robot_steps_per_s'] / 1e9:.3f} G robot-steps/s "
+                  f"(compile {row['compile_s']:.1f} s, {row['neighbour_overflows']} overflows)", file=sys.stderr,
+                  flush=True)
     return rows
 
 
@@ -217,7 +244,11 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--repeats", type=int, default=None,
                     help="timed calls per measurement, best kept (default 2; 1 with --quick)")
     ap.add_argument("--budget-s", type=float, default=None,
-                    help="start no measurement after this many seconds (default 270; 100 with --quick)")
+                    help="start no measurement after this many seconds (default 330; 100 with --quick)")
+    ap.add_argument("--robots", default=None,
+                    help="then the benchmark kernel at these swarm sizes in a grown arena, all pairs (to 200 "
+                         "robots) and the grid (default 20,200,1000; --quick: none)")
+    ap.add_argument("--robots-batch", type=int, default=1024, help="batch of the --robots rows (default 1024)")
     ap.add_argument("--out", default="", help="also write the JSON object to this file (after every row)")
     renamed(ap, "--json-out", "--out")
     return ap
@@ -225,9 +256,9 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = parser().parse_args(argv)
-    defaults = (("4096,16384", "", 10.0, 1, 100.0) if args.quick else
-                ("4096,16384,65536,262144", "16384", 20.0, 2, 270.0))
-    for name, value in zip(("batches", "other_policy_batches", "duration", "repeats", "budget_s"), defaults):
+    defaults = (("4096,16384", "", 10.0, 1, 100.0, "") if args.quick else
+                ("4096,16384,65536,262144", "16384", 20.0, 2, 330.0, "20,200,1000"))
+    for name, value in zip(("batches", "other_policy_batches", "duration", "repeats", "budget_s", "robots"), defaults):
         if getattr(args, name) is None:
             setattr(args, name, value)
     model = get_preset("paper")
@@ -267,7 +298,7 @@ def main(argv=None) -> int:
             io.atomic_write_json(Path(args.out), out)
 
     rows = timings(_ints(args.batches), _ints(args.other_policy_batches), args.duration, args.repeats,
-                   args.budget_s, start, record)
+                   args.budget_s, start, record, _ints(args.robots), args.robots_batch)
     from cdmjax.perf import projection
 
     done = [r for r in rows if "skipped" not in r]
