@@ -117,6 +117,15 @@ def test_the_plain_step_lowers_for_cuda_with_its_named_conditionals():
     assert _conditionals(cpu_text) > 2  # the CPU's forms add theirs
 
 
+def test_the_grid_adds_its_named_conditionals_to_the_plain_step():
+    mech = mechanisms.get("hc2")
+    grid = get_preset("paper:neighbours=grid")
+    args = jax.eval_shape(lambda: step_inputs(8, "hc2", "paper:neighbours=grid"))
+    fn = jax.jit(lambda s, t, st, m: simulator.step(s, t, st, m, mech, grid.config, grid.params, policy=backend.PLAIN))
+    text = export.export(fn, platforms=("cuda",))(args[0], jax.ShapeDtypeStruct((), jnp.int32), *args[1:]).mlir_module()
+    assert _conditionals(text) == len(backend.PLAIN_STEP_CONDITIONALS) + len(backend.PLAIN_GRID_CONDITIONALS) == 5
+
+
 def test_the_benchmark_rollout_and_the_fitness_evaluation_lower_for_cuda():
     b = 4096
     settings, keys = jax.eval_shape(lambda: (arena.make_settings(jax.random.PRNGKey(0), b, 0.52, P.config, P.params),
