@@ -166,7 +166,7 @@ def deliver_listed(queue: Queue, opinion, sender, listener, near, refresh: bool 
     op_j = of(opinion)
     qual_j = None if quality is None else of(quality)
 
-    def take(hit, value, out):  # out with value where hit (a pick of `_picks`' kind)
+    def take(hit, value, out):  # out, with value where hit (None stays None: no qualities)
         return jnp.where(hit, value, out) if out is not None else None
 
     if refresh:  # (N, Q, *b): the opinion + 1 (0: none) and quality the slot's sender sent now
