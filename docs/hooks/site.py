@@ -49,7 +49,8 @@ FOLDERS = {
     "evolution_seed2": "replicate of the paper's evolution, seed 2, likewise; [Evolution](../evolution.md)",
     "fidelity": "model variants against the paper's Table 1 (`cdmjax fidelity`); [Fidelity](../fidelity.md)",
     "front": "the speed-accuracy front of decision tables by NSGA-II, in pieces (`cdmjax front --representation "
-             "table --out docs/results/front/table`, `--resume`): checkpoint and log; [Limitations](../limitations.md)",
+             "table --out docs/results/front/table`, `--resume`): checkpoint, log, the front (`front.csv`) and the "
+             "full-protocol benchmark's finished cells (`benchmark/raw/`); [Limitations](../limitations.md)",
     "hc3": "HC3, the colour-symmetric rule found beside HC2, on the full protocol; [Results](../results.md)",
     "performance": "the current speed figures, the step's cost analysis and the test suite's time "
                    "(`cdmjax throughput`, `.ci/run`); [Performance](../performance.md)",
@@ -63,11 +64,14 @@ FOLDERS = {
                   "docs/results/strategies`); [Evolution](../evolution.md)",
     "sweep": "the rules over model parameters and swarm sizes (`cdmjax sweep --out docs/results/sweep`); "
              "[Results](../results.md)",
+    "sweep_swarm_size": "the rules and the ten networks at 200 robots, rho* 0.52 and 0.82, 1600 s runs (`cdmjax sweep "
+                        "--full --grid n_robots=200 ... --out docs/results/sweep_swarm_size`); [Results](../results.md)",
     "table_search": "HC2's one-flip neighbourhood of decision tables (`cdmjax table_search --base hc2`); "
                     "[Results](../results.md)",
     "target": "single networks against the speed-accuracy target on the full protocol; [Results](../results.md)",
-    "throughput": "earlier speed measurements and interleaved comparisons; "
-                  "[Levers measured](../performance-history.md)",
+    "throughput": "earlier speed measurements and interleaved comparisons ([Levers measured]"
+                  "(../performance-history.md)), and the swarm-size table with and without the grid "
+                  "(`swarm_sizes_grid*.json`, [Devices](../devices.md))",
     "variants": "evolution variants (`--difficulty 0.52`; the model's open choices one at a time, 200 generations) "
                 "and their benchmarks, compared in `variants.md` (`cdmjax compare_variants`); [Evolution](../evolution.md)",
 }
