@@ -159,52 +159,43 @@ def timings(batches, other_batches, duration: float, repeats: int, budget_s: flo
     own = backend.resolve("auto")
     other = backend.CPU if own == backend.PLAIN else backend.PLAIN
     rows = []
+
+    def timed(kernel, policy, batch, measure) -> bool:
+        """One row, or a skipped one (the budget spent, or out of memory: False)."""
+        if time.perf_counter() - start > budget_s:
+            rows.append(dict(kernel=kernel, policy=policy, batch=batch, skipped="time budget spent"))
+            record(rows)
+            return True
+        try:
+            row = measure()
+        except Exception as e:  # noqa: BLE001  (out of memory skips the row)
+            if not _out_of_memory(e):
+                raise
+            rows.append(dict(kernel=kernel, policy=policy, batch=batch, skipped="out of memory"))
+            record(rows)
+            return False
+        rows.append(dict(row, kernel=kernel, peak_memory_bytes=peak_memory_bytes()))
+        record(rows)
+        print(f"{kernel:>9} {policy:>5} batch {batch:>7}: {row['robot_steps_per_s'] / 1e9:.3f} G robot-steps/s "
+              f"(compile {row['compile_s']:.1f} s, {row.get('neighbour_overflows', 0)} overflows)", file=sys.stderr,
+              flush=True)
+        return True
+
     for policy, sizes in ((own, batches), (other, other_batches)):
         execution = devices.Execution(policy=policy)
-        for kernel in ("benchmark", "evolution"):
-            for b in sizes:
-                if time.perf_counter() - start > budget_s:
-                    rows.append(dict(kernel=kernel, policy=policy, batch=b, skipped="time budget spent"))
-                    record(rows)
-                    continue
-                try:
-                    if kernel == "benchmark":
-                        row = measure_benchmark("hc2", b, duration, "paper", repeats=repeats, execution=execution)
-                    else:
-                        row = measure_evolution(max(1, round(b / 60)), 10, duration, "paper", repeats=repeats,
-                                                execution=execution)
-                except Exception as e:  # noqa: BLE001  (out of memory ends this kernel's batches)
-                    if not _out_of_memory(e):
-                        raise
-                    rows.append(dict(kernel=kernel, policy=policy, batch=b, skipped="out of memory"))
-                    record(rows)
-                    break
-                row["peak_memory_bytes"] = peak_memory_bytes()
-                rows.append(row)
-                record(rows)
-                print(f"{kernel:>9} {policy:>5} batch {row['batch']:>7}: {row['robot_steps_per_s'] / 1e9:.3f} G "
-                      f"robot-steps/s (compile {row['compile_s']:.1f} s)", file=sys.stderr, flush=True)
+        for b in sizes:  # out of memory ends a kernel's batches
+            if not timed("benchmark", policy, b, lambda: measure_benchmark("hc2", b, duration, "paper",
+                                                                           repeats=repeats, execution=execution)):
+                break
+        for b in sizes:
+            if not timed("evolution", policy, b, lambda: measure_evolution(max(1, round(b / 60)), 10, duration,
+                                                                           "paper", repeats=repeats,
+                                                                           execution=execution)):
+                break
     for n in robots:
         for how in (("all_pairs", "grid") if n <= 200 else ("grid",)):
-            kernel = f"bench-N{n}-{how}"
-            if time.perf_counter() - start > budget_s:
-                rows.append(dict(kernel=kernel, policy=own, batch=robots_batch, skipped="time budget spent"))
-                record(rows)
-                continue
-            try:
-                row = measure_benchmark("hc2", robots_batch, duration, "paper", robots=n, grow_arena=True,
-                                        neighbours=how, repeats=repeats)
-            except Exception as e:  # noqa: BLE001  (out of memory skips this swarm size)
-                if not _out_of_memory(e):
-                    raise
-                rows.append(dict(kernel=kernel, policy=own, batch=robots_batch, skipped="out of memory"))
-                record(rows)
-                continue
-            rows.append(dict(row, kernel=kernel, peak_memory_bytes=peak_memory_bytes()))
-            record(rows)
-            print(f"{kernel:>9} batch {robots_batch:>7}: {row['robot_steps_per_s'] / 1e9:.3f} G robot-steps/s "
-                  f"(compile {row['compile_s']:.1f} s, {row['neighbour_overflows']} overflows)", file=sys.stderr,
-                  flush=True)
+            timed(f"bench-N{n}-{how}", own, robots_batch, lambda: measure_benchmark(
+                "hc2", robots_batch, duration, "paper", robots=n, grow_arena=True, neighbours=how, repeats=repeats))
     return rows
 
 
