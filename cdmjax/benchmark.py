@@ -136,9 +136,11 @@ class CellCache:
     """Finished cells on disk, one atomically written .npz per cell, so that a re-run
     skips them: folder/<name>[-<genome digest>]_rho<rho>_<dominant>.npz. A network's
     cells carry its genome's digest, so another network under the same row name is never
-    read. The caller keys the folder on everything else that defines the runs."""
+    read. The caller keys the folder on everything else that defines the runs. `fields`:
+    the per-run arrays a cell holds (a caller that needs fewer stores fewer)."""
 
     folder: Path
+    fields: frozenset = CELL_FIELDS
 
     def path(self, name: str, rho: float, dominant: str, mech_params=None) -> Path:
         tag = "" if mech_params is None else "-" + genome_digest(mech_params)
@@ -148,20 +150,22 @@ class CellCache:
         """The cell if it was finished earlier, else None; ValueError naming the file if
         it is unreadable or not a cell."""
         path = self.path(name, rho, dominant, mech_params)
-        return load_cell(path) if path.exists() else None
+        return load_cell(path, self.fields) if path.exists() else None
 
     def put(self, name: str, rho: float, dominant: str, cell: dict, mech_params=None) -> None:
-        io.atomic_write_npz(self.path(name, rho, dominant, mech_params), **cell)
+        """Store the cell's `fields` (run_cell's result, or those arrays alone)."""
+        io.atomic_write_npz(self.path(name, rho, dominant, mech_params), **{k: cell[k] for k in self.fields})
 
 
-def load_cell(path) -> dict:
-    """A finished cell; ValueError naming the file if it is unreadable or not a cell."""
+def load_cell(path, fields=CELL_FIELDS) -> dict:
+    """A finished cell holding `fields`; ValueError naming the file if it is unreadable
+    or not such a cell."""
     try:
         with np.load(path) as z:
             cell = {k: z[k] for k in z.files}
     except Exception as e:  # truncated, not a zip, not npz
         raise ValueError(f"{path} is not a readable cell ({type(e).__name__}); delete it to recompute") from None
-    missing = CELL_FIELDS - set(cell)
+    missing = fields - set(cell)
     if missing:
         raise ValueError(f"{path} is not a benchmark cell (no {', '.join(sorted(missing))}); delete it to recompute")
     return cell

@@ -58,8 +58,14 @@ def test_the_front_command_end_to_end_resumes_bit_for_bit(tmp_path, representati
     args = TINY + ["--representation", representation]
     a, b = tmp_path / "a", tmp_path / "b"
     with_benchmark = [x if x != "0" else "3" for x in args]  # --benchmark-settings 3
-    assert front_cli.main(with_benchmark[:1] + ["3"] + with_benchmark[2:] + ["--rules", "hc2", "--benchmark-duration", "300",
-                                                                             "--out", str(a)]) == 0
+    full = with_benchmark[:1] + ["3"] + with_benchmark[2:] + ["--rules", "hc2", "--benchmark-duration", "300"]
+    assert front_cli.main(full + ["--out", str(a)]) == 0
+    summary = (a / "benchmark" / "summary.csv").read_text()
+    cells = sorted((a / "benchmark" / "raw").glob("*/*.npz"))
+    cells[0].unlink()  # a benchmark stopped before its last cell: resumed from the stored cells, the same summary
+    assert front_cli.main(full + ["--out", str(a), "--resume"]) == 0
+    assert sorted((a / "benchmark" / "raw").glob("*/*.npz")) == cells
+    assert (a / "benchmark" / "summary.csv").read_text() == summary
     assert front_cli.main(args + ["--out", str(b)]) == 0
     assert front_cli.main(args + ["--out", str(b)]) == 2  # an existing run is not overwritten
     assert front_cli.main(args[:1] + ["3"] + args[2:] + ["--out", str(b), "--resume"]) == 0

@@ -99,10 +99,15 @@ class Rule:
     kind: str = "named"  # "named", "front" or "network"
 
 
+# the per-run arrays the front's benchmark reads and stores
+CELL_FIELDS = frozenset({"consensus_time", "consensus_opinion", "exit"})
+
+
 def benchmark_rules(rules: list[Rule], protocol: Protocol, difficulties, cache, progress=None) -> dict:
     """{(rule name, dominant, rho): runs} of every rule in every cell of the protocol, on
     the cells' shared settings and run keys (benchmark.run_cell); finished cells are read
-    from `cache` (benchmark.CellCache) and new ones written to it, so a stopped run resumes."""
+    from `cache` (benchmark.CellCache, with CELL_FIELDS below) and new ones written to it,
+    so a stopped run resumes."""
     from cdmjax.benchmark import run_cell
     cells = {}
     todo = [(r, rho, dom) for r in rules for rho in difficulties for dom in COLOURS]
@@ -111,8 +116,8 @@ def benchmark_rules(rules: list[Rule], protocol: Protocol, difficulties, cache, 
         if runs is None:
             params = None if r.params is None else jnp.asarray(r.params)
             runs = run_cell(mechanisms.get(r.mechanism), rho, dom, protocol, mech_params=params)
-            runs = {k: v for k, v in runs.items() if k in ("consensus_time", "exit", "consensus_opinion")}
             cache.put(r.name, rho, dom, runs, r.params)
+            runs = {k: runs[k] for k in cache.fields}
         cells[(r.name, dom, rho)] = runs
         if progress:
             progress(i + 1, len(todo), r, rho, dom)

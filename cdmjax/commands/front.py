@@ -298,7 +298,8 @@ def benchmark_front(out: Path, setup: FrontSetup, rows: list[dict], protocol: Pr
         print(f"[{i}/{n}] {rule.name} rho*={rho:g} {dom} | elapsed {time.perf_counter() - start:.0f} s",
               file=sys.stderr, flush=True)
 
-    cells = front.benchmark_rules(rules, protocol, setup.difficulties, CellCache(out / "raw" / key), progress)
+    cells = front.benchmark_rules(rules, protocol, setup.difficulties,
+                                  CellCache(out / "raw" / key, front.CELL_FIELDS), progress)
     summary = front.summary_rows(cells, rules, setup.difficulties)
     io.atomic_write_csv(out / "summary.csv", summary)
     front_names = [r.name for r in rules if r.kind == "front"]
