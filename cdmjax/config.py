@@ -79,8 +79,7 @@ class SimConfig:
         neighbour_skin: the lists' margin beyond the rays' reach (ray_range +
             robot_radius), in m; a list is rebuilt once a robot moved half of it.
         neighbour_capacity: robots a row of three cells of the lists' cell list holds.
-        comm_slots: slots K of the broadcast's lists of the robots within comm_range.
-        comm_capacity: robots a row of three cells of the broadcast's cell list holds.
+        comm_capacity: senders a row of three cells of the broadcast's cell list holds.
 
     The switches are static: each value compiles its own kernel, with no work spent on
     the branch not taken. Constructing a SimConfig validates it (ValueError).
@@ -105,8 +104,7 @@ class SimConfig:
     neighbour_slots: int = struct.field(pytree_node=False, default=8)
     neighbour_skin: float = struct.field(pytree_node=False, default=0.1)
     neighbour_capacity: int = struct.field(pytree_node=False, default=16)
-    comm_slots: int = struct.field(pytree_node=False, default=32)
-    comm_capacity: int = struct.field(pytree_node=False, default=64)
+    comm_capacity: int = struct.field(pytree_node=False, default=32)
 
     def __post_init__(self):
         self.validate()
@@ -153,7 +151,7 @@ class SimConfig:
             raise ValueError(f"contact_passes must be an int >= 1, got {self.contact_passes!r}")
         if self.neighbours not in NEIGHBOURS:
             raise ValueError(f"neighbours must be one of {NEIGHBOURS}, got {self.neighbours!r}")
-        for name in ("neighbour_slots", "neighbour_capacity", "comm_slots", "comm_capacity"):
+        for name in ("neighbour_slots", "neighbour_capacity", "comm_capacity"):
             v = getattr(self, name)
             if not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
                 raise ValueError(f"{name} must be an int >= 1, got {v!r}")
@@ -383,9 +381,9 @@ LEGACY_MODEL_CHANGES = {"refresh_known_sender": False}
 
 # SimConfig fields that say how the kernel computes, never what (tested bit for bit):
 # not part of the model, so results and caches are shared with and without them.
-COMPUTATION_FIELDS = ("neighbours", "neighbour_slots", "neighbour_skin", "neighbour_capacity", "comm_slots",
-                      "comm_capacity", "neighbour_cells", "neighbour_cell_capacity", "comm_cells",
-                      "comm_cell_capacity")  # the last four: fields of earlier records
+COMPUTATION_FIELDS = ("neighbours", "neighbour_slots", "neighbour_skin", "neighbour_capacity", "comm_capacity",
+                      "comm_slots", "neighbour_cells", "neighbour_cell_capacity", "comm_cells",
+                      "comm_cell_capacity")  # the last five: fields of earlier records
 
 
 def model_record(preset: Preset) -> dict:

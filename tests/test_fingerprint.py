@@ -35,3 +35,12 @@ def test_the_digest_sees_dtype_shape_and_nan_bits():
     assert fingerprint.digest(a) != fingerprint.digest(a.astype(np.float64))
     assert fingerprint.digest(a) != fingerprint.digest(a.reshape(2, 1))
     assert fingerprint.digest(np.zeros(2, np.int32)) != fingerprint.digest(np.zeros(2, np.uint32))
+
+
+def test_write_stores_only_the_default_search_of_every_case(tmp_path, capsys):
+    store = tmp_path / "f.json"
+    for extra in (["--subset", "quick"], ["--neighbours", "grid"]):
+        assert fingerprint.main(["--write", "--store", str(store)] + extra) == 2
+        assert "--write stores every case" in capsys.readouterr().err
+    assert not store.exists()
+    assert fingerprint.main(["--list"]) == 0 and "robots/vm/100" in capsys.readouterr().out.split()

@@ -127,7 +127,7 @@ def test_a_round_with_the_cpu_forms_is_the_plain_round():
 
 
 def test_a_round_over_neighbour_lists_is_the_all_pairs_round():
-    """deliver_listed over lists built from a cell list with the communication range,
+    """deliver_heard from the senders a cell list finds within the communication range,
     and deliver_by_rows: the same queues as deliver over all pairs, round after round,
     batched, with and without refreshes and qualities, robots moving between rounds."""
     import jax
@@ -135,7 +135,7 @@ def test_a_round_over_neighbour_lists_is_the_all_pairs_round():
     from cdmjax.swarm import neighbours, sensors
 
     r = np.random.default_rng(7)
-    n, q, b, size, comm, slots = 40, 4, 6, 3.0, 0.7, 16
+    n, q, b, size, comm = 40, 4, 6, 3.0, 0.7
     for refresh, with_quality in ((False, False), (True, True), (True, False)):
         a = c = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x[..., None], x.shape + (b,)), messaging.empty(n, q))
         pos = jnp.asarray(r.uniform(0.05, size - 0.05, (n, 2, b)), jnp.float32)
@@ -144,12 +144,12 @@ def test_a_round_over_neighbour_lists_is_the_all_pairs_round():
             op = jnp.asarray(r.integers(0, 2, (n, b)), jnp.int32)
             snd, lis = (jnp.asarray(r.random((n, b)) < 0.5) for _ in range(2))
             qual = jnp.asarray(r.random((n, b)), jnp.float32) if with_quality else None
-            near = neighbours.build_grid(pos, comm, slots, size, 4, 24)
-            assert not np.any(np.asarray(near.overflow))
+            found, overflow = neighbours.within(pos, comm, size, 4, 24, snd)
+            assert not np.any(np.asarray(overflow))
             in_range = sensors.pairwise_sq_distance(pos) <= comm ** 2
             old = a
             a = messaging.deliver(a, op, snd, lis, in_range, refresh=refresh, quality=qual)
-            c = messaging.deliver_listed(c, op, snd, lis, near, refresh=refresh, quality=qual)
+            c = messaging.deliver_heard(c, op, jnp.where(lis[:, None], found, n), refresh=refresh, quality=qual)
             rows = messaging.deliver_by_rows(old, op, snd, lis, pos, comm, refresh=refresh, quality=qual)
             for f in ("ids", "ops", "quals", "count"):  # all pairs a few listeners at a time: the same round
                 np.testing.assert_array_equal(np.asarray(getattr(rows, f)), np.asarray(getattr(a, f)), err_msg=f)

@@ -34,11 +34,12 @@ def test_lists_hold_the_first_robots_within_the_radius_in_index_order():
     assert np.any(np.asarray(neighbours.build(pos, radius, 3).overflow))  # the small lists do overflow here
 
 
-def _row_overflow(pos, radius, size, max_cells, capacity):
+def _row_overflow(pos, radius, size, max_cells, capacity, member=None):
     """(*batch) bool, counted here: some robot's three rows of three cells hold more than
-    `capacity` robots, or the cells are narrower than the radius."""
+    `capacity` robots (of the members, all if None), or the cells are narrower than the radius."""
     cells = int(min(max_cells, max(1, np.floor(size / radius))))
     p = np.asarray(pos).reshape(pos.shape[0], 2, -1)
+    inside = np.ones(p[:, 0].shape, bool) if member is None else np.asarray(member).reshape(p[:, 0].shape)
     out = []
     for k in range(p.shape[2]):
         c = np.clip(np.floor(p[:, :, k] / (size / cells)), 0, cells - 1).astype(int)
@@ -46,7 +47,7 @@ def _row_overflow(pos, radius, size, max_cells, capacity):
         for cx, cy in c:
             for dx in (-1, 0, 1):
                 if 0 <= cx + dx < cells:
-                    worst = max(worst, int(np.sum((c[:, 0] == cx + dx) & (np.abs(c[:, 1] - cy) <= 1))))
+                    worst = max(worst, int(np.sum((c[:, 0] == cx + dx) & (np.abs(c[:, 1] - cy) <= 1) & inside[:, k])))
         out.append(worst > capacity or size / cells < radius)
     return np.array(out).reshape(pos.shape[2:])
 
@@ -66,6 +67,22 @@ def test_lists_from_a_cell_list_are_the_all_pairs_lists_or_say_they_overflow(n, 
         np.testing.assert_array_equal(np.asarray(getattr(g, f))[..., ok], np.asarray(getattr(a, f))[..., ok])
     np.testing.assert_array_equal(np.asarray(g.overflow),
                                   np.asarray(a.overflow) | _row_overflow(pos, radius, size, max_cells, capacity))
+
+
+def test_a_cell_list_finds_every_member_within_the_radius_once_or_says_it_overflowed():
+    n, size, radius = 60, 2.4, 0.5
+    pos = _positions(n, 6, size, seed=11)
+    member = jax.random.uniform(jax.random.PRNGKey(12), (n, 6)) < 0.5
+    d2 = np.asarray(sensors.pairwise_sq_distance(pos))
+    m = np.asarray(member)
+    for capacity in (24, 5):
+        found, overflow = (np.asarray(x) for x in neighbours.within(pos, radius, size, 8, capacity, member))
+        np.testing.assert_array_equal(overflow, _row_overflow(pos, radius, size, 8, capacity, member))
+        for b in np.flatnonzero(~overflow):
+            for i in range(n):
+                close = sorted(j for j in range(n) if j != i and m[j, b] and d2[i, j, b] <= radius * radius)
+                assert sorted(found[i, found[i, :, b] < n, b]) == close  # each once, the others n
+        assert overflow.any() if capacity == 5 else not overflow.any()
 
 
 def test_all_pairs_by_rows_are_all_pairs_bit_for_bit():
@@ -118,8 +135,8 @@ def test_contacts_against_the_lists_push_exactly_as_against_all_robots():
 @pytest.mark.parametrize("preset,robots,mech,grid", [
     ("paper", 20, "vm", {}),  # the default capacities: hardly a poll or round overflows
     # small lists and rows: many polls and rounds overflow, all pairs by rows then
-    ("argos-code", 20, "hc2", dict(neighbour_slots=2, neighbour_capacity=3, comm_slots=4, comm_capacity=6)),
-    pytest.param("paper", 20, "vm", dict(neighbour_slots=2, neighbour_capacity=2, comm_slots=3, comm_capacity=4),
+    ("argos-code", 20, "hc2", dict(neighbour_slots=2, neighbour_capacity=3, comm_capacity=3)),
+    pytest.param("paper", 20, "vm", dict(neighbour_slots=2, neighbour_capacity=2, comm_capacity=2),
                  marks=pytest.mark.slow),
     pytest.param("paper", 50, "hc2", {}, marks=pytest.mark.slow),  # a grown arena
     pytest.param("argos", 50, "vm", {}, marks=pytest.mark.slow),  # the contact solver, one pass
@@ -159,7 +176,7 @@ def test_the_grid_is_the_default_from_grid_from_robots_on():
 def test_bad_neighbour_settings_are_refused():
     with pytest.raises(ValueError, match="neighbours must be one of"):
         SimConfig(neighbours="cells")
-    for name in ("neighbour_slots", "neighbour_capacity", "comm_slots", "comm_capacity"):
+    for name in ("neighbour_slots", "neighbour_capacity", "comm_capacity"):
         with pytest.raises(ValueError, match=f"{name} must be an int >= 1"):
             SimConfig(**{name: 0})
     with pytest.raises(ValueError, match="neighbour_slots"):
@@ -170,9 +187,8 @@ def test_bad_neighbour_settings_are_refused():
 
 def test_neighbour_search_is_not_part_of_the_model():
     p = get_preset("paper")
-    q = override(p, neighbours="grid", neighbour_slots=4, neighbour_skin=0.2, neighbour_capacity=4, comm_slots=8,
-                 comm_capacity=9)
+    q = override(p, neighbours="grid", neighbour_slots=4, neighbour_skin=0.2, neighbour_capacity=4, comm_capacity=9)
     assert model_record(q) == model_record(p) and model_digest(q) == model_digest(p)
     # records written while the fields were in the record still describe the model
-    assert same_model(dict(model_record(p), neighbour_slots=0, neighbour_skin=0.1, neighbour_cells=0), p)
+    assert same_model(dict(model_record(p), neighbour_slots=0, neighbour_skin=0.1, neighbour_cells=0, comm_slots=32), p)
     assert not same_model(dict(model_record(p), comm_range=0.5), p)

@@ -10,7 +10,8 @@ and the decision network, the latter on one evolved and one random genome) under
 preset at two difficulties (48 runs of 120 s each, both colours), each mechanism's 60 s
 trajectory, early stop (chunks of 200 and 700 steps), a late window, and 50- and
 100-robot swarms (arena grown to keep the density). `quick` is a subset of a few cases
-that the test suite checks.
+that the test suite checks, `robots` the swarm-size cases. `--neighbours grid` runs every
+case with the cell lists instead of all pairs: the same hashes.
 
 The hashes are tied to the JAX version and the CPU's instruction set they were made
 with (stored beside them): on another JAX, or another CPU, XLA may round differently,
@@ -36,7 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from cdmjax import io, mechanisms
-from cdmjax.config import get_preset, resized
+from cdmjax.config import NEIGHBOURS, get_preset, override, resized
 from cdmjax.swarm import arena, devices, simulator
 
 STORE = Path(__file__).resolve().parents[2] / "tests" / "data" / "fingerprints.json"  # in the checkout
@@ -74,16 +75,21 @@ def _result_arrays(result) -> dict:
     return {f: np.asarray(getattr(result, f)) for f in RESULT_FIELDS}
 
 
-def _outcome(rule: str, preset: str, rho: float, **kw) -> dict:
-    p = get_preset(preset)
+def _preset(name: str, neighbours: str, n: int | None = None):
+    p = get_preset(name) if n is None else resized(get_preset(name), n)
+    return override(p, neighbours=neighbours)
+
+
+def _outcome(rule: str, preset: str, rho: float, neighbours: str = "auto", **kw) -> dict:
+    p = _preset(preset, neighbours)
     settings, keys = _settings(RUNS, rho, p.config, p.params)
     res = simulator.simulate(mechanisms.get(rule), settings, keys, p.config, p.params, DURATION,
                              mech_params=_mech_params(rule, RUNS), **kw)
     return _result_arrays(res)
 
 
-def _trajectory(rule: str, preset: str) -> dict:
-    p = get_preset(preset)
+def _trajectory(rule: str, preset: str, neighbours: str = "auto") -> dict:
+    p = _preset(preset, neighbours)
     settings, keys = _settings(2, 0.52, p.config, p.params)
     one = jax.tree_util.tree_map(lambda x: x[0], settings)
     mp = None if rule != "ann" else jnp.asarray(_genomes(1)[0])
@@ -94,33 +100,35 @@ def _trajectory(rule: str, preset: str) -> dict:
     return out | _result_arrays(res)
 
 
-def _robots(rule: str, n: int, preset: str = "paper") -> dict:
-    p = resized(get_preset(preset), n)
+def _robots(rule: str, n: int, preset: str = "paper", neighbours: str = "auto") -> dict:
+    p = _preset(preset, neighbours, n)
     settings, keys = _settings(16, 0.52, p.config, p.params)
     res = simulator.simulate(mechanisms.get(rule), settings, keys, p.config, p.params, 60.0,
                              mech_params=_mech_params(rule, 16))
     return _result_arrays(res)
 
 
-def cases() -> dict:
-    """{case name: a function returning {array name: array}}, in a fixed order."""
+def cases(neighbours: str = "auto") -> dict:
+    """{case name: a function returning {array name: array}}, in a fixed order, each run
+    with SimConfig.neighbours = `neighbours` (the same arrays whichever)."""
+    nb = neighbours
     out = {}
     for rule in RULES:
         for preset in PRESETS:
             for rho in DIFFICULTIES:
-                out[f"outcome/{rule}/{preset}/{rho}"] = (lambda r=rule, p=preset, d=rho: _outcome(r, p, d))
+                out[f"outcome/{rule}/{preset}/{rho}"] = (lambda r=rule, p=preset, d=rho: _outcome(r, p, d, nb))
     for rule in RULES:
-        out[f"trajectory/{rule}/paper"] = lambda r=rule: _trajectory(r, "paper")
+        out[f"trajectory/{rule}/paper"] = lambda r=rule: _trajectory(r, "paper", nb)
     for rule in ("hc2", "vm", "ann"):
         for chunk in (200, 700):
             out[f"early_stop/{rule}/{chunk}"] = (
-                lambda r=rule, c=chunk: _outcome(r, "paper", 0.52, early_stop=True, chunk_steps=c))
+                lambda r=rule, c=chunk: _outcome(r, "paper", 0.52, nb, early_stop=True, chunk_steps=c))
     for rule in ("hc2", "vm", "ann"):
-        out[f"late_window/{rule}"] = lambda r=rule: _outcome(r, "paper", 0.52, late_window=30.0)
+        out[f"late_window/{rule}"] = lambda r=rule: _outcome(r, "paper", 0.52, nb, late_window=30.0)
     for rule in ("hc2", "vm"):
         for n in (50, 100):
-            out[f"robots/{rule}/{n}"] = lambda r=rule, n=n: _robots(r, n)
-        out[f"robots/{rule}/50/argos"] = lambda r=rule: _robots(r, 50, "argos")
+            out[f"robots/{rule}/{n}"] = lambda r=rule, n=n: _robots(r, n, neighbours=nb)
+        out[f"robots/{rule}/50/argos"] = lambda r=rule: _robots(r, 50, "argos", nb)
     return out
 
 
@@ -132,9 +140,9 @@ def digest(a: np.ndarray) -> str:
     return h.hexdigest()[:32]
 
 
-def fingerprints(names) -> dict:
+def fingerprints(names, neighbours: str = "auto") -> dict:
     """{case: {array: digest}} for the named cases."""
-    table = cases()
+    table = cases(neighbours)
     unknown = [n for n in names if n not in table]
     if unknown:
         raise ValueError(f"unknown fingerprint case(s): {', '.join(unknown)}")
@@ -178,10 +186,14 @@ def parser() -> argparse.ArgumentParser:
     mode.add_argument("--write", action="store_true", help="compute every case and store its hashes")
     mode.add_argument("--list", action="store_true", help="list the cases")
     ap.add_argument("--subset", default="all",
-                    help="all (default), quick (the test suite's cases) or a comma-separated list of cases")
+                    help="all (default), quick (the test suite's cases), robots (the swarm sizes) or a "
+                         "comma-separated list of cases")
     ap.add_argument("--policy", default="auto", choices=["auto", "cpu", "plain"],
                     help="the backend's forms to run (default auto: cpu on a CPU); every policy must give "
                          "the stored hashes")
+    ap.add_argument("--neighbours", default="auto", choices=NEIGHBOURS,
+                    help="SimConfig.neighbours of every case (default auto: all pairs at these sizes); every "
+                         "choice must give the stored hashes")
     ap.add_argument("--store", default=str(STORE), help=f"the hashes' file (default {STORE.relative_to(STORE.parents[2])})")
     return ap
 
@@ -193,12 +205,13 @@ def main(argv=None) -> int:
     if args.list:
         print("\n".join(table))
         return 0
-    names = list(table) if args.subset == "all" else list(QUICK) if args.subset == "quick" else \
-        [s.strip() for s in args.subset.split(",") if s.strip()]
+    subsets = dict(all=list(table), quick=list(QUICK), robots=[n for n in table if n.startswith("robots/")])
+    names = subsets.get(args.subset) or [s.strip() for s in args.subset.split(",") if s.strip()]
     store = Path(args.store)
     try:
-        if args.write and args.subset != "all":
-            raise ValueError("--write stores every case: drop --subset")
+        if args.write and (args.subset != "all" or args.neighbours != "auto"):
+            raise ValueError("--write stores every case with the default neighbour search: drop --subset and "
+                             "--neighbours")
         stored = None
         if args.check:
             if not store.exists():
@@ -211,7 +224,7 @@ def main(argv=None) -> int:
         got = {}
         t0 = time.perf_counter()
         for n in names:
-            got |= fingerprints([n])
+            got |= fingerprints([n], args.neighbours)
             print(f"{n}: {len(got[n])} arrays ({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
     except (ValueError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)

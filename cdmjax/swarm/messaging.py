@@ -142,98 +142,59 @@ def view(queue: Queue):
             jnp.minimum(queue.count, queue.ids.shape[1]))
 
 
-def deliver_listed(queue: Queue, opinion, sender, listener, near, refresh: bool = False, quality=None) -> Queue:
-    """`deliver` over neighbour lists instead of all pairs: the same queues when each
-    robot's list (neighbours.Near, ascending index) holds exactly the robots within
-    communication range (neighbours.build_grid with radius comm_range, not overflowed).
+def deliver_heard(queue: Queue, opinion, heard, refresh: bool = False, quality=None) -> Queue:
+    """`deliver` from the senders each listener heard: the same queues as `deliver` with
+    the in_range, sender and listener masks that gave `heard`.
 
-    The work is over (N, K, *batch) pairs of robots and list slots, K the lists' length,
-    instead of (N, N, *batch): senders are visited in ascending index, as `deliver`
-    visits them, so the unique-sender test, the refresh and the FIFO insertion order are
-    the same. `queue` and `listener` may hold some robots' rows only (the rows of
-    `near`), `opinion`, `sender` and `quality` are every robot's."""
+    heard: (N, C, *batch) int32, the senders robot i hears this round (within range,
+    broadcasting, i listening, j != i), each once, in any order, n (the swarm size) in
+    the other entries (neighbours.within). Of a round's new senders `deliver` keeps the
+    last Q in index order, at the ranks n_new - 1, n_new - 2, ...: here the largest, the
+    second largest, ... of them, Q maxima over the C entries, so that the work is
+    O(C Q) a listener whatever the order. `queue` and `heard` may hold some listeners'
+    rows only; `opinion` and `quality` are every robot's."""
     queue_ids, queue_ops, queue_quals, queue_count = queue.ids, queue.ops, queue.quals, queue.count
-    q, k = queue_ids.shape[1], near.idx.shape[1]
-    nb = queue_ids.ndim - 2
-    j = near.idx  # (N, K, *b): the listed robots
-
-    def of(x):  # (N, *b) values of the listed robots, (N, K, *b)
-        return jnp.take_along_axis(x[:, None], j, axis=0)
-
+    n, q, nb = opinion.shape[0], queue_ids.shape[1], queue_ids.ndim - 2
     full = filled(queue)
-    heard = listener[:, None] & of(sender) & near.valid  # (N, K, *b)
-    known = functools.reduce(jnp.logical_or, [(queue_ids[:, s][:, None] == j) & full[:, s][:, None] for s in range(q)])
-    op_j = of(opinion)
-    qual_j = None if quality is None else of(quality)
 
-    def take(hit, value, out):  # out, with value where hit (None stays None: no qualities)
-        return jnp.where(hit, value, out) if out is not None else None
+    def of(values, j):  # (rows, *b) values of robots j (rows, *b), j < 0 read as robot 0
+        return jnp.take_along_axis(values, jnp.maximum(j, 0), axis=0)
 
-    if refresh:  # (N, Q, *b): the opinion + 1 (0: none) and quality the slot's sender sent now
-        def refreshed(s, sent):
-            hit = heard[:, s][:, None] & (queue_ids == j[:, s][:, None]) & full
-            return take(hit, op_j[:, s][:, None] + 1, sent[0]), take(hit, _at(qual_j, s), sent[1])
-
-        sent, sent_q = _over_slots(k, refreshed, (jnp.zeros(queue_ops.shape, queue_ops.dtype),
-                                                  None if quality is None else jnp.zeros(queue_quals.shape,
-                                                                                         quality.dtype)))
-        queue_ops = jnp.where(sent > 0, sent - 1, queue_ops)
-        if quality is not None:
-            queue_quals = jnp.where(sent > 0, sent_q, queue_quals).astype(queue_quals.dtype)
-    new = heard & ~known
-    n_new = jnp.sum(new, axis=1, dtype=jnp.int32)  # (N, *b)
-    entry = j * 2 + op_j + 1
+    holds = [heard == queue_ids[:, s][:, None] for s in range(q)]  # (rows, C, *b): entry c is slot s's sender
+    known = functools.reduce(jnp.logical_or, [h & full[:, s][:, None] for s, h in enumerate(holds)])
+    if refresh:  # a known sender's slot takes what it sends now (its slot and the insertion order stay)
+        for s, h in enumerate(holds):
+            hit = full[:, s] & jnp.any(h, axis=1)
+            queue_ops = queue_ops.at[:, s].set(jnp.where(hit, of(opinion, queue_ids[:, s]), queue_ops[:, s]))
+            if quality is not None:
+                queue_quals = queue_quals.at[:, s].set(
+                    jnp.where(hit, of(quality, queue_ids[:, s]), queue_quals[:, s]).astype(queue_quals.dtype))
+    new = (heard < n) & ~known
+    n_new = jnp.sum(new, axis=1, dtype=jnp.int32)  # (rows, *b)
     slots = trailing(jnp.arange(q, dtype=jnp.int32), nb)[None]  # (1, Q, 1...)
-
-    def insert(s, carry):  # the list's new senders in order: each to its FIFO slot (only the last Q survive)
-        before, got, got_q = carry
-        rank = before + new[:, s] - 1
-        target = jnp.where(new[:, s] & (rank >= n_new - q), (queue_count + rank) % q, q)
-        hit = target[:, None] == slots
-        return before + new[:, s], take(hit, entry[:, s][:, None], got), take(hit, _at(qual_j, s), got_q)
-
-    _, got, got_q = _over_slots(k, insert, (jnp.zeros(n_new.shape, jnp.int32), jnp.zeros(queue_ids.shape, jnp.int32),
-                                            None if quality is None else jnp.zeros(queue_quals.shape, quality.dtype)))
-    any_hit = got > 0
-    if quality is not None:
-        queue_quals = jnp.where(any_hit, got_q, queue_quals).astype(queue_quals.dtype)
-    return Queue(jnp.where(any_hit, (got - 1) >> 1, queue_ids), jnp.where(any_hit, (got - 1) & 1, queue_ops),
-                 queue_quals, queue_count + n_new)
+    below = jnp.full(n_new.shape, n, jnp.int32)
+    for k in range(1, q + 1):  # the k-th largest new sender (-1: none), rank n_new - k, to its FIFO slot
+        below = jnp.max(jnp.where(new & (heard < below[:, None]), heard, -1), axis=1)
+        hit = (below >= 0)[:, None] & (slots == ((queue_count + n_new - k) % q)[:, None])
+        queue_ids = jnp.where(hit, below[:, None], queue_ids)
+        queue_ops = jnp.where(hit, of(opinion, below)[:, None], queue_ops)
+        if quality is not None:
+            queue_quals = jnp.where(hit, of(quality, below)[:, None], queue_quals).astype(queue_quals.dtype)
+    return Queue(queue_ids, queue_ops, queue_quals, queue_count + n_new)
 
 
 def deliver_by_rows(queue: Queue, opinion, sender, listener, position, comm_range, refresh: bool = False,
                     quality=None) -> Queue:
     """`deliver` over all pairs, a few listeners at a time (neighbours.by_rows): each
-    listener's row of the round over a list of every robot within comm_range, so the same
-    queues in memory of a few rows. The fallback of a round whose lists overflow."""
+    listener's row of the round from every robot it hears (`deliver_heard`), so the same
+    queues in memory of a few rows. The fallback of a round whose cell list overflows."""
     n, nb = position.shape[0], position.ndim - 2
-    every = jnp.broadcast_to(trailing(jnp.arange(n, dtype=jnp.int32), nb)[None], (1, n) + position.shape[2:])
+    every = trailing(jnp.arange(n, dtype=jnp.int32), nb)[None]  # (1, j, 1...)
 
     def row(i):  # listener i's queue after the round, with a leading axis of one
         rx, ry = position[None, :, 0] - position[i, 0][None, None], position[None, :, 1] - position[i, 1][None, None]
-        in_range = (rx * rx + ry * ry <= comm_range**2) & (every != i)  # (1, j, *b), as pairwise_sq_distance
-        near = neighbours.Near(idx=every, valid=in_range, anchor=None, overflow=None)
+        hears = (rx * rx + ry * ry <= comm_range**2) & (every != i) & sender[None] & listener[i][None, None]
         mine = jax.tree_util.tree_map(lambda x: x[i][None], queue)
-        return deliver_listed(mine, opinion, sender, listener[i][None], near, refresh, quality)
+        return deliver_heard(mine, opinion, jnp.where(hears, every, n), refresh, quality)
 
     return jax.tree_util.tree_map(lambda x: x[:, 0], neighbours.by_rows(row, n))
-
-
-# Lists up to this long are delivered slot by slot in line (elementwise, fused with
-# their users); longer ones, all robots in `deliver_by_rows`, in a rolled loop.
-_UNROLL = 64
-
-
-def _over_slots(k: int, body, carry):
-    """`body(s, carry)` for the list slots s = 0..k-1 in order: the same integer and
-    select operations either way, in line for short lists, a rolled loop for long."""
-    if k <= _UNROLL:
-        for s in range(k):
-            carry = body(s, carry)
-        return carry
-    return jax.lax.fori_loop(0, k, body, carry)
-
-
-def _at(values, s):
-    """values[:, s][:, None] ((N, 1, *b), the slot's value for every slot of a queue), or None."""
-    return None if values is None else values[:, s][:, None]

@@ -9,14 +9,15 @@ within reach is on its list, so the rays traced against the list give the same h
 within range as against all robots (see sensors.proximity for what may differ beyond
 it), and the contact solver, while every robot is within (reach + skin - 2
 robot_radius) / 2 of its anchor, the same pushes. A list is rebuilt when a robot has
-moved further. The broadcast builds lists of the robots within comm_range at every
-round and delivers over them (messaging.deliver_listed).
+moved further. The broadcast finds, at every round, the senders within comm_range of
+each robot and delivers from them (messaging.deliver_heard).
 
-The lists come from a cell list (`build_grid`): the arena cut into squares of at least
-the lists' radius, robots sorted by cell, each robot's candidates the robots of its own
-and the eight adjacent cells, kept in ascending index: O(N) work per swarm at constant
-density. Capacities are fixed (the robots a row of three cells holds, the slots of a
-list); where one is exceeded somewhere in a batch, that batch's poll or round runs all
+Both come from a cell list (`within`): the arena cut into squares of at least the
+search radius, robots sorted by cell, each robot's candidates the robots of its own and
+the eight adjacent cells: O(N) work per swarm at constant density; the lists keep them
+in ascending index (`build_grid`). Capacities are fixed (the robots a row of three
+cells holds, the slots of a list); where one is exceeded somewhere in a batch, that
+batch's poll or round runs all
 pairs instead (`by_rows`, O(N) memory per row), and the swarms whose lists or cells
 overflowed count it (RunResult.neighbour_overflows), so no neighbour is ever lost and
 the outcomes are those of all pairs, bit for bit.
@@ -86,35 +87,38 @@ def grid_cells(n_robots: int) -> int:
     return max(3, math.ceil(2 * math.sqrt(n_robots)))
 
 
-def build_grid(position: jnp.ndarray, radius, slots: int, arena_size, max_cells: int, capacity: int,
-               forms: Forms = PLAIN_FORMS) -> Near:
-    """The lists of `build` from a cell list: the same lists, O(N) work per swarm.
+def within(position: jnp.ndarray, radius, arena_size, max_cells: int, capacity: int, member=None,
+           forms: Forms = PLAIN_FORMS):
+    """Each robot's robots within `radius`, from a cell list: (found, overflow).
+
+    found: (N, 3 capacity, *batch) int32, the indices of the robots j != i within
+    `radius` of robot i (among the `member` robots, (N, *batch) bool, all if None), each
+    once, in no particular order, n (the swarm size) in the other entries. overflow:
+    (*batch) bool, some robot may be missing (a row of three cells held more than
+    `capacity` members, or a cell is narrower than `radius` after rounding).
 
     The arena is cut into c x c squares, c = min(max_cells, floor(arena_size / radius))
     (traced: the cells follow the arena), so that a cell is at least `radius` wide; the
-    robots are sorted by cell, and each robot's candidates are the robots of the three
+    members are sorted by cell, and each robot's candidates are the members of the three
     rows of three cells around its own (consecutive in that order), at most `capacity`
-    per row. The candidates within `radius` are inserted into the list in ascending
-    index, the first `slots` kept, as `build` has them. Where that could miss a robot (a
-    row holds more than `capacity` robots, a robot more than `slots` within `radius`, or
-    a cell is narrower than `radius` after rounding), `overflow` is set, as for a list
-    that overflowed, so that the caller uses all pairs for that swarm's batch.
-    `max_cells`, `slots` and `capacity` are static; `radius` and `arena_size` may be
+    per row. `max_cells` and `capacity` are static; `radius` and `arena_size` may be
     traced. `forms`: the backend's (the CPU's store the candidates once, where XLA
-    recomputed their gathers in each slot's insertion)."""
+    recomputed their gathers in each of their consumers)."""
     n, batch = position.shape[0], position.shape[2:]
     flat = position.reshape(n, 2, -1)  # (N, 2, B)
     b = flat.shape[2]
     px, py = flat[:, 0], flat[:, 1]  # (N, B)
+    inside = jnp.ones((n, b), bool) if member is None else member.reshape(n, b)
     cells = jnp.clip(jnp.floor(arena_size / radius), 1, max_cells).astype(jnp.int32)
     side = arena_size / cells
     cx = jnp.clip(jnp.floor(px / side), 0, cells - 1).astype(jnp.int32)
     cy = jnp.clip(jnp.floor(py / side), 0, cells - 1).astype(jnp.int32)
     own = jnp.arange(n, dtype=jnp.int32)[:, None]
     col = jnp.arange(b)[None]
-    by_cell = jnp.sort((cx * cells + cy) * n + own, axis=0) % n  # (N, B): robots sorted by cell, then index
-    count = jnp.zeros((max_cells * max_cells, b), jnp.int32).at[cx * cells + cy, col].add(1)
-    through = jnp.cumsum(count, axis=0)  # (C^2, B): robots in the cells up to each
+    cell = jnp.where(inside, cx * cells + cy, max_cells * max_cells)  # the robots left out sort last
+    by_cell = jnp.sort(cell * n + own, axis=0) % n  # (N, B): members sorted by cell, then index
+    count = jnp.zeros((max_cells * max_cells, b), jnp.int32).at[cx * cells + cy, col].add(inside.astype(jnp.int32))
+    through = jnp.cumsum(count, axis=0)  # (C^2, B): members in the cells up to each
     # the three rows around a robot's cell: cells (cx + d, lo..hi), consecutive in by_cell
     kx = cx[:, None] + jnp.array([-1, 0, 1], jnp.int32)[None, :, None]  # (N, 3, B)
     row = jnp.clip(kx, 0, cells - 1) * cells
@@ -125,25 +129,42 @@ def build_grid(position: jnp.ndarray, radius, slots: int, arena_size, max_cells:
     at = jnp.minimum(start[:, :, None] + slot, n - 1).reshape(n, 3 * capacity, b)  # places in by_cell order
     present = (slot < held[:, :, None]).reshape(n, 3 * capacity, b)
 
+    sx, sy = px[by_cell, col], py[by_cell, col]  # in by_cell order: a candidate's coordinates read at its place
+
     def candidates(at, present):  # (N, 3 capacity, B): each candidate within radius, else n
         cand = by_cell[at, col[:, None]]
-        dx, dy = px[:, None] - px[cand, col[:, None]], py[:, None] - py[cand, col[:, None]]
+        dx, dy = px[:, None] - sx[at, col[:, None]], py[:, None] - sy[at, col[:, None]]
         return jnp.where(present & (dx * dx + dy * dy <= radius * radius) & (cand != own[:, None]), cand, n)
 
     found = forms.once(candidates, at, present)
+    overflow = jnp.any(held > capacity, axis=(0, 1)) | (side < radius)
+    return found.reshape((n, 3 * capacity) + batch), overflow.reshape(batch)
+
+
+def build_grid(position: jnp.ndarray, radius, slots: int, arena_size, max_cells: int, capacity: int,
+               forms: Forms = PLAIN_FORMS) -> Near:
+    """The lists of `build` from a cell list (`within`): the same lists, O(N) work per
+    swarm. The robots within `radius` are inserted into the list in ascending index, the
+    first `slots` kept, as `build` has them; where that could miss a robot (`within`'s
+    overflow, or more than `slots` robots within `radius`), `overflow` is set, so that
+    the caller uses all pairs for that swarm's batch. `slots`: static."""
+    n, batch = position.shape[0], position.shape[2:]
+    found, crowded = within(position, radius, arena_size, max_cells, capacity, None, forms)
+    found = found.reshape(n, 3 * capacity, -1)
+    own = jnp.arange(n, dtype=jnp.int32)[:, None]
     # Insertion into an ascending list, slot by slot (n: an empty slot): a candidate goes where it
     # keeps the order, the last entry falls off; an x of n changes nothing.
     def insert(k, lst):
         lower = [jnp.minimum(v, found[:, k]) for v in lst]
         return tuple(lower[:1] + [jnp.maximum(lst[m - 1], lower[m]) for m in range(1, slots)])
 
-    idx = jnp.stack(jax.lax.fori_loop(0, 3 * capacity, insert, (jnp.full((n, b), n, jnp.int32),) * slots), axis=1)
+    idx = jnp.stack(jax.lax.fori_loop(0, 3 * capacity, insert, (jnp.full(found[:, 0].shape, n, jnp.int32),) * slots),
+                    axis=1)
     n_close = jnp.sum(found < n, axis=1)  # (N, B)
     m = jnp.arange(slots, dtype=jnp.int32)[None, :, None]
-    overflow = jnp.any(n_close > slots, axis=0) | jnp.any(held > capacity, axis=(0, 1)) | (side < radius)
+    overflow = jnp.any(n_close > slots, axis=0).reshape(batch) | crowded
     return Near(idx=jnp.where(idx < n, idx, own[:, None]).reshape((n, slots) + batch),
-                valid=(m < n_close[:, None]).reshape((n, slots) + batch), anchor=position,
-                overflow=overflow.reshape(batch))
+                valid=(m < n_close[:, None]).reshape((n, slots) + batch), anchor=position, overflow=overflow)
 
 
 def lists(position: jnp.ndarray, params, config, forms: Forms = PLAIN_FORMS) -> Near:

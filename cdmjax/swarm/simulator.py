@@ -268,21 +268,24 @@ def _broadcast(state: SwarmState, t, body: motion.Body, roles: phases.Roles, mec
     if not config.grid:
         return _on_schedule(t, config, config.broadcast_period, round_, state.queue), overflows
 
-    def listed_round(queue_overflows):  # the same round over the robots within range, found by a cell list
+    def grid_round(queue_overflows):  # the same round from the senders within range, found by a cell list
         queue, overflows = queue_overflows
-        near = neighbours.build_grid(body.position, params.comm_range, config.comm_slots, params.arena_size,
-                                     neighbours.grid_cells(config.n_robots), config.comm_capacity, forms)
+        found, overflow = neighbours.within(body.position, params.comm_range, params.arena_size,
+                                            neighbours.grid_cells(config.n_robots), config.comm_capacity,
+                                            roles.sender, forms)
+
         def all_pairs(queue):  # a few listeners at a time
             return messaging.deliver_by_rows(queue, state.opinion, roles.sender, roles.listener, body.position,
                                              params.comm_range, refresh=config.refresh_known_sender, quality=quality)
 
-        def listed(queue):
-            return messaging.deliver_listed(queue, state.opinion, roles.sender, roles.listener, near,
-                                            refresh=config.refresh_known_sender, quality=quality)
+        def from_cells(queue):
+            heard = jnp.where(roles.listener[:, None], found, config.n_robots)
+            return messaging.deliver_heard(queue, state.opinion, heard, refresh=config.refresh_known_sender,
+                                           quality=quality)
 
-        return jax.lax.cond(jnp.any(near.overflow), all_pairs, listed, queue), overflows + near.overflow
+        return jax.lax.cond(jnp.any(overflow), all_pairs, from_cells, queue), overflows + overflow
 
-    return _on_schedule(t, config, config.broadcast_period, listed_round, (state.queue, overflows))
+    return _on_schedule(t, config, config.broadcast_period, grid_round, (state.queue, overflows))
 
 
 def _decisions(mechanism: Mechanism, deciding, words: _Words, queue: messaging.Queue, g, o, own_quality,
