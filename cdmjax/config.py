@@ -20,7 +20,7 @@ BODY_MODELS = ("overlap", "contact")
 NEIGHBOURS = ("auto", "all_pairs", "grid")
 # The swarm size from which SimConfig.neighbours "auto" finds neighbours by cell lists
 # (where they run faster than all pairs; docs/devices.md).
-GRID_FROM = 250
+GRID_FROM = 150
 SWITCHES = ("listen_during_exploration", "broadcast_while_receiving", "avoid_from_heading", "refresh_known_sender",
             "walk_timers_twice", "vector_avoidance")
 
