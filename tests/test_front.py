@@ -99,7 +99,11 @@ def _check_the_front_benchmark(bench, rows):
 
     from cdmjax import io
     summary = {r["rule"]: r for r in io.read_csv(bench / "summary.csv")}
-    assert set(summary) == {r["rule"] for r in rows} | {"hc2"}
+    first = {}
+    for r in rows:  # a rule the population holds twice is benchmarked once, under its first name
+        first.setdefault(r["genome"], r["rule"])
+    rows = [r for r in rows if r["rule"] in first.values()]
+    assert set(summary) == set(first.values()) | {"hc2"}
     assert float(summary["hc2"]["relative_time"]) == 1.0
     for r in summary.values():
         e = [float(v) for k, v in r.items() if k.startswith("E_N_")]

@@ -279,7 +279,7 @@ def named_and_evolved(rules: str, evolved: list[str]) -> list[front.Rule]:
 
 def benchmark_front(out: Path, setup: FrontSetup, rows: list[dict], protocol: Protocol,
                     others: list[front.Rule]) -> None:
-    """The front's rules on the full protocol beside the named rules and networks: every
+    """The front's distinct rules on the full protocol beside the named rules and networks: every
     cell on the same settings and keys (cached under out/raw/, so a stopped benchmark
     resumes), the summary, the paired tests of HC2 and HC3 against their nearest front
     rules, the target check, the rules as tables and the figure."""
@@ -287,6 +287,10 @@ def benchmark_front(out: Path, setup: FrontSetup, rows: list[dict], protocol: Pr
     from cdmjax.benchmark import CellCache
     from cdmjax.config import model_digest
     mech = "table" if setup.representation == "table" else "ann"
+    first = {}  # NSGA-II's population may hold copies of a rule: each distinct one once, under its first name
+    for r in rows:
+        first.setdefault(r["genome"], r)
+    rows = list(first.values())
     genomes = [np.array(r["genome"].split(), float) for r in rows]
     params = rule_params(setup, np.array(genomes))[1] if genomes else []
     rules = [front.Rule(r["rule"], mech, np.asarray(p), kind="front") for r, p in zip(rows, params)] + others
