@@ -12,13 +12,34 @@ from cdmjax.swarm.simulator import simulate
 from conftest import batch_inputs
 
 
-@pytest.mark.parametrize("name", ["mr", "hc1", "hc2", "hc3", "hc3_evo2"])
+@pytest.mark.parametrize("name", ["mr", "hc1", "hc2", "hc3", "hc3_evo2", "hc2_ground_short", "hc2_ground_empty"])
 def test_a_rules_table_decides_like_the_rule_on_every_queue(name):
     _, inputs = batch_inputs()  # not only the 60 table rows: every order of the entries too
     t = table.rule_table(mechanisms.get(name), 4)
     looked_up = np.asarray(jax.vmap(lambda x: table.lookup(None, x, t))(inputs))
     direct = np.asarray(jax.vmap(lambda x: mechanisms.get(name).fn(None, x, None))(inputs))
     np.testing.assert_array_equal(looked_up, direct)
+
+
+@pytest.mark.parametrize("name,row", [("hc2_ground_short", "front8"), ("hc2_ground_empty", "front17")])
+def test_the_front_rules_in_words_are_the_tables_the_front_found(name, row):
+    from pathlib import Path
+
+    from cdmjax import io
+    front = {r["rule"]: r for r in io.read_csv(Path(__file__).parents[1] / "docs/results/front/table/front.csv")}
+    bits = np.array(front[row]["genome"].split(), int)
+    np.testing.assert_array_equal(np.asarray(table.rule_table(mechanisms.get(name), 4)),
+                                  np.asarray(table.symmetric_table(bits, 4)))
+    # the inputs on which each differs from HC2, worked out from its docstring's words
+    rows = table.input_rows(4)
+    diff = sorted(rows[i] for i in np.flatnonzero(table.unpack(table.rule_table(mechanisms.get(name), 4), 60)
+                                                  != table.unpack(table.rule_table(mechanisms.get("hc2"), 4), 60)))
+    if name == "hc2_ground_short":  # one or two messages of one colour that g contradicts: g
+        want = [(s, w, g, o) for s in (1, 2) for w in (0, s) for g in (0, 1) for o in (0, 1) if g != (w == s)]
+    else:  # an empty queue where g != o: g; a lone message against g = o: o; 2-to-1 of three, o with the majority, g not
+        want = ([(0, 0, g, 1 - g) for g in (0, 1)] + [(1, w, g, g) for w in (0, 1) for g in (0, 1) if w != g]
+                + [(3, w, 1 - (w == 2), int(w == 2)) for w in (1, 2)])
+    assert diff == sorted(want)
 
 
 def test_pack_unpack_and_the_mirror_pairs():

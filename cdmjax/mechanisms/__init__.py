@@ -10,7 +10,8 @@ from __future__ import annotations
 from cdmjax.mechanisms.network import N_GENES, ann, ann_half_empty, decision_table, lookup_sure, sure_table, table_unsure
 from cdmjax.mechanisms.table import lookup as table_lookup
 from cdmjax.mechanisms.base import DecisionInputs, Mechanism, MechanismFn, make_inputs, pick
-from cdmjax.mechanisms.hand_coded import direct_comparison, hc1, hc2, hc3, hc3_evo2, majority_rule, voter_model
+from cdmjax.mechanisms.hand_coded import (direct_comparison, hc1, hc2, hc2_ground_empty, hc2_ground_short, hc3, hc3_evo2,
+                                          majority_rule, voter_model)
 
 _REGISTRY: dict[str, Mechanism] = {}
 
@@ -45,6 +46,9 @@ register(Mechanism("hc1", hc1, absorbing=False))
 register(Mechanism("hc2", hc2, absorbing=True))
 register(Mechanism("hc3", hc3, absorbing=True))  # as HC2: w is 0 or 1 there (or Q empty), g ignored
 register(Mechanism("hc3_evo2", hc3_evo2, absorbing=True))  # o = c and a queue all c (or empty) give c, whatever g
+# the front's rules follow g with short (or empty) queues: a consensus is not final
+register(Mechanism("hc2_ground_short", hc2_ground_short, absorbing=False))
+register(Mechanism("hc2_ground_empty", hc2_ground_empty, absorbing=False))
 # DC keeps o unless a sender's opinion differs and its quality is higher: with every
 # entry equal to o it returns o (absorbing). Its dissemination is not modulated.
 register(Mechanism("dc", direct_comparison, absorbing=True, modulated=False, uses_quality=True))
@@ -68,5 +72,5 @@ register(Mechanism("table", table_lookup, absorbing=False))
 
 __all__ = [
     "DecisionInputs", "Mechanism", "MechanismFn", "make_inputs", "pick", "register", "get", "names",
-    "voter_model", "majority_rule", "hc1", "hc2", "hc3", "hc3_evo2", "direct_comparison", "ann", "ann_half_empty", "decision_table", "table_lookup", "N_GENES",
+    "voter_model", "majority_rule", "hc1", "hc2", "hc3", "hc3_evo2", "hc2_ground_short", "hc2_ground_empty", "direct_comparison", "ann", "ann_half_empty", "decision_table", "table_lookup", "N_GENES",
 ]

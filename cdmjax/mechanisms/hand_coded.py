@@ -1,5 +1,6 @@
 """Hand-coded decision mechanisms: voter model, majority rule, HC1, HC2 (as the paper defines them),
-Valentini et al.'s (2016) direct comparison, and this project's HC3."""
+Valentini et al.'s (2016) direct comparison, and this project's HC3 and two rules of the
+speed-accuracy front."""
 
 from __future__ import annotations
 
@@ -62,6 +63,26 @@ def hc3_evo2(key: jax.Array, x: DecisionInputs, params=None) -> jnp.ndarray:
     overruled = (g == o) & (g != majority) & ~((jnp.minimum(n_white, n_black) == 0) & (x.size >= 3))
     decided = jnp.where(n_white == n_black, g, jnp.where(overruled, g, majority))
     return jnp.where(x.size == 0, o, decided)
+
+
+def hc2_ground_short(key: jax.Array, x: DecisionInputs, params=None) -> jnp.ndarray:
+    """A rule of the speed-accuracy front (the table front's front8, the most accurate of
+    those within 1.10 x HC2's time in every cell): HC2, except that with one or two
+    messages the robot follows its ground sensor; keep o if Q is empty."""
+    g, o = x.g.astype(jnp.int32), x.o.astype(jnp.int32)
+    return jnp.where(x.size == 0, o, jnp.where(x.size <= 2, g, hc2(key, x)))
+
+
+def hc2_ground_empty(key: jax.Array, x: DecisionInputs, params=None) -> jnp.ndarray:
+    """A rule of the speed-accuracy front (the table front's front17, faster than HC2):
+    HC2, except that an empty queue follows the ground sensor, a single message that g
+    and o both contradict is ignored (keep o), and a 2-to-1 queue of three whose majority
+    o agrees with keeps o."""
+    g, o = x.g.astype(jnp.int32), x.o.astype(jnp.int32)
+    n_white = jnp.round(x.w * x.size)
+    lone = (x.size == 1) & (g == o)
+    split_three = (x.size == 3) & (n_white >= 1) & (n_white <= 2) & (o == (n_white == 2))
+    return jnp.where(x.size == 0, g, jnp.where(lone | split_three, o, hc2(key, x)))
 
 
 def direct_comparison(key: jax.Array, x: DecisionInputs, params=None) -> jnp.ndarray:
