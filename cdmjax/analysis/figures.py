@@ -256,6 +256,34 @@ def sweep_heatmap(rows: list[dict], metric: str, centre, grid: dict, out_base) -
     return save(fig, out_base)
 
 
+def growth_figure(rows: list[dict], growth: list[dict], out_base) -> list[str]:
+    """Mean T_N (the colours' means averaged) against the swarm size, one panel per rho*,
+    a line per mechanism (the evolved networks thin and grey), the sizes on a log axis;
+    each line's label gives the fitted exponent alpha (cdmjax/analysis/scaling.py)."""
+    from cdmjax.analysis.scaling import by_size
+    sizes = by_size(rows)
+    rhos = sorted({rho for _, rho in sizes})
+    alpha = {(g["mechanism"], float(g["rho"])): g["alpha"] for g in growth}
+    fig, axs = plt.subplots(1, len(rhos), squeeze=False, figsize=(4.6 * len(rhos), 3.6))
+    for ax, rho in zip(axs[0], rhos):
+        for (name, r), (n, t, _) in sizes.items():
+            if r != rho:
+                continue
+            a = alpha.get((name, rho))
+            label = LABEL.get(name, name) + ("" if a is None else f" (alpha {a:.2f})")
+            network = is_network(name)
+            ax.plot(n, t, "-", color="0.7" if network else None, lw=0.8 if network else 1.5,
+                    marker="" if network else "o", ms=3, label="_" + label if network else label)
+        ax.set_xscale("log")
+        ax.set_title(rf"$\rho^* = {rho:g}$", fontsize=10)
+        ax.set_xlabel("robots $N$ (arena grown to keep the density)", fontsize=8)
+        ax.set_ylabel(r"mean consensus time $\overline{T}_N$ [s]", fontsize=8)
+        ax.grid(alpha=0.3)
+    axs[0][-1].legend(fontsize=6, loc="best")
+    fig.tight_layout()
+    return save(fig, out_base)
+
+
 def front_figure(rows: list[dict], difficulties, out_base) -> list[str]:
     """The speed-accuracy front per difficulty: E_N against mean T_N (both averaged over
     the colours) of the front's rules (a line through them, by T_N), of every named rule

@@ -16,7 +16,10 @@ for rules only).
 Writes sweep.csv (one tidy row per row x grid point x colour x rho*: T_N, E_N, the
 consensus fraction, the floor's same-colour-neighbour fraction), heat maps of E_N and
 T_N per rho* (heatmap_E_rho<rho>.png/pdf, heatmap_T_rho<rho>.png/pdf) and setup.json
-(the protocol, the grid, the wall time). Finished cells are cached under --out/raw; a
+(the protocol, the grid, the wall time). With three swarm sizes or more, also growth.csv
+(per row and rho*: the mean T_N's growth with N, fitted as T ~ N^alpha with its 95 %
+interval, and whether it follows log N or N more closely; cdmjax/analysis/scaling.py)
+and growth.png/pdf/json (T_N against N). Finished cells are cached under --out/raw; a
 re-run with the same protocol only computes what is missing.
 """
 
@@ -29,7 +32,7 @@ from pathlib import Path
 
 from cdmjax.commands._flags import renamed
 from cdmjax import benchmark, io, mechanisms, sweep
-from cdmjax.analysis import figures
+from cdmjax.analysis import figures, scaling
 from cdmjax.config import PRESET_HELP, preset_flag, validate_difficulty
 from cdmjax.evolution import individuals as indiv
 from cdmjax.evolution.loop import NETWORKS
@@ -121,6 +124,11 @@ def main(argv=None) -> int:
         for metric in ("E", "T"):
             paths += figures.sweep_heatmap([r for r in rows if r["rho"] == rho], metric, centre, grid,
                                            out / f"heatmap_{metric}_rho{rho:g}")
+    if len(grid["n_robots"]) >= 3:  # the consensus time's growth with the swarm size, the other axes at the centre
+        sized = [r for r in rows if all(float(r[a]) == float(getattr(centre, a)) for a in sweep.AXES if a != "n_robots")]
+        growth = scaling.growth_rows(sized)
+        io.atomic_write_csv(out / "growth.csv", growth, fieldnames=scaling.GROWTH_FIELDS)
+        paths += figures.growth_figure(sized, growth, out / "growth")
     io.atomic_write_json(out / "setup.json", dict(
         protocol.record(), rhos=rhos, grid={a: list(grid[a]) for a in sweep.AXES}, full=args.full,
         fixed_arena=args.fixed_arena, rows=[e.name for e in rows_of], evolved=args.evolved,

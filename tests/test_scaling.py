@@ -1,0 +1,56 @@
+"""The consensus time's growth with the swarm size: fits on closed forms, rows and figure."""
+
+import json
+
+import numpy as np
+import pytest
+
+from cdmjax.analysis import figures, scaling
+
+N = [20, 50, 100, 200, 500, 1000]
+
+
+def test_a_power_law_gives_its_exponent_and_a_constant_no_growth():
+    fit = scaling.growth_fit(N, [7.0 * n ** 0.5 for n in N])
+    assert fit["alpha"] == pytest.approx(0.5) and fit["alpha_low"] == pytest.approx(0.5)
+    flat = scaling.growth_fit(N, [90.0, 91.0, 89.0, 90.5, 89.5, 90.0])
+    assert flat["alpha_low"] < 0 < flat["alpha_high"] and flat["grows"] == "no growth"
+    assert (flat["sizes"], flat["n_min"], flat["n_max"]) == (6, 20, 1000)
+
+
+def test_log_n_and_linear_growth_are_told_apart():
+    log_n = scaling.growth_fit(N, [30 + 20 * np.log(n) for n in N])
+    assert log_n["grows"] == "closer to log N" and log_n["r2_log"] == pytest.approx(1.0)
+    linear = scaling.growth_fit(N, [30 + 0.5 * n for n in N])
+    assert linear["grows"] == "closer to N" and linear["r2_linear"] == pytest.approx(1.0)
+    assert 0 < log_n["alpha"] < linear["alpha"] < 1
+
+
+def test_too_few_sizes_are_refused():
+    with pytest.raises(ValueError, match="three swarm sizes"):
+        scaling.growth_fit([20, 50, 100], [60.0, float("nan"), 80.0])
+
+
+def _rows():
+    rows = []
+    for n in N[:4]:
+        for dom, shift in (("White", -1.0), ("Black", 1.0)):  # the colours' means averaged: 10 ln N
+            rows.append(dict(mechanism="hc2", rho=0.52, n_robots=n, dominant=dom,
+                             mean_consensus_time=10 * np.log(n) + shift, consensus_fraction=0.9 if n == 200 else 1.0))
+        rows.append(dict(mechanism="vm", rho=0.52, n_robots=n, dominant="White",
+                         mean_consensus_time=float("nan") if n > 50 else 100.0, consensus_fraction=0.5))
+    return rows
+
+
+def test_rows_average_the_colours_and_state_the_censored_share(tmp_path):
+    rows = _rows()
+    growth = scaling.growth_rows(rows)
+    assert [g["mechanism"] for g in growth] == ["hc2"]  # vm: two sizes with a consensus time only
+    g = growth[0]
+    want = scaling.growth_fit(N[:4], [10 * np.log(n) for n in N[:4]])
+    assert g["alpha"] == pytest.approx(want["alpha"]) and g["censored_max"] == pytest.approx(0.1)
+    figures.growth_figure(rows, growth, tmp_path / "growth")
+    panel = json.loads((tmp_path / "growth.json").read_text())[0]
+    line = next(x for x in panel["lines"] if x["label"].startswith("HC2"))
+    assert line["x"] == N[:4] and line["y"] == pytest.approx([10 * np.log(n) for n in N[:4]])
+    assert f"alpha {want['alpha']:.2f}" in line["label"]
