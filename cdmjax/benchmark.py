@@ -153,8 +153,11 @@ class CellCache:
         return load_cell(path, self.fields) if path.exists() else None
 
     def put(self, name: str, rho: float, dominant: str, cell: dict, mech_params=None) -> None:
-        """Store the cell's `fields` (run_cell's result, or those arrays alone)."""
-        io.atomic_write_npz(self.path(name, rho, dominant, mech_params), **{k: cell[k] for k in self.fields})
+        """Store every array of the cell (it must hold `fields`)."""
+        missing = self.fields - set(cell)
+        if missing:
+            raise ValueError(f"a cell without {', '.join(sorted(missing))} is not stored")
+        io.atomic_write_npz(self.path(name, rho, dominant, mech_params), **cell)
 
 
 def load_cell(path, fields=CELL_FIELDS) -> dict:

@@ -116,8 +116,8 @@ def benchmark_rules(rules: list[Rule], protocol: Protocol, difficulties, cache, 
         if runs is None:
             params = None if r.params is None else jnp.asarray(r.params)
             runs = run_cell(mechanisms.get(r.mechanism), rho, dom, protocol, mech_params=params)
-            cache.put(r.name, rho, dom, runs, r.params)
             runs = {k: runs[k] for k in cache.fields}
+            cache.put(r.name, rho, dom, runs, r.params)
         cells[(r.name, dom, rho)] = runs
         if progress:
             progress(i + 1, len(todo), r, rho, dom)
