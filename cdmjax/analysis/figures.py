@@ -7,6 +7,7 @@ from pathlib import Path
 
 import matplotlib
 import matplotlib.collections
+import matplotlib.ticker
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -275,6 +276,9 @@ def growth_figure(rows: list[dict], growth: list[dict], out_base) -> list[str]:
             ax.plot(n, t, "-", color="0.7" if network else None, lw=0.8 if network else 1.5,
                     marker="" if network else "o", ms=3, label="_" + label if network else label)
         ax.set_xscale("log")
+        shown = sorted({n for (_, r), (ns, _, _) in sizes.items() if r == rho for n in ns})
+        ax.set_xticks(shown, [str(n) for n in shown], fontsize=7)
+        ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         ax.set_title(rf"$\rho^* = {rho:g}$", fontsize=10)
         ax.set_xlabel("robots $N$ (arena grown to keep the density)", fontsize=8)
         ax.set_ylabel(r"mean consensus time $\overline{T}_N$ [s]", fontsize=8)
