@@ -17,10 +17,9 @@ search radius, robots sorted by cell, each robot's candidates the robots of its 
 the eight adjacent cells: O(N) work per swarm at constant density; the lists keep them
 in ascending index (`build_grid`). Capacities are fixed (the robots a row of three
 cells holds, the slots of a list); where one is exceeded somewhere in a batch, that
-batch's poll or round runs all
-pairs instead (`by_rows`, O(N) memory per row), and the swarms whose lists or cells
-overflowed count it (RunResult.neighbour_overflows), so no neighbour is ever lost and
-the outcomes are those of all pairs, bit for bit.
+batch's poll or round runs all pairs instead (`by_rows`, O(N) memory per row), and the
+swarms whose lists or cells overflowed count it (RunResult.neighbour_overflows), so no
+neighbour is ever lost and the outcomes are those of all pairs, bit for bit.
 """
 
 from __future__ import annotations
