@@ -18,6 +18,8 @@ from cdmjax.mechanisms.network import N_GENES
 from cdmjax.swarm import arena, devices, simulator
 
 REPEATS = 3
+# the largest swarm the swarm-size rows also time with all pairs (their reach test's compile grows with N^2)
+ALL_PAIRS_UP_TO = 200
 
 
 def cpu_model() -> str:

@@ -106,7 +106,7 @@ CELL_FIELDS = frozenset({"consensus_time", "consensus_opinion", "exit"})
 def benchmark_rules(rules: list[Rule], protocol: Protocol, difficulties, cache, progress=None) -> dict:
     """{(rule name, dominant, rho): runs} of every rule in every cell of the protocol, on
     the cells' shared settings and run keys (benchmark.run_cell); finished cells are read
-    from `cache` (benchmark.CellCache, with CELL_FIELDS below) and new ones written to it,
+    from `cache` (benchmark.CellCache with CELL_FIELDS) and new ones written to it,
     so a stopped run resumes."""
     from cdmjax.benchmark import run_cell
     cells = {}

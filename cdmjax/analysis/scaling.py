@@ -8,7 +8,6 @@ which of log N and N it follows more closely over the sizes measured.
 
 from __future__ import annotations
 
-import math
 from collections import defaultdict
 
 import numpy as np
@@ -61,7 +60,9 @@ def growth_rows(rows: list[dict]) -> list[dict]:
     with fewer than three sizes that reached a consensus are left out."""
     out = []
     for (mech, rho), (n, t, censored) in by_size(rows).items():
-        if sum(math.isfinite(x) for x in t) < 3:
+        try:
+            fit = growth_fit(n, t)
+        except ValueError:  # too few sizes with a consensus time
             continue
-        out.append(dict(mechanism=mech, rho=rho, **growth_fit(n, t), censored_max=max(censored)))
+        out.append(dict(mechanism=mech, rho=rho, **fit, censored_max=max(censored)))
     return out

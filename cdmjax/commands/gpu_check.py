@@ -153,7 +153,7 @@ def timings(batches, other_batches, duration: float, repeats: int, budget_s: flo
     """Rows of the benchmark and evolution kernels at each batch and policy, then of the
     benchmark kernel at each swarm size of `robots` in a grown arena, with all pairs (up
     to 200 robots) and with the grid (see the module doc)."""
-    from cdmjax.perf import measure_benchmark, measure_evolution
+    from cdmjax.perf import ALL_PAIRS_UP_TO, measure_benchmark, measure_evolution
     from cdmjax.swarm import backend, devices
 
     own = backend.resolve("auto")
@@ -161,7 +161,7 @@ def timings(batches, other_batches, duration: float, repeats: int, budget_s: flo
     rows = []
 
     def timed(kernel, policy, batch, measure) -> bool:
-        """One row, or a skipped one (the budget spent, or out of memory: False)."""
+        """One row, or a skipped one (the budget spent; out of memory, which returns False)."""
         if time.perf_counter() - start > budget_s:
             rows.append(dict(kernel=kernel, policy=policy, batch=batch, skipped="time budget spent"))
             record(rows)
@@ -193,7 +193,7 @@ def timings(batches, other_batches, duration: float, repeats: int, budget_s: flo
                                                                            execution=execution)):
                 break
     for n in robots:
-        for how in (("all_pairs", "grid") if n <= 200 else ("grid",)):
+        for how in (("all_pairs", "grid") if n <= ALL_PAIRS_UP_TO else ("grid",)):
             timed(f"bench-N{n}-{how}", own, robots_batch, lambda: measure_benchmark(
                 "hc2", robots_batch, duration, "paper", robots=n, grow_arena=True, neighbours=how, repeats=repeats))
     return rows

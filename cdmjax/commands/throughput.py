@@ -28,7 +28,7 @@ import sys
 import jax
 
 from cdmjax.config import PRESET_HELP, preset_flag
-from cdmjax.perf import (REPEATS, cpu_model, measure_benchmark, measure_evolution, measure_numpy, projection,
+from cdmjax.perf import (ALL_PAIRS_UP_TO, REPEATS, cpu_model, measure_benchmark, measure_evolution, measure_numpy, projection,
                          step_cost)
 
 
@@ -53,7 +53,7 @@ def parser() -> argparse.ArgumentParser:
                     help="with --robots: how robots find their neighbours (SimConfig.neighbours; same outcomes); "
                          "both: each swarm size with all pairs (up to --all-pairs-up-to robots), then with the "
                          "cell lists (default auto)")
-    ap.add_argument("--all-pairs-up-to", type=int, default=200,
+    ap.add_argument("--all-pairs-up-to", type=int, default=ALL_PAIRS_UP_TO,
                     help="with --neighbours both: the largest swarm timed with all pairs too (default 200; all "
                          "pairs at 500 robots and more take longer to compile than to be worth timing)")
     ap.add_argument("--mechanisms", default="", help="also time the benchmark kernel of each of these "

@@ -69,8 +69,7 @@ def hc2_ground_short(key: jax.Array, x: DecisionInputs, params=None) -> jnp.ndar
     """A rule of the speed-accuracy front (the table front's front8, the most accurate of
     those within 1.10 x HC2's time in every cell): HC2, except that with one or two
     messages the robot follows its ground sensor; keep o if Q is empty."""
-    g, o = x.g.astype(jnp.int32), x.o.astype(jnp.int32)
-    return jnp.where(x.size == 0, o, jnp.where(x.size <= 2, g, hc2(key, x)))
+    return jnp.where((x.size >= 1) & (x.size <= 2), x.g.astype(jnp.int32), hc2(key, x))
 
 
 def hc2_ground_empty(key: jax.Array, x: DecisionInputs, params=None) -> jnp.ndarray:
