@@ -1,6 +1,7 @@
 """The front's problem: rules scored in one kernel call on shared cells, and its objectives."""
 
 import contextlib
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -142,3 +143,22 @@ def test_differences_from_hc2_name_the_flipped_inputs():
     rows = table.input_rows(q)
     assert [d[0] for d in diff] == [rows[i], rows[j]] and all(a != b for _, a, b in diff)
     assert table.input_label((2, 0, 1, 0)) == "Q=2 (0 W), g=W, o=B"
+
+
+def test_evolved_networks_open_the_first_population_of_networks(tmp_path):
+    """--start-from puts the evolutions' best networks in the first places, the rest U[-0.5, 0.5];
+    a table run, more networks than the population or a weight beyond the bounds are refused."""
+    from cdmjax.commands import front as front_cli
+    from cdmjax.evolution.individuals import load_individuals
+
+    evolved = Path(__file__).parent.parent / "docs" / "results" / "evolution"
+    seeds = np.array([ind["genome"] for ind in load_individuals(evolved)])
+    setup = front_cli.FrontSetup("ann", population=12, start_from=(str(evolved),)).validate()
+    pop = front_cli.first_population(setup, np.random.default_rng(0))
+    np.testing.assert_array_equal(pop[:len(seeds)], seeds)
+    assert pop.shape == (12, len(seeds[0])) and np.abs(pop[len(seeds):]).max() <= front_cli.ANN_INIT
+    for bad, msg in ((dict(representation="table", population=12), "needs --representation ann"),
+                     (dict(representation="ann", population=8), "more than --population 8")):
+        with pytest.raises(ValueError, match=msg):
+            front_cli.FrontSetup(start_from=(str(evolved),), **bad).validate()
+    assert front_cli.main(["--representation", "table", "--start-from", str(evolved), "--out", str(tmp_path)]) == 2

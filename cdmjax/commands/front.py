@@ -11,8 +11,9 @@ relative to HC2's, each averaged over the difficulties, with the colour bias (at
 --max-bias in every difficulty) as a constraint (cdmjax/analysis/front.py). A table is
 30 bits, one decision per input and its colour mirror (no colour bias by construction:
 only the White cells are run); the first population holds MR, HC2 and HC3 beside random
-tables. A network is its 19 weights in [-8, 8], the first population U[-0.5, 0.5] as
-the paper's GA starts. Selection and variation are NSGA-II's (cdmjax/evolution/nsga2.py).
+tables. A network is its 19 weights in [-10, 10], the first population U[-0.5, 0.5] as
+the paper's GA starts, with the best networks of the evolutions named by --start-from
+in its first places (the networks' counterpart of the seeded tables). Selection and variation are NSGA-II's (cdmjax/evolution/nsga2.py).
 
 Writes into --out: checkpoint.npz after every generation (--resume continues from it,
 bit for bit), log.csv (per generation: the front's size, its lowest error and lowest
@@ -52,7 +53,7 @@ from cdmjax.mechanisms.network import N_GENES, decision_table
 
 SEEDED_RULES = ("mr", "hc2", "hc3")  # in the first population of tables
 NAMED_RULES = ("vm", "mr", "hc1", "hc2", "hc3", "dc")  # benchmarked beside the front
-ANN_BOUNDS, ANN_INIT = 8.0, 0.5
+ANN_BOUNDS, ANN_INIT = 10.0, 0.5  # bounds wide enough for the paper GA's networks (unbounded there)
 LOG_FIELDS = ["generation", "front_size", "feasible", "lowest_error", "lowest_time", "wall_s"]
 
 
@@ -69,6 +70,7 @@ class FrontSetup:
     preset: str = "paper"
     difficulties: tuple = front.DIFFICULTIES
     max_bias: float = 0.03
+    start_from: tuple = ()  # evolution folders whose best networks open the first population (ann)
 
     def validate(self) -> "FrontSetup":
         if self.representation not in ("table", "ann"):
@@ -77,10 +79,27 @@ class FrontSetup:
             raise ValueError(f"--population must be even and at least 4, got {self.population}")
         if self.generations < 1 or self.settings < 1:
             raise ValueError("--generations and --settings must be at least 1")
+        if self.start_from:
+            if self.representation != "ann":
+                raise ValueError("--start-from seeds networks: it needs --representation ann")
+            seeds = self.seeds()
+            if len(seeds) > self.population:
+                raise ValueError(f"--start-from gives {len(seeds)} networks, more than --population {self.population}")
+            if np.abs(seeds).max() > ANN_BOUNDS:
+                raise ValueError(f"--start-from: a network has a weight beyond +-{ANN_BOUNDS:g}, the search's bounds")
         get_preset(self.preset)
         for rho in self.difficulties:
             validate_difficulty(rho)
         return self
+
+    def seeds(self) -> np.ndarray:
+        """The genomes of the --start-from evolutions' best networks (S, N_GENES)."""
+        from cdmjax.evolution.individuals import load_individuals, network_of
+        for path in self.start_from:
+            if network_of(path) != "ann":
+                raise ValueError(f"--start-from {path}: networks of {network_of(path)!r}, not the 4-3-1 'ann'")
+        return np.array([ind["genome"] for path in self.start_from for ind in load_individuals(path)],
+                        np.float64).reshape(-1, N_GENES)
 
     def task(self) -> front.FrontTask:
         colours = ("White",) if self.representation == "table" else ("White", "Black")
@@ -111,7 +130,10 @@ def first_population(setup: FrontSetup, rng: np.random.Generator) -> np.ndarray:
         for i, name in enumerate(SEEDED_RULES[:setup.population]):
             pop[i] = table.symmetric_bits(table.rule_table(mechanisms.get(name), q), q)
         return pop
-    return rng.uniform(-ANN_INIT, ANN_INIT, (setup.population, N_GENES))
+    pop = rng.uniform(-ANN_INIT, ANN_INIT, (setup.population, N_GENES))
+    seeds = setup.seeds()
+    pop[:len(seeds)] = seeds
+    return pop
 
 
 def score(setup: FrontSetup, task: front.FrontTask, genomes, reference_time):
@@ -194,6 +216,9 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--evolved", action="append", default=[],
                     help="an evolution's folder (or best_individuals.json) whose networks are benchmarked beside "
                          "the front; repeat it for several")
+    ap.add_argument("--start-from", action="append", default=[],
+                    help="(ann) an evolution's folder (or best_individuals.json) whose networks open the first "
+                         "population beside random ones; repeat it for several")
     ap.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     ap.add_argument("--out", default="results/front")
     return ap
@@ -205,7 +230,7 @@ def main(argv=None) -> int:
     try:
         rhos = tuple(float(x) for x in args.difficulties.split(",") if x.strip())
         setup = FrontSetup(args.representation, args.generations, args.population, args.settings, args.duration,
-                           args.seed, args.preset, rhos, args.max_bias).validate()
+                           args.seed, args.preset, rhos, args.max_bias, tuple(args.start_from)).validate()
         io.check_out_folder(out)
         if (out / "checkpoint.npz").exists() and not args.resume:
             raise ValueError(f"{out} holds a front run: pass --resume to continue it, or another --out")
