@@ -19,20 +19,23 @@ from cdmjax.swarm.devices import Execution
 ex = Execution.from_env()
 r = benchmark.run_cell(mechanisms.get("hc1"), 0.52, "White", benchmark.Protocol(settings=11, duration=80.0),
                        batch_size=6, execution=ex)
-evo = Evolution(EvolutionSetup(runs=1, population=4, generations=2, patterns=1, duration=10.0), execution=ex)
-s = evo.init()  # the first generation's fitness: the evaluation is what is spread over devices
+fit = []
+if sys.argv[1] == "evolution":  # the first generation's fitness: the evaluation is what is spread over devices
+    evo = Evolution(EvolutionSetup(runs=1, population=4, generations=2, patterns=1, duration=10.0), execution=ex)
+    fit = np.asarray(evo.init().fitness).tolist()
 print(json.dumps(dict(devices=jax.device_count(), block=ex.resolved().block_size, t=np.nan_to_num(r["consensus_time"], nan=-1).tolist(),
-                      f=r["final_correct_fraction"].tolist(), fit=np.asarray(s.fitness).tolist())))
+                      f=r["final_correct_fraction"].tolist(), fit=fit)))
 """
 
 
 @functools.lru_cache(maxsize=None)
-def run_with(n, block=None):
+def run_with(n, block=None, evolution=True):
+    """One process with n devices: a benchmark cell and (evolution) an evolution's first fitness."""
     env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={n}", JAX_PLATFORMS="cpu",
                PYTHONPATH=str(Path(__file__).parent.parent) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     if block is not None:
         env["CDMJAX_BLOCK"] = str(block)
-    out = subprocess.run([sys.executable, "-c", SCRIPT], env=env, capture_output=True, text=True, check=True)
+    out = subprocess.run([sys.executable, "-c", SCRIPT, "evolution" if evolution else "cell"], env=env, capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -41,14 +44,21 @@ def _same(a, b):
 
 
 @pytest.mark.heavy
-def test_results_do_not_depend_on_the_device_count_and_block_size_together():
+def test_a_benchmark_cell_does_not_depend_on_the_device_count_and_block_size_together():
     """One process per case (a device count is fixed at start): 1 device in one block
-    against 3 devices in blocks of 1 run (batches of 6 and 5 runs: the 5 padded). The
-    two factors apart, with -m slow; blocks alone on one device in test_simulator.py."""
-    one, blocked = run_with(1), run_with(3, block=1)
-    assert (one["devices"], blocked["devices"]) == (1, 3)
+    against 3 devices in blocks of 1 run (batches of 6 and 5 runs: the 5 padded). An
+    evolution's fitness and the two factors apart with -m slow; blocks alone on one
+    device in test_simulator.py."""
+    one, blocked = run_with(1, evolution=False), run_with(3, block=1, evolution=False)
+    assert (one["devices"], blocked["devices"]) == (1, 3) and one["fit"] == blocked["fit"] == []
     assert (one["block"], blocked["block"]) == (256, 1)
     assert _same(blocked, one)
+
+
+@pytest.mark.slow
+def test_results_do_not_depend_on_the_device_count_and_block_size_together():
+    one, blocked = run_with(1), run_with(3, block=1)
+    assert len(one["fit"]) == 4 and _same(blocked, one)
 
 
 @pytest.mark.slow

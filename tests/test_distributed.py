@@ -29,7 +29,7 @@ def _two(cmd, out, logs):
     return _run(["experiments.launch", "--processes", "2", "--logs", str(logs), *cmd, "--out", str(out)])
 
 
-@pytest.mark.heavy
+@pytest.mark.slow
 def test_two_processes_run_a_benchmark_bit_for_bit(tmp_path):
     r = _two(BENCH, tmp_path / "b2", tmp_path / "logs_b")
     assert "process 0 of 2: 1 local device(s), 2 in all" in r.stderr  # the batch did span both processes

@@ -37,7 +37,7 @@ def test_fitness_and_network_runs_are_bit_identical():
     assert all(_same(a, b) for a, b in zip(got, case["consensus_time"])), (got, case["consensus_time"])
 
 
-@pytest.mark.heavy
+@pytest.mark.slow  # the default run's fingerprints (test_fingerprint.py) hold the benchmark kernel's outcomes
 def test_benchmark_summary_is_bit_identical(tmp_path):
     assert benchmark.main(make_golden.BENCH_ARGS + ["--out", str(tmp_path / "b")]) == 0
     assert (tmp_path / "b" / "summary.csv").read_text() == (GOLDEN / "benchmark_summary.csv").read_text()

@@ -8,6 +8,10 @@ from cdmjax.swarm import arena, simulator
 from cdmjax.config import get_preset
 
 
+# compiled, as in the soak's kernel: one kernel per configuration instead of an XLA compile per operation
+violations = jax.jit(invariants.violations, static_argnums=1)
+
+
 def _states(preset, n=3):
     s = arena.make_settings(jax.random.PRNGKey(0), n, 0.52, preset.config, preset.params)
     keys = jax.random.split(jax.random.PRNGKey(1), n)
@@ -16,7 +20,7 @@ def _states(preset, n=3):
 
 
 def test_fresh_states_satisfy_every_invariant(preset):
-    bad = invariants.violations(_states(preset), preset.config, preset.params)
+    bad = violations(_states(preset), preset.config, preset.params)
     assert set(bad) == set(invariants.INVARIANTS)
     assert not any(np.asarray(v).any() for v in bad.values())
 
@@ -35,13 +39,13 @@ def test_each_violation_is_caught_in_its_run(preset):
                                                         count=st.queue.count.at[3, 1].set(2))),
     }
     for name, state in cases.items():
-        bad = invariants.violations(state, preset.config, preset.params)
+        bad = violations(state, preset.config, preset.params)
         assert np.asarray(bad[name]).tolist() == [False, True, False], name
         others = [k for k, v in bad.items() if k != name and np.asarray(v).any()]
         assert others == [] or name == "unique_senders" and others == [], (name, others)
     self_sender = st.replace(queue=st.queue.replace(ids=st.queue.ids.at[3, 0, 1].set(3),
                                                        count=st.queue.count.at[3, 1].set(1)))
-    assert np.asarray(invariants.violations(self_sender, preset.config, preset.params)["unique_senders"])[1]
+    assert np.asarray(violations(self_sender, preset.config, preset.params)["unique_senders"])[1]
 
 
 def _grid(st, gap):
@@ -56,10 +60,10 @@ def test_bodies_apart_only_for_the_contact_model():
     argos, paper = get_preset("argos"), get_preset("paper")
     st = _states(argos)
     for gap, flagged in ((0.01, True), (0.07 - 5e-5, True), (0.07 - 5e-6, False), (0.08, False)):
-        bad = invariants.violations(_grid(st, gap), argos.config, argos.params)["bodies_apart"]
+        bad = violations(_grid(st, gap), argos.config, argos.params)["bodies_apart"]
         assert np.asarray(bad).tolist() == [flagged, False, False], gap
     st = _states(paper)  # bodies may overlap by design: not checked
-    assert not np.asarray(invariants.violations(_grid(st, 0.01), paper.config, paper.params)["bodies_apart"]).any()
+    assert not np.asarray(violations(_grid(st, 0.01), paper.config, paper.params)["bodies_apart"]).any()
 
 
 @pytest.mark.heavy

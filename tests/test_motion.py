@@ -7,6 +7,10 @@ from cdmjax.swarm import backend, cpu, motion, sensors
 from cdmjax.config import ModelParams, SimConfig
 
 P, C = ModelParams(), SimConfig()
+# The motion model compiled, as in the kernel: one XLA compile per function and shape, not one per operation
+_act = jax.jit(lambda m, b, p, c: motion.act(m, b, p, c), static_argnums=3)
+_transition = jax.jit(lambda m, u, head, p, c: motion.transition(m, u, head, p, c), static_argnums=4)
+_proximity = jax.jit(lambda pos, head, p: sensors.proximity(pos, head, p))
 
 
 def state(n, **kw):
@@ -24,12 +28,12 @@ def body(pos, head):
 
 
 def act(m, pos, head):
-    m, b = motion.act(m, body(pos, head), P, C)
+    m, b = _act(m, body(pos, head), P, C)
     return m, b.position, b.heading
 
 
 def transition(m, u, detected, nearest, head):
-    return motion.transition(m.replace(detected=detected, nearest=nearest), u, head, P, C)
+    return _transition(m.replace(detected=detected, nearest=nearest), u, head, P, C)
 
 
 def test_straight_motion_moves_at_speed():
@@ -50,7 +54,7 @@ def test_move_that_would_leave_the_arena_is_skipped():
 
 def test_wall_ahead_triggers_avoidance_away_from_it():
     pos, head = jnp.array([[2.0 - 0.06, 1.0]]), jnp.array([0.0])  # wall 6 cm ahead
-    _, detected, nearest = sensors.proximity(pos, head, P)
+    _, detected, nearest = _proximity(pos, head, P)
     assert bool(detected[0]) and int(nearest[0]) == 2
     m = transition(state(1), jnp.array([0.5]), detected, nearest, head)
     assert int(m.mode[0]) == motion.AVOID
@@ -89,7 +93,7 @@ def test_zeta_falls_while_rotating_and_recovers_while_straight():
 def test_rays_see_robots_and_nothing_behind():
     pos = jnp.array([[1.0, 1.0], [1.07, 1.0], [0.9, 1.0]])  # robot 1 ahead at 7 cm, 2 behind
     head = jnp.zeros(3)
-    dist, detected, nearest = sensors.proximity(pos, head, P)
+    dist, detected, nearest = _proximity(pos, head, P)
     assert np.isclose(float(dist[0, 2]), 0.07 - P.robot_radius, atol=1e-6)
     assert bool(detected[0]) and int(nearest[0]) == 2
     # robot 2 looks along +x too: robot 0 ahead at 10 cm -> surface at 6.5 cm, detected
@@ -119,11 +123,11 @@ def test_ground_sensor_bit_masks_and_gather_agree_with_direct_lookup():
 def test_walk_timers_counted_down_twice_halve_the_segments():
     twice = SimConfig(walk_timers_twice=True)
     m, pos = state(1), jnp.array([[1.0, 1.0]])
-    m2, _ = motion.act(m, body(pos, jnp.array([0.0])), P, twice)
+    m2, _ = _act(m, body(pos, jnp.array([0.0])), P, twice)
     assert np.isclose(float(m2.straight_left[0]), 10.0 - 2 * C.dt)  # straight: 0.1 s of 10 s gone per step
     r = state(1, mode=[motion.ROTATE], rotate_left=[1.0])
-    r1, _ = motion.act(r, body(pos, jnp.array([0.0])), P, C)
-    r2, _ = motion.act(r, body(pos, jnp.array([0.0])), P, twice)
+    r1, _ = _act(r, body(pos, jnp.array([0.0])), P, C)
+    r2, _ = _act(r, body(pos, jnp.array([0.0])), P, twice)
     assert np.isclose(float(r1.rotate_left[0]), 1.0 - C.dt) and np.isclose(float(r2.rotate_left[0]), 1.0 - 2 * C.dt)
     assert np.isclose(float(r2.zeta[0]), float(r1.zeta[0]))  # the unstuck buffer is not a walk timer
 
@@ -132,7 +136,7 @@ VEC = SimConfig(vector_avoidance=True)
 
 
 def vector_reading(pos, head):
-    dist, _, _ = sensors.proximity(jnp.asarray(pos), jnp.asarray(head), P)
+    dist, _, _ = _proximity(jnp.asarray(pos), jnp.asarray(head), P)
     avoid, pivot = sensors.vector_reading(dist, P)
     return bool(avoid[0]), int(pivot[0])
 
@@ -160,7 +164,7 @@ def test_vector_reading_pivots_away_from_a_side_obstacle_however_faint():
 def test_pivot_turns_on_one_wheel_and_the_walk_timers_run_on():
     m = state(1, detected=[True], nearest=[-1], straight_left=[10.0])
     pos, head = jnp.array([[1.0, 1.0]]), jnp.array([0.0])
-    m2, b = motion.act(m, body(pos, head), P, VEC)
+    m2, b = _act(m, body(pos, head), P, VEC)
     dh = -P.speed / P.wheel_base * C.dt  # 0.1 / 0.053 * 0.05 = 0.094 rad clockwise
     assert np.isclose(float(b.heading[0]), dh, atol=1e-6)
     step = 0.5 * P.speed * C.dt  # the centre moves at half the wheel speed, along the new heading
@@ -168,14 +172,14 @@ def test_pivot_turns_on_one_wheel_and_the_walk_timers_run_on():
     assert np.isclose(float(m2.straight_left[0]), 10.0 - C.dt)
     # a rotating robot that must avoid pivots too, its rotation timer counted down
     r = state(1, mode=[motion.ROTATE], rotate_left=[1.0], detected=[True], nearest=[1])
-    r2, b = motion.act(r, body(pos, head), P, VEC)
+    r2, b = _act(r, body(pos, head), P, VEC)
     assert np.isclose(float(b.heading[0]), -dh, atol=1e-6) and np.isclose(float(r2.rotate_left[0]), 1.0 - C.dt)
 
 
 def test_vector_avoidance_has_no_avoid_state_and_rotates_on_time():
-    m = motion.transition(state(1, detected=[True], nearest=[1]), jnp.array([0.3]), jnp.array([0.0]), P, VEC)
+    m = _transition(state(1, detected=[True], nearest=[1]), jnp.array([0.3]), jnp.array([0.0]), P, VEC)
     assert int(m.mode[0]) == motion.STRAIGHT  # the pivot overrides straight motion in act
-    m = motion.transition(state(1, detected=[True], straight_left=[0.0]), jnp.array([0.3]), jnp.array([0.0]), P, VEC)
+    m = _transition(state(1, detected=[True], straight_left=[0.0]), jnp.array([0.3]), jnp.array([0.0]), P, VEC)
     assert int(m.mode[0]) == motion.ROTATE and np.isclose(float(m.rotate_left[0]), P.rotation_max * 0.6)
 
 

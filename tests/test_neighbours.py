@@ -60,8 +60,9 @@ def test_lists_from_a_cell_list_are_the_all_pairs_lists_or_say_they_overflow(n, 
     radius = 0.3
     pos = _positions(n, 6, size, seed=n + max_cells + capacity)
     pos = pos.reshape(n, 2, 2, 3)  # two batch axes
-    a = neighbours.build(pos, radius, slots)
-    g = neighbours.build_grid(pos, radius, slots, size, max_cells, capacity)
+    # compiled, as in the kernel (op by op, every operation compiles on its own)
+    a = jax.jit(neighbours.build, static_argnums=2)(pos, radius, slots)
+    g = jax.jit(neighbours.build_grid, static_argnums=(2, 4, 5))(pos, radius, slots, size, max_cells, capacity)
     ok = ~np.asarray(g.overflow)
     for f in ("idx", "valid"):
         np.testing.assert_array_equal(np.asarray(getattr(g, f))[..., ok], np.asarray(getattr(a, f))[..., ok])
@@ -76,7 +77,8 @@ def test_a_cell_list_finds_every_member_within_the_radius_once_or_says_it_overfl
     d2 = np.asarray(sensors.pairwise_sq_distance(pos))
     m = np.asarray(member)
     for capacity in (24, 5):
-        found, overflow = (np.asarray(x) for x in neighbours.within(pos, radius, size, 8, capacity, member))
+        found, overflow = (np.asarray(x) for x in jax.jit(neighbours.within, static_argnums=(3, 4))(
+            pos, radius, size, 8, capacity, member))
         np.testing.assert_array_equal(overflow, _row_overflow(pos, radius, size, 8, capacity, member))
         for b in np.flatnonzero(~overflow):
             for i in range(n):
@@ -106,13 +108,15 @@ def test_rays_against_fresh_lists_see_the_same_hits_as_against_all_robots():
     skin = 0.1
     pos = _positions(40, 8, 1.0, seed=1)  # dense: many robots within reach
     heading = jax.random.uniform(jax.random.PRNGKey(2), (40, 8), maxval=2 * np.pi)
-    near = neighbours.build(pos, reach + skin, 39)
+    near = jax.jit(neighbours.build, static_argnums=2)(pos, reach + skin, 39)
     # every robot moved by up to skin / 2 since the lists were built: still fresh
     step = jax.random.uniform(jax.random.PRNGKey(3), (40, 2, 8), minval=-1, maxval=1) * (0.5 * skin / np.sqrt(2))
+    rays = jax.jit(lambda p, near: (sensors.proximity(p, heading, params), sensors.proximity(p, heading, params, near=near)))
     for p in (pos, pos + step):
         assert bool(neighbours.fresh(near, p, 0.5 * skin))
-        d_all, det_all, near_all = (np.asarray(x) for x in sensors.proximity(p, heading, params))
-        d_list, det_list, near_list = (np.asarray(x) for x in sensors.proximity(p, heading, params, near=near))
+        every, listed = rays(p, near)
+        d_all, det_all, near_all = (np.asarray(x) for x in every)
+        d_list, det_list, near_list = (np.asarray(x) for x in listed)
         in_range = d_all <= float(params.ray_range)
         assert in_range.any() and det_all.any() and (~det_all).any()
         np.testing.assert_array_equal(d_list[in_range], d_all[in_range])

@@ -249,17 +249,18 @@ def test_broadcast_reaches_only_listeners_within_range_and_decision_clears_queue
                                                   phase_left=jnp.array([2.5, 5.0, 5.0, 2.5])))  # 0 and 3 in their receive window
     mech = mechanisms.get("hc2")
     u = jnp.full((4,), 0.5)
-    s1 = simulator.step_with_noise(state, 0, setting, None, mech, cfg, prm, u, u, KEYS4)
+    step = jax.jit(lambda s, t: simulator.step_with_noise(s, t, setting, None, mech, cfg, prm, u, u, KEYS4))
+    s1 = step(state, 0)
     ops, _, size = (np.asarray(x) for x in messaging.view(s1.queue))
     ids = np.asarray(s1.queue.ids)
     assert size.tolist() == [1, 0, 0, 0]  # robots 1, 2 are not listening; 3 hears nobody
     assert ids[0, 0] == 1 and ops[0, 0] == 1  # robot 2 at 79 cm is out of range
     # not a broadcast step: nothing new arrives
-    s2 = simulator.step_with_noise(s1, 1, setting, None, mech, cfg, prm, u, u, KEYS4)
+    s2 = step(s1, 1)
     assert np.asarray(s2.queue.count).tolist() == [1, 0, 0, 0]
     # robot 0 decides on its queue (w = 1 -> White under HC2) and its queue is emptied
     s2 = s2.replace(phase=s2.phase.replace(phase_left=s2.phase.phase_left.at[0].set(0.01)))
-    s3 = simulator.step_with_noise(s2, 2, setting, None, mech, cfg, prm, u, u, KEYS4)
+    s3 = step(s2, 2)
     assert int(s3.opinion[0]) == 1 and int(s3.queue.count[0]) == 0 and not bool(s3.phase.disseminating[0])
     assert int(s3.opinion[3]) == 0  # undecided robots keep their opinion
 
