@@ -1,5 +1,7 @@
 """The JAX kernel against the plain NumPy reference of the model (cdmjax/reference.py)."""
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -103,29 +105,31 @@ def test_outcome_distribution_matches_the_reference():
     assert abs(np.nanmean(t_ref) - np.nanmean(t_jax)) < 0.2 * np.nanmean(t_jax)
 
 
-def _kernel_history(options, n_steps=600):
-    p = get_preset("paper")
-    p = override(p, arena_size=0.9 * p.params.arena_size, **options)
-    c, prm = p.config, p.params
-    s = arena.make_settings(jax.random.PRNGKey(4), 1, 0.25, c, prm)
+@functools.lru_cache(maxsize=None)
+def _history(options: tuple, n_steps=600):
+    """MR's run in the NumPy reference (which the step check above holds equal to the
+    kernel step by step), from the kernel's initial state of the step check's setting."""
+    base = override(get_preset("paper"), arena_size=0.9 * get_preset("paper").params.arena_size)
+    s = arena.make_settings(jax.random.PRNGKey(4), 1, 0.25, base.config, base.params)  # the options draw no setting
     setting = jax.tree_util.tree_map(lambda x: x[0], s)
-    state = simulator.reset(jax.random.PRNGKey(5), setting, c, prm)
-    mech = mechanisms.get("mr")
-    step = jax.jit(lambda st, t, um, ud: simulator.step_with_noise(
-        st, t, setting, None, mech, c, prm, um, ud, jax.random.split(jax.random.PRNGKey(0), c.n_robots)))
+    state = as_dict(jax.jit(simulator.reset, static_argnums=2)(jax.random.PRNGKey(5), setting, base.config, base.params))
+    p = override(base, **dict(options))
+    c, prm = p.config, p.params
+    u_rule = np.asarray(jax.vmap(jax.random.uniform)(jax.random.split(jax.random.PRNGKey(0), c.n_robots)))
     rng = np.random.default_rng(0)
+    pattern = np.asarray(setting.pattern)
     out = []
     for t in range(n_steps):
-        um, ud = (jnp.asarray(rng.random(c.n_robots).astype(np.float32)) for _ in range(2))
-        state = step(state, jnp.int32(t), um, ud)
-        out.append(as_dict(state))
+        um, ud = (rng.random(c.n_robots).astype(np.float32) for _ in range(2))
+        state = reference.step(state, t, pattern, reference.rule_mr, um, ud, u_rule, c, prm)
+        out.append(state)
     return out
 
 
 @pytest.mark.parametrize("option", sorted(OPTIONS))
 def test_each_option_is_exercised_by_the_reference_check(option):
     """The step check above covers the options only if each one changes the run it checks."""
-    base, changed = _kernel_history({}), _kernel_history({option: OPTIONS[option]})
+    base, changed = _history(()), _history(((option, OPTIONS[option]),))
     if option == "refresh_known_sender":  # same senders in the same slots, newer opinions
         differs = [t for t, (a, b) in enumerate(zip(base, changed)) if np.array_equal(a["queue_ids"], b["queue_ids"])
                    and not np.array_equal(a["queue_ops"], b["queue_ops"])]
