@@ -40,7 +40,7 @@ def test_long_run_stays_in_arena_without_nan(preset_name):
 
 def test_same_seed_same_results_whatever_the_batch(preset):
     s, keys = settings_and_keys(preset, 6)
-    mech = mechanisms.get("mr")
+    mech = mechanisms.get("vm")  # the module's kernels: VM's, with and without early stop, and HC1's
     full = simulator.simulate(mech, s, keys, preset.config, preset.params, 120.0)
     part = simulator.simulate(mech, jax.tree_util.tree_map(lambda x: x[2:5], s), keys[2:5],
                               preset.config, preset.params, 120.0)
@@ -53,7 +53,7 @@ def test_same_seed_same_results_whatever_the_batch(preset):
 
 def test_early_stop_keeps_the_metrics(preset):
     s, keys = settings_and_keys(preset, 8)
-    for name in ("mr", "hc1"):
+    for name in ("vm", "hc1"):
         mech = mechanisms.get(name)
         full = simulator.simulate(mech, s, keys, preset.config, preset.params, 200.0)
         early = simulator.simulate(mech, s, keys, preset.config, preset.params, 200.0, early_stop=True,
