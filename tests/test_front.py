@@ -28,6 +28,19 @@ def test_objectives_on_hand_made_runs():
     t[1, 0, 1] = np.nan  # no consensus at all in a cell: the time objective is infinite
     f, _ = front.objectives({"exit": exit_, "consensus_time": t}, ref)
     assert np.isinf(f[1, 1]) and np.isfinite(f[0, 1])
+    assert front.colour_bias({"exit": exit_, "consensus_time": t}).tolist() == pytest.approx([0.0, 0.3])
+
+
+def test_networks_are_selected_on_their_bias_and_reported_within_the_limit():
+    """A network's search objectives are error, time and bias (no constraint); the front
+    reported is error and time with the bias beyond --max-bias as the violation."""
+    from cdmjax.commands import front as front_cli
+
+    f = np.array([[0.1, 1.0, 0.0], [0.05, 1.0, 0.2], [0.3, 0.8, 0.01]])
+    rf, rv = front_cli.reported(front_cli.FrontSetup("ann", max_bias=0.03), f, np.zeros(3))
+    assert rf.tolist() == f[:, :2].tolist() and rv.tolist() == pytest.approx([0.0, 0.17, 0.0])
+    table_f, table_v = np.array([[0.1, 1.0]]), np.array([0.5])
+    assert front_cli.reported(front_cli.FrontSetup("table"), table_f, table_v) == (table_f, table_v)
 
 
 def test_rules_in_one_call_equal_their_benchmark_cells():
@@ -79,9 +92,12 @@ def test_the_front_command_end_to_end_resumes_bit_for_bit(tmp_path, representati
     assert rows and rows == io.read_csv(a / "front.csv")
     with np.load(b / "checkpoint.npz") as z:  # the front's rules are the checkpoint's non-dominated feasible ones
         from cdmjax.evolution import nsga2
-        ranks = nsga2.non_dominated_ranks(z["objectives"], z["violation"])
-        assert len(rows) == int(((ranks == 0) & (z["violation"] <= 0)).sum())
-        errors = sorted(float(x) for x in z["objectives"][(ranks == 0) & (z["violation"] <= 0), 0])
+        setup = front_cli.FrontSetup(representation)
+        assert z["objectives"].shape[1] == (3 if representation == "ann" else 2)  # a network's bias: selected on
+        f, v = front_cli.reported(setup, z["objectives"], z["violation"])
+        ranks = nsga2.non_dominated_ranks(f, v)
+        assert len(rows) == int(((ranks == 0) & (v <= 0)).sum())
+        errors = sorted(float(x) for x in f[(ranks == 0) & (v <= 0), 0])
     assert sorted(float(r["error"]) for r in rows) == pytest.approx(errors)
     colours = {k.rsplit("_", 1)[1] for k in rows[0] if k.startswith("E_N_")}
     assert colours == ({"White"} if representation == "table" else {"White", "Black"})

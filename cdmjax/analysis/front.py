@@ -8,9 +8,10 @@ over the difficulties so that each weighs alike:
   - time: mean T_N over a reference rule's mean T_N in the same cell (HC2's by
     default), so that 1.10 reads "10 % slower than the reference"; a rule that reaches
     no consensus in some cell scores infinity.
-The colour bias (|E_N White - E_N Black|, its largest over the difficulties) is a
-constraint (`violation`, the excess over `max_bias`), not a third objective: the target
-bounds it, and a third objective would spend the population on biased rules. A
+The colour bias (|E_N White - E_N Black|, its largest over the difficulties,
+`colour_bias`) is a constraint (`violation`, the excess over `max_bias`): the target
+bounds it. The front's search may select on it as a third objective instead, as it does
+for networks (cdmjax/commands/front.py), and report the constrained front. A
 colour-symmetric rule (a decision table that answers an input and its colour mirror
 with opposite colours) has no bias at all under the benchmark's paired colours (the
 Black world is the White one mirrored, with the same run keys), so its Black runs are
@@ -80,10 +81,17 @@ def objectives(runs: dict, reference_time: np.ndarray, max_bias: float = 0.03) -
     0 with one colour only). `reference_time` (D, C): the reference rule's mean T_N."""
     e, t = cell_summary(runs)
     error = 1.0 - e.mean(axis=(1, 2))
+    bias = colour_bias(runs)
     rel = t / np.asarray(reference_time)[None]
     time = np.where(np.isnan(rel).any(axis=(1, 2)), np.inf, np.nan_to_num(rel, nan=0.0).mean(axis=(1, 2)))
-    bias = np.abs(e[:, :, 0] - e[:, :, -1]).max(axis=1) if e.shape[2] > 1 else np.zeros(len(e))
     return np.stack([error, time], axis=1), np.maximum(bias - max_bias, 0.0)
+
+
+def colour_bias(runs: dict) -> np.ndarray:
+    """(K,) each rule's largest |E_N White - E_N Black| over the difficulties (0 with one
+    colour only)."""
+    e = runs["exit"].mean(-1)
+    return np.abs(e[:, :, 0] - e[:, :, -1]).max(axis=1) if e.shape[2] > 1 else np.zeros(len(e))
 
 
 # --- the front on the full protocol: re-benchmarked beside the named rules ---------------

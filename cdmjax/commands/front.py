@@ -13,7 +13,12 @@ relative to HC2's, each averaged over the difficulties, with the colour bias (at
 only the White cells are run); the first population holds MR, HC2 and HC3 beside random
 tables. A network is its 19 weights in [-10, 10], the first population U[-0.5, 0.5] as
 the paper's GA starts, with the best networks of the evolutions named by --start-from
-in its first places (the networks' counterpart of the seeded tables). Selection and variation are NSGA-II's (cdmjax/evolution/nsga2.py).
+in its first places (the networks' counterpart of the seeded tables). A network has a
+colour bias, and NSGA-II selects networks on it as a third objective: with the bias as
+a constraint the networks that never reach a consensus (no bias) outrank every
+accurate, biased one, and once 64 of them were found they were the whole population.
+Networks and tables alike, the front reported (log.csv, front.csv) is that of error and
+time among the rules within --max-bias. Selection and variation are NSGA-II's (cdmjax/evolution/nsga2.py).
 
 Writes into --out: checkpoint.npz after every generation (--resume continues from it,
 bit for bit), log.csv (per generation: the front's size, its lowest error and lowest
@@ -137,11 +142,22 @@ def first_population(setup: FrontSetup, rng: np.random.Generator) -> np.ndarray:
 
 
 def score(setup: FrontSetup, task: front.FrontTask, genomes, reference_time):
-    """(F, violation, runs) of genomes on the task."""
+    """(F, violation, runs) of genomes on the task: what NSGA-II selects on (a network's
+    colour bias its third objective, not a constraint)."""
     mech, params = rule_params(setup, genomes)
     runs = front.evaluate(mech, params, task)
     f, v = front.objectives(runs, reference_time, setup.max_bias)
+    if setup.representation == "ann":
+        return np.column_stack([f, front.colour_bias(runs)]), np.zeros(len(f)), runs
     return f, v, runs
+
+
+def reported(setup: FrontSetup, f, v) -> tuple[np.ndarray, np.ndarray]:
+    """(F, violation) of the front reported: error and time, the colour bias within
+    --max-bias the constraint."""
+    if f.shape[1] == 3:
+        return f[:, :2], np.maximum(f[:, 2] - setup.max_bias, 0.0)
+    return f, v
 
 
 def reference_time(task: front.FrontTask) -> np.ndarray:
@@ -167,6 +183,9 @@ def load(out: Path, setup: FrontSetup) -> tuple[dict, list[dict]]:
         now = setup.record()
         if {k: v for k, v in saved.items() if k != "generations"} != {k: v for k, v in now.items() if k != "generations"}:
             raise ValueError(f"{path} was written for another setup: {saved}")
+        if z["objectives"].shape[1] != (3 if setup.representation == "ann" else 2):
+            raise ValueError(f"{path} holds {z['objectives'].shape[1]} objectives per rule: written by another "
+                             "version of the front's search")
         rng = np.random.default_rng()
         rng.bit_generator.state = json.loads(str(z["rng"]))
         state = dict(rng=rng, genomes=z["genomes"], objectives=z["objectives"], violation=z["violation"],
@@ -264,11 +283,11 @@ def main(argv=None) -> int:
         cf, cv, _ = score(setup, task, children, state["reference_time"])
         g, f, v = nsga2.next_generation(state["genomes"], state["objectives"], children, cf, state["violation"], cv)
         state.update(genomes=g, objectives=f, violation=v, generation=state["generation"] + 1)
-        ranks = nsga2.non_dominated_ranks(f, v)
-        on_front = (ranks == 0) & (v <= 0)
-        log.append(dict(generation=state["generation"], front_size=int(on_front.sum()), feasible=int((v <= 0).sum()),
-                        lowest_error=float(f[on_front, 0].min()) if on_front.any() else float("nan"),
-                        lowest_time=float(f[on_front, 1].min()) if on_front.any() else float("nan"),
+        rf, rv = reported(setup, f, v)
+        on_front = (nsga2.non_dominated_ranks(rf, rv) == 0) & (rv <= 0)
+        log.append(dict(generation=state["generation"], front_size=int(on_front.sum()), feasible=int((rv <= 0).sum()),
+                        lowest_error=float(rf[on_front, 0].min()) if on_front.any() else float("nan"),
+                        lowest_time=float(rf[on_front, 1].min()) if on_front.any() else float("nan"),
                         wall_s=round(time.perf_counter() - start, 3)))
         save(out, setup, state, log)
         io.atomic_write_csv(out / "log.csv", log, fieldnames=LOG_FIELDS)
@@ -277,7 +296,7 @@ def main(argv=None) -> int:
               f"{r['lowest_error']:.3f}, lowest time {r['lowest_time']:.3f} x HC2 | {r['wall_s']:.1f} s",
               file=sys.stderr, flush=True)
     _, _, runs = score(setup, task, state["genomes"], state["reference_time"])
-    rows = front_rows(setup, task, state["genomes"], state["objectives"], state["violation"], runs)
+    rows = front_rows(setup, task, state["genomes"], *reported(setup, state["objectives"], state["violation"]), runs)
     io.atomic_write_csv(out / "front.csv", rows)
     print(f"front: {len(rows)} rules in {out / 'front.csv'}")
     if bench is not None:
