@@ -48,6 +48,23 @@ def test_settings_depend_only_on_key_and_index(preset):
         assert np.array_equal(np.asarray(x), np.asarray(y)[:4])
 
 
+def test_one_draw_kernel_serves_every_model_option_of_a_swarm_size(preset):
+    """A setting reads only the robot and tile counts of the configuration: other presets'
+    and options' configurations draw the same settings with the same compiled kernel."""
+    from cdmjax.config import get_preset, override
+    key = jax.random.PRNGKey(6)
+    a = arena.make_settings(key, 3, 0.52, preset.config, preset.params)
+    compiled = arena._make_chunk._cache_size()
+    others = [override(preset, vector_avoidance=True, walk_timers_twice=True).config, get_preset("argos").config]
+    assert len({preset.config, *others}) == 3  # three static configurations
+    for config in others:
+        b = arena.make_settings(key, 3, 0.52, config, preset.params)
+        for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)):
+            assert np.array_equal(np.asarray(x), np.asarray(y))
+    assert arena._make_chunk._cache_size() == compiled
+    assert arena.draw_config(get_preset("argos").config) == arena.draw_config(preset.config)
+
+
 @pytest.mark.parametrize("rho", [0.0, -0.1, 1.5, float("nan")])
 def test_bad_difficulty_is_rejected(preset, rho):
     with pytest.raises(ValueError, match="difficulty"):

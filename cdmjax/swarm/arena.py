@@ -132,8 +132,9 @@ def mirror(setting: Setting) -> Setting:
 
 # Settings are drawn SETTINGS_CHUNK at a time (setting i from fold_in(key, i) alone, so the
 # chunks are the batch's rows), and the first index and the tile count are traced (the
-# patterns compare ranks with it): one compiled kernel draws every batch size and every
-# difficulty of a configuration.
+# patterns compare ranks with it), and the kernel is keyed on the two static values a draw
+# reads (robots and tiles, `draw_config`): one compiled kernel draws every batch size,
+# difficulty, preset and model option of a swarm size.
 SETTINGS_CHUNK = 128
 
 
@@ -153,10 +154,16 @@ def make_settings(
     if cluster_scale < 0 or math.isnan(cluster_scale):
         raise ValueError(f"cluster_scale must be >= 0 tiles (0: uniform tiles), got {cluster_scale}")
     n_minority = jnp.int32(minority_tiles(rho, config.grid_tiles**2))
-    chunks = [_make_chunk(key, jnp.int32(start), n_minority, config, params, cluster_scale)
+    chunks = [_make_chunk(key, jnp.int32(start), n_minority, draw_config(config), params, cluster_scale)
               for start in range(0, max(n_settings, 1), SETTINGS_CHUNK)]
     batch = jax.tree_util.tree_map(lambda *x: jnp.concatenate(x)[:n_settings], *chunks)
     return batch if dominant == WHITE else mirror(batch)
+
+
+def draw_config(config: SimConfig) -> SimConfig:
+    """The default SimConfig with `config`'s robots and tiles, the only static values a
+    setting's draw reads (`make_setting`)."""
+    return SimConfig(n_robots=config.n_robots, grid_tiles=config.grid_tiles)
 
 
 @partial(jax.jit, static_argnums=(3, 5))
