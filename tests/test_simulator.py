@@ -56,8 +56,7 @@ def test_early_stop_keeps_the_metrics(preset):
     for name in ("vm", "hc1"):
         mech = mechanisms.get(name)
         full = simulator.simulate(mech, s, keys, preset.config, preset.params, 200.0)
-        early = simulator.simulate(mech, s, keys, preset.config, preset.params, 200.0, early_stop=True,
-                                   chunk_steps=50)
+        early = simulator.simulate(mech, s, keys, preset.config, preset.params, 200.0, early_stop=True)  # 20 chunks
         for f in ("consensus_time", "correct_time", "exit", "consensus_opinion"):
             np.testing.assert_array_equal(np.asarray(getattr(full, f)), np.asarray(getattr(early, f)))
         assert int(early.steps[0]) <= int(full.steps[0])
