@@ -37,12 +37,19 @@ def test_crowding_distance_by_hand():
     assert d[1] == pytest.approx(2 / 3) and d[5] == pytest.approx(4 / 3)
 
 
-def test_survivors_by_front_then_crowding():
-    assert nsga2.survivors(POINTS, 6).tolist() == [0, 2, 5, 1, 3, 4]
-    assert sorted(nsga2.survivors(POINTS, 3).tolist()) == [0, 2, 5]  # the ends and the less crowded of b, f
+def test_survivors_by_front_then_crowding_with_copies_last():
+    # f copies b: b is crowded among a, b, c alone ((4 - 1) / 3 + (4 - 1) / 3 = 2, after the
+    # ends a and c), then d (front 1), e (front 2), and the copy f after every first row
+    assert nsga2.survivors(POINTS, 6).tolist() == [0, 2, 1, 3, 4, 5]
+    assert sorted(nsga2.survivors(POINTS, 3).tolist()) == [0, 1, 2]  # the ends and b, not its copy
     genomes = np.arange(6)[:, None]
     kept, f, v = nsga2.next_generation(genomes[:3], POINTS[:3], genomes[3:], POINTS[3:])
-    assert sorted(kept[:, 0].tolist()) == [0, 2, 5] and f.shape == (3, 2) and v is None
+    assert sorted(kept[:, 0].tolist()) == [0, 1, 2] and f.shape == (3, 2) and v is None
+    # without the copy: the same three, by front and crowding alone
+    assert sorted(nsga2.survivors(POINTS[:5], 3).tolist()) == [0, 1, 2]
+    # a copy of the objectives with another violation is no copy
+    assert sorted(nsga2.survivors(POINTS[[1, 5]], 2, violation=[0.0, 1.0]).tolist()) == [0, 1]
+    assert nsga2.survivors(np.ones((4, 2)), 2).tolist() == [0, 1]  # copies only: by index
 
 
 def test_constrained_domination():

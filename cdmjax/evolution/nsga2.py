@@ -74,11 +74,20 @@ def crowding_distance(objectives, ranks) -> np.ndarray:
 
 
 def survivors(objectives, n: int, violation=None) -> np.ndarray:
-    """Indices of the n rows NSGA-II keeps: by front (constrained, with `violation`), then
-    by crowding distance (larger first), then by index; in that order."""
-    ranks = non_dominated_ranks(objectives, violation)
-    crowd = crowding_distance(objectives, ranks)
-    order = np.lexsort((np.arange(len(ranks)), -crowd, ranks))
+    """Indices of the n rows NSGA-II keeps: the first row of each objective vector (and
+    violation) before any copy of one, each group by front (constrained, with
+    `violation`), then by crowding distance among the first rows (larger first), then by
+    index; in that order. Copies last: an objective vector many genomes share (a network
+    that always answers White) would otherwise fill the population, its copies being
+    non-dominated by each other."""
+    f = _clean(objectives)
+    v = np.zeros(len(f)) if violation is None else np.asarray(violation, float)
+    first = np.zeros(len(f), bool)
+    first[np.unique(np.column_stack([f, v]), axis=0, return_index=True)[1]] = True
+    ranks = non_dominated_ranks(f, violation)
+    crowd = np.full(len(f), -np.inf)
+    crowd[first] = crowding_distance(f[first], ranks[first])
+    order = np.lexsort((np.arange(len(ranks)), -crowd, ranks, ~first))
     return order[:n]
 
 
