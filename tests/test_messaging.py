@@ -1,6 +1,6 @@
 import functools
-import jax.numpy as jnp
 
+import jax.numpy as jnp
 import numpy as np
 
 from cdmjax.swarm import messaging

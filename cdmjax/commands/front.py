@@ -13,12 +13,12 @@ relative to HC2's, each averaged over the difficulties, with the colour bias (at
 only the White cells are run); the first population holds MR, HC2 and HC3 beside random
 tables. A network is its 19 weights in [-10, 10], the first population U[-0.5, 0.5] as
 the paper's GA starts, with the best networks of the evolutions named by --start-from
-in its first places (the networks' counterpart of the seeded tables). A network has a
-colour bias, and NSGA-II selects networks on it as a third objective: with the bias as
-a constraint the networks that never reach a consensus (no bias) outrank every
-accurate, biased one, and once 64 of them were found they were the whole population.
-Networks and tables alike, the front reported (log.csv, front.csv) is that of error and
-time among the rules within --max-bias. Selection and variation are NSGA-II's (cdmjax/evolution/nsga2.py).
+in its first places (the networks' counterpart of the seeded tables). NSGA-II selects
+networks on their colour bias as a third objective instead of the constraint (as a
+constraint, the networks that never decide, which have no bias, outrank every accurate,
+biased one); networks and tables alike, the front reported (log.csv, front.csv) is that
+of error and time among the rules within --max-bias. Selection and variation are
+NSGA-II's (cdmjax/evolution/nsga2.py).
 
 Writes into --out: checkpoint.npz after every generation (--resume continues from it,
 bit for bit), log.csv (per generation: the front's size, its lowest error and lowest
