@@ -58,7 +58,7 @@ def test_a_benchmark_cell_does_not_depend_on_the_device_count_and_block_size_tog
 @pytest.mark.slow
 def test_results_do_not_depend_on_the_device_count_or_the_block_size():
     one, three, blocked = run_with(1), run_with(3), run_with(3, block=1)  # with an evolution's fitness
-    assert three["devices"] == 3 and three["block"] == 256 and len(one["fit"]) == 4
+    assert three["devices"] == 3 and three["block"] == 256 and np.size(one["fit"]) == 4
     assert _same(three, one) and _same(blocked, three)
 
 
