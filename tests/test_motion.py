@@ -8,9 +8,9 @@ from cdmjax.config import ModelParams, SimConfig
 
 P, C = ModelParams(), SimConfig()
 # The motion model compiled, as in the kernel: one XLA compile per function and shape, not one per operation
-_act = jax.jit(lambda m, b, p, c: motion.act(m, b, p, c), static_argnums=3)
-_transition = jax.jit(lambda m, u, head, p, c: motion.transition(m, u, head, p, c), static_argnums=4)
-_proximity = jax.jit(lambda pos, head, p: sensors.proximity(pos, head, p))
+_act = jax.jit(motion.act, static_argnums=3)
+_transition = jax.jit(motion.transition, static_argnums=4)
+_proximity = jax.jit(sensors.proximity)
 
 
 def state(n, **kw):
