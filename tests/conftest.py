@@ -5,12 +5,6 @@ import shutil
 import tempfile
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
-# The step's plain forms (the model as written, what a GPU runs) unless CDMJAX_POLICY says
-# otherwise: a kernel of the CPU forms takes about twice as long to compile, and the two
-# give the same bits. The CPU forms are checked where they differ: each against its plain
-# form (tests/test_backend.py's CHECKED_IN, explicit policies), the whole CPU kernel by the
-# quick fingerprints (test_fingerprint.py) and every test again under them in .ci/run_slow.
-os.environ.setdefault("CDMJAX_POLICY", "plain")
 # One persistent compilation cache for the whole test session, shared by pytest-xdist's
 # workers and the subprocesses of the device, process and notebook tests: many tests build
 # the same kernel again (a new Evolution, a command's main, another process), and XLA's CPU

@@ -1,6 +1,5 @@
 """The kernel's fingerprints: a subset of the fixed arrays of `experiments.fingerprint`
-must hash as stored (the whole set: `python -m experiments.fingerprint --check`), run
-with the CPU's forms (the rest of the default run uses the plain ones: tests/conftest.py)."""
+must hash as stored (the whole set: `python -m experiments.fingerprint --check`)."""
 
 import json
 
@@ -9,7 +8,6 @@ import numpy as np
 import pytest
 
 from cdmjax.commands import fingerprint
-from cdmjax.swarm import backend, devices
 
 STORED = json.loads(fingerprint.STORE.read_text())
 pytestmark = pytest.mark.skipif(
@@ -17,13 +15,8 @@ pytestmark = pytest.mark.skipif(
     reason=f"NOT CHECKED: fingerprints made with JAX {STORED['environment']['jax']}, this is {jax.__version__}")
 
 
-def test_the_quick_subset_hashes_as_stored_with_the_cpu_forms():
-    old = devices.default_execution()
-    devices.set_default_execution(devices.Execution(policy=backend.CPU))
-    try:
-        got = fingerprint.fingerprints(fingerprint.QUICK)
-    finally:
-        devices.set_default_execution(old)
+def test_the_quick_subset_hashes_as_stored():
+    got = fingerprint.fingerprints(fingerprint.QUICK)
     assert fingerprint.compare(got, STORED["cases"]) == []
 
 
