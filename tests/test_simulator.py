@@ -300,10 +300,17 @@ def test_blocked_rollout_equals_one_batch(preset):
 def test_execution_is_checked_and_read_from_the_environment(monkeypatch):
     with pytest.raises(ValueError, match="block_size"):
         devices.Execution(block_size=0)
+    monkeypatch.delenv("CDMJAX_POLICY", raising=False)
     monkeypatch.setenv("CDMJAX_BLOCK", "0")
     assert devices.Execution.from_env().block_size is None
     monkeypatch.setenv("CDMJAX_BLOCK", "64")
     assert devices.Execution.from_env() == devices.Execution(block_size=64)
+    monkeypatch.setenv("CDMJAX_POLICY", "plain")
+    assert devices.Execution.from_env() == devices.Execution(block_size=64, policy="plain")
+    monkeypatch.setenv("CDMJAX_POLICY", "tpu-magic")
+    with pytest.raises(ValueError, match="unknown backend policy"):
+        devices.Execution.from_env()
+    monkeypatch.delenv("CDMJAX_POLICY")
     monkeypatch.setenv("CDMJAX_BLOCK", "many")
     with pytest.raises(ValueError, match="CDMJAX_BLOCK"):
         devices.Execution.from_env()
