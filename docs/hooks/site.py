@@ -48,10 +48,10 @@ FOLDERS = {
                        "(`cdmjax evolve --seed 1`); [Evolution](../evolution.md)",
     "evolution_seed2": "replicate of the paper's evolution, seed 2, likewise; [Evolution](../evolution.md)",
     "fidelity": "model variants against the paper's Table 1 (`cdmjax fidelity`); [Fidelity](../fidelity.md)",
-    "front": "the speed-accuracy fronts by NSGA-II, in pieces (`cdmjax front --representation table|ann --out "
-             "docs/results/front/table|ann`, `--resume`): checkpoint, log, the front (`front.csv`) and the "
-             "full-protocol benchmark's finished cells (`benchmark/raw/`); the networks' (`ann/`) so far its "
-             "checkpoint and log; [Limitations](../limitations.md)",
+    "front": "the speed-accuracy fronts of decision tables and networks by NSGA-II (`cdmjax front --representation "
+             "table|ann --out docs/results/front/table|ann`): checkpoint, log, the front (`front.csv`) and its "
+             "full-protocol benchmark (`benchmark/`: summary, target, paired tests, rules, figure, cells); "
+             "[Results](../results.md)",
     "hc3": "HC3, the colour-symmetric rule found beside HC2, on the full protocol; [Results](../results.md)",
     "performance": "the current speed figures, the step's cost analysis and the test suite's time "
                    "(`cdmjax throughput`, `.ci/run`); [Performance](../performance.md)",
