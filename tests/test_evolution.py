@@ -135,6 +135,17 @@ def test_unknown_strategy_and_bad_setup_are_rejected():
 TINY_ARGS = ["--runs", "2", "--population", "6", "--patterns", "1", "--duration", "8"]
 
 
+def test_every_generation_is_evaluated_by_one_compiled_kernel():
+    """The first generation's evaluation and the later ones' call one compiled kernel
+    (the generation placed as the state's): a second compile costs as much as the whole
+    evaluation kernel's first, several seconds per evolution."""
+    from cdmjax.evolution.loop import _replicated_jit
+    evo = Evolution(EvolutionSetup(runs=2, population=6, generations=3, patterns=1, duration=2.0))
+    evo._kernel = _replicated_jit(lambda pop, keys, generation: jnp.tanh(pop.sum(axis=-1)) + generation)
+    state = evo.step(evo.step(evo.init()))
+    assert int(state.generation) == 3 and evo._kernel._cache_size() == 1
+
+
 def test_resume_is_bit_identical_to_a_straight_run(tmp_path, capsys):
     a, b = tmp_path / "a", tmp_path / "b"
     assert evolve.main(TINY_ARGS + ["--generations", "4", "--out", str(a), "--checkpoint-every", "1"]) == 0

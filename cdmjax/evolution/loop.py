@@ -131,8 +131,10 @@ class Evolution:
 
     def _evaluate(self, population, generation):
         """F (R, G) of a population (R, G, D) in the environments of `generation` (the
-        shared evaluation kernel)."""
-        return self._kernel(population, self.run_keys, jnp.asarray(generation, jnp.int32))
+        shared evaluation kernel). `generation` is an int32 placed as the state's is
+        (replicated over the batch mesh): placed otherwise, the first generation's call
+        would compile the kernel a second time."""
+        return self._kernel(population, self.run_keys, generation)
 
     @staticmethod
     def _gen_keys(run_keys, generation):
@@ -176,7 +178,7 @@ class Evolution:
             pop = devices.put_replicated(np.asarray(self._source_population, np.float32))
         else:
             pop = self._first(self.run_keys)
-        return self._start(self.run_keys, pop, self._evaluate(pop, 0))
+        return self._start(self.run_keys, pop, self._evaluate(pop, devices.put_replicated(np.int32(0))))
 
     def step(self, state: EvolutionState) -> EvolutionState:
         """One more generation of every run."""
