@@ -67,9 +67,8 @@ FOLDERS = {
              "[Results](../results.md)",
     "sweep_swarm_size": "the rules and the ten networks at 200 robots, rho* 0.52 and 0.82, 1600 s runs (`cdmjax sweep "
                         "--full --grid n_robots=200 ... --out docs/results/sweep_swarm_size`); [Results](../results.md)",
-    "sweep_swarm_size_networks": "the ten networks from 20 to 1000 robots, rho* 0.52 and 0.82, 1600 s runs: the cells "
-                                 "computed so far (`raw/`, `log.txt`), which the same command completes; "
-                                 "[Limitations](../limitations.md)",
+    "sweep_swarm_size_networks": "the ten networks from 20 to 1000 robots, rho* 0.52 and 0.82, 1600 s runs, and the "
+                                 "consensus time's growth with N (`growth.csv`); [Results](../results.md)",
     "sweep_swarm_size_rules": "the six rules from 20 to 1000 robots, rho* 0.52 and 0.82, 1600 s runs, and the consensus "
                               "time's growth with N (`growth.csv`); [Results](../results.md)",
     "table_search": "HC2's one-flip neighbourhood of decision tables (`cdmjax table_search --base hc2`); "
