@@ -448,3 +448,63 @@ def test_compare_logs_finds_the_first_differing_generation(tmp_path):
     assert compare_logs.compare(a, b)["first_difference"] == 3
     assert compare_logs.main([str(a), str(b)]) == 1 and compare_logs.main([str(a), str(a)]) == 0
     assert compare_logs.main([str(a), str(tmp_path / "none")]) == 2
+
+
+def test_gaussian_mutation_moves_every_gene_by_a_step_of_sd_0_2_and_keeps_the_elite():
+    ga = paper_ga.PaperGA(200, jnp.zeros(N_GENES), mutation="gaussian")
+    params = ga.default_params
+    pop = paper_ga.initial_population(jax.random.PRNGKey(3), 200, N_GENES)
+    fitness = -jnp.linspace(0.1, 0.9, 200)  # told -F: genome 199 is the best
+    offspring, _ = ga.ask(jax.random.PRNGKey(4), ga.init(jax.random.PRNGKey(0), pop, fitness, params), params)
+    np.testing.assert_array_equal(np.asarray(offspring[0]), np.asarray(pop[199]))
+    steps = []
+    for child in np.asarray(offspring[1:]):
+        parent = np.argmin(np.abs(np.asarray(pop) - child[None]).sum(1))
+        steps.append(child - np.asarray(pop)[parent])
+    steps = np.concatenate(steps)
+    assert np.all(steps != 0)  # every gene moves
+    # the steps' SD is 0.2 (chi-square interval of a sample variance, n = 199 * 19)
+    n = steps.size
+    lo, hi = stats.chi2.ppf([1e-4, 1 - 1e-4], n - 1) / (n - 1)
+    assert lo * 0.04 < np.var(steps, ddof=1) < hi * 0.04
+    with pytest.raises(ValueError, match="unknown mutation"):
+        paper_ga.PaperGA(10, jnp.zeros(N_GENES), mutation="cauchy")
+    with pytest.raises(ValueError, match="paper GA's"):
+        EvolutionSetup(strategy="CMA_ES", mutation="gaussian").validate()
+
+
+@pytest.mark.parametrize("reevaluate", [True, False])
+def test_the_elite_keeps_its_fitness_only_when_told_to(reevaluate):
+    setup = EvolutionSetup(runs=2, population=6, generations=3, patterns=1, duration=2.0,
+                           reevaluate_elite=reevaluate)
+    evo = Evolution(setup)
+    # a fitness that changes with the generation: a re-evaluated elite scores anew
+    evo._evaluate = lambda population, generation: jnp.tanh(population.sum(axis=-1)) + 0.1 * generation
+    s1 = evo.init()
+    s2 = evo.step(s1)
+    elite = np.asarray(s2.population[:, 0])
+    best = np.asarray(s1.population)[np.arange(2), np.argmax(np.asarray(s1.fitness), axis=1)]
+    np.testing.assert_array_equal(elite, best)
+    kept = np.asarray(s1.fitness).max(axis=1)
+    anew = np.tanh(best.sum(axis=-1)) + 0.1
+    np.testing.assert_allclose(np.asarray(s2.fitness[:, 0]), anew if reevaluate else kept, rtol=1e-6)
+    assert not np.allclose(kept, anew)
+
+
+def test_the_network_without_biases_ignores_its_bias_genes():
+    from cdmjax import mechanisms
+    from cdmjax.mechanisms.network import network_output, unravel, without_biases
+    from cdmjax.mechanisms.table import table_inputs
+    g = jax.random.uniform(jax.random.PRNGKey(5), (N_GENES,), minval=-3, maxval=3)
+    p = unravel(without_biases(g))["params"]
+    assert not np.any(np.asarray(p["hidden"]["bias"])) and not np.any(np.asarray(p["output"]["bias"]))
+    np.testing.assert_array_equal(np.asarray(p["hidden"]["kernel"]), np.asarray(unravel(g)["params"]["hidden"]["kernel"]))
+    x = table_inputs(5)
+    other = g.at[jnp.asarray(np.flatnonzero(np.asarray(without_biases(jnp.ones(N_GENES))) == 0))].add(1.7)
+    nb, nb_direct = mechanisms.get("ann_no_bias"), mechanisms.get("ann_no_bias_direct")
+    key = jax.random.PRNGKey(0)
+    dec = jax.vmap(lambda xi: nb(key, xi, g))(x)
+    np.testing.assert_array_equal(dec, jax.vmap(lambda xi: nb(key, xi, other))(x))
+    np.testing.assert_array_equal(dec, jax.vmap(lambda xi: nb_direct(key, xi, g))(x))
+    np.testing.assert_array_equal(dec, np.asarray(network_output(without_biases(g), x.features()) >= 0.5))
+    assert EvolutionSetup(network="ann_no_bias").validate().network == "ann_no_bias"

@@ -90,6 +90,13 @@ def parser() -> argparse.ArgumentParser:
                    help=f"first generation's genes from U[-r, r] (default {d.init_range:g}, the paper's)")
     p.add_argument("--mutation-range", type=float, default=d.mutation_range,
                    help=f"paper_ga's mutation adds U[-r, r] to a gene (default {d.mutation_range:g}, the paper's)")
+    p.add_argument("--mutation", default=d.mutation, choices=["uniform", "gaussian"],
+                   help="paper_ga's mutation: uniform (default: each gene with probability 0.2 by U[-r, r], "
+                        "r = --mutation-range) or gaussian (every gene by N(0, 0.2^2): the paper's "
+                        "'mutation rate of 0.2' read as a step size)")
+    p.add_argument("--keep-elite-fitness", action="store_true",
+                   help="paper_ga's elite keeps the fitness it was selected with (default: evaluated again "
+                        "in each generation's environments like every genome)")
     p.add_argument("--fixed-environments", action="store_true",
                    help="keep one set of evaluation environments per run (default: new ones each generation)")
     p.add_argument("--checkpoint-every", type=int, default=10, help="generations between checkpoints (default 10)")
@@ -120,7 +127,8 @@ def setup_from_args(args) -> EvolutionSetup:
                           difficulties=_floats(args.difficulties, "--difficulties"),
                           durations=_floats(args.durations, "--durations"), late_window=args.late_window,
                           init_from=_checkpoint_path(args.evolved), init_range=args.init_range,
-                          mutation_range=args.mutation_range)
+                          mutation_range=args.mutation_range, mutation=args.mutation,
+                          reevaluate_elite=not args.keep_elite_fitness)
 
 
 def _checkpoint_path(text: str) -> str:

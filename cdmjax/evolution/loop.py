@@ -49,15 +49,15 @@ def strategy_names() -> list[str]:
     return [*EXTRA_STRATEGIES, *sorted(algorithms)]
 
 
-def make_strategy(name: str, population: int):
+def make_strategy(name: str, population: int, mutation: str = "uniform"):
     """The named algorithm over flat genomes of N_GENES, with its default params.
 
-    "paper_ga" is the paper's GA (paper_ga.PaperGA), "Open_ES_Adam" evosax's Open_ES
+    "paper_ga" is the paper's GA (paper_ga.PaperGA, with its `mutation`), "Open_ES_Adam" evosax's Open_ES
     with optax.adam(OPEN_ES_ADAM_LEARNING_RATE); any other name is an evosax algorithm.
     """
     template = jnp.zeros((N_GENES,))
     if name == "paper_ga":
-        return paper_ga.PaperGA(population, template)
+        return paper_ga.PaperGA(population, template, mutation=mutation)
     from evosax.algorithms import algorithms
     if name == "Open_ES_Adam":
         import optax
@@ -98,7 +98,7 @@ class Evolution:
         preset = get_preset(setup.preset)
         self.config, self.params = preset.config, preset.params
         self.task = setup.task()
-        self.es = make_strategy(setup.strategy, setup.population)
+        self.es = make_strategy(setup.strategy, setup.population, setup.mutation)
         if es_params is None:
             es_params = self.es.default_params
             if setup.strategy == "paper_ga":
@@ -145,7 +145,10 @@ class Evolution:
         keys = self._gen_keys(run_keys, generation)
         return jax.vmap(self.es.ask, in_axes=(0, 0, None))(keys[:, 0], states, self.es_params)
 
-    def _tell_impl(self, run_keys, states, population, fitness, generation):
+    def _tell_impl(self, run_keys, states, population, fitness, generation, previous_fitness):
+        if not self.setup.reevaluate_elite:
+            # the elite (slot 0, paper_ga.PaperGA.ask) keeps the fitness it was selected with
+            fitness = fitness.at[:, 0].set(jnp.max(previous_fitness, axis=1))
         keys = self._gen_keys(run_keys, generation)
         states, _ = jax.vmap(self.es.tell, in_axes=(0, 0, 0, 0, None))(
             keys[:, 1], population, -fitness, states, self.es_params)
@@ -184,7 +187,7 @@ class Evolution:
         """One more generation of every run."""
         population, states = self._ask(self.run_keys, state.strategy_state, state.generation)
         return self._tell(self.run_keys, states, population, self._evaluate(population, state.generation),
-                          state.generation)
+                          state.generation, state.fitness)
 
     def unsure_genomes(self, population: jnp.ndarray) -> np.ndarray | None:
         """(R,) how many genomes of each run's population (R, G, D) the network's prepared

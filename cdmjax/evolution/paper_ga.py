@@ -2,7 +2,11 @@
 
 Fitness-proportionate (roulette) parent selection, offspring replace the parents
 (age-based survivor selection) except one unchanged elite, no crossover, each gene
-mutated with probability 0.2 by U[-0.4, 0.4]; initial genes U[-0.5, 0.5].
+mutated with probability 0.2 by U[-0.4, 0.4]; initial genes U[-0.5, 0.5]. The paper
+gives only "a mutation rate of 0.2": the probability 0.2, the range 0.4 and the initial
+range 0.5 are this project's reading (the author's predecessor simulator mutates that
+way). `mutation="gaussian"` reads the rate as a step size instead: every gene mutated
+by N(0, 0.2^2), which needs no value the paper does not give.
 
 Like every evosax algorithm it minimises: pass the negated fitness, ``-F``. The
 roulette needs F >= 0, so it selects on ``max(-fitness, 0)`` (uniformly when all
@@ -43,6 +47,9 @@ class Params(BaseParams):
     init_range: float = INIT_RANGE
 
 
+MUTATIONS = ("uniform", "gaussian")
+
+
 def initial_population(key: jax.Array, population_size: int, num_dims: int, init_range: float = INIT_RANGE):
     """Genes drawn from U[-init_range, init_range]."""
     return jax.random.uniform(key, (population_size, num_dims), minval=-init_range, maxval=init_range)
@@ -64,14 +71,25 @@ def mutate(key: jax.Array, genomes: jnp.ndarray, rate: float, scale: float) -> j
     return genomes + jnp.where(mask, delta, 0.0)
 
 
+def mutate_gaussian(key: jax.Array, genomes: jnp.ndarray, std: float) -> jnp.ndarray:
+    """Add N(0, std^2) to every gene."""
+    return genomes + std * jax.random.normal(key, genomes.shape)
+
+
 class PaperGA(PopulationBasedAlgorithm):
     """Roulette selection, one elite, mutation-only GA (Kaiser 2024, Sec. 2.4)."""
 
-    def __init__(self, population_size: int, solution, num_elites: int = 1, **kwargs):
+    def __init__(self, population_size: int, solution, num_elites: int = 1, mutation: str = "uniform", **kwargs):
+        """`mutation`: "uniform" (each gene with probability params.mutation_rate by
+        U[-mutation_range, mutation_range]) or "gaussian" (every gene by
+        N(0, mutation_rate^2))."""
         super().__init__(population_size, solution, **kwargs)
         if not 0 <= num_elites < population_size:
             raise ValueError(f"num_elites must be in [0, population_size), got {num_elites}")
+        if mutation not in MUTATIONS:
+            raise ValueError(f"unknown mutation {mutation!r}; known: {', '.join(MUTATIONS)}")
         self._num_elites = num_elites
+        self.mutation = mutation
 
     @property
     def num_elites(self):
@@ -94,7 +112,10 @@ class PaperGA(PopulationBasedAlgorithm):
         k_sel, k_mut = jax.random.split(key)
         score = -state.fitness  # F >= 0
         parents = state.population[roulette(k_sel, score, self.population_size)]
-        offspring = mutate(k_mut, parents, params.mutation_rate, params.mutation_range)
+        if self.mutation == "gaussian":
+            offspring = mutate_gaussian(k_mut, parents, params.mutation_rate)
+        else:
+            offspring = mutate(k_mut, parents, params.mutation_rate, params.mutation_range)
         # elites (best by told fitness) stay unchanged in the first slots
         elite_idx = jnp.argsort(state.fitness)[: self.num_elites]
         offspring = offspring.at[: self.num_elites].set(state.population[elite_idx])

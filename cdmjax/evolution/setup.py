@@ -13,7 +13,8 @@ from cdmjax.config import get_preset, validate_difficulty, validate_duration
 from cdmjax.evolution.fitness import VARIANTS, FitnessTask
 
 # mechanisms driven by a genome of N_GENES
-NETWORKS = ("ann", "ann_half_empty", "ann_table", "ann_direct", "ann_half_empty_direct")
+NETWORKS = ("ann", "ann_half_empty", "ann_table", "ann_direct", "ann_half_empty_direct", "ann_no_bias",
+            "ann_no_bias_direct")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -54,8 +55,14 @@ class EvolutionSetup:
             The file is read whenever the setup is loaded, a resume included.
         init_range: the first generation's genes are drawn from U[-r, r] (every
             strategy's common start; the paper's 0.5).
-        mutation_range: the paper GA's mutation adds U[-r, r] to a gene (the paper's 0.4;
-            paper_ga only).
+        mutation_range: the paper GA's mutation adds U[-r, r] to a gene (this project's
+            0.4, from the author's predecessor simulator; paper_ga only).
+        mutation: the paper GA's mutation, "uniform" (each gene with probability 0.2 by
+            U[-mutation_range, mutation_range], the default) or "gaussian" (the "mutation
+            rate of 0.2" read as a step size: every gene by N(0, 0.2^2)); paper_ga only.
+        reevaluate_elite: the paper GA's elite is evaluated again, in the generation's
+            fresh environments, like every other genome (the default); False keeps the
+            fitness it was selected with. paper_ga only.
     """
 
     runs: int = 10
@@ -76,6 +83,8 @@ class EvolutionSetup:
     init_from: str = ""
     init_range: float = 0.5
     mutation_range: float = 0.4
+    mutation: str = "uniform"
+    reevaluate_elite: bool = True
 
     def __post_init__(self):  # lists from a JSON setup become tuples (the task is static)
         object.__setattr__(self, "difficulties", tuple(float(x) for x in self.difficulties))
@@ -109,8 +118,11 @@ class EvolutionSetup:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
         if self.mutation_range != EvolutionSetup.mutation_range and self.strategy != "paper_ga":
             raise ValueError(f"mutation_range is the paper GA's; strategy {self.strategy!r} has its own steps")
+        if self.strategy != "paper_ga" and (self.mutation != "uniform" or not self.reevaluate_elite):
+            raise ValueError(f"mutation and reevaluate_elite are the paper GA's; strategy {self.strategy!r} "
+                             "has its own steps")
         from cdmjax.evolution.loop import make_strategy  # (evosax: not needed to read a setup)
-        make_strategy(self.strategy, self.population)
+        make_strategy(self.strategy, self.population, self.mutation)
         return self
 
     def task(self) -> FitnessTask:

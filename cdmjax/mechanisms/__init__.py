@@ -7,7 +7,8 @@ for ONE robot; the simulator vmaps it over robots and settings. Add a rule with
 
 from __future__ import annotations
 
-from cdmjax.mechanisms.network import N_GENES, ann, ann_half_empty, decision_table, lookup_sure, sure_table, table_unsure
+from cdmjax.mechanisms.network import (N_GENES, ann, ann_half_empty, ann_no_bias, decision_table, lookup_sure, sure_table,
+                                       table_unsure, without_biases)
 from cdmjax.mechanisms.table import lookup as table_lookup
 from cdmjax.mechanisms.base import DecisionInputs, Mechanism, MechanismFn, make_inputs, pick
 from cdmjax.mechanisms.hand_coded import (direct_comparison, hc1, hc2, hc2_ground_empty, hc2_ground_short, hc3, hc3_evo2,
@@ -64,6 +65,10 @@ register(Mechanism("ann_half_empty_direct", ann_half_empty, absorbing=False))
 register(Mechanism("ann_half_empty", lookup_sure, absorbing=False,
                    prepare=lambda g, q: sure_table(g, q, half_empty=True), fallback=get("ann_half_empty_direct"),
                    unsure=table_unsure))
+# the ANN without bias terms (its 4 bias genes read as 0), decided as "ann" is
+register(Mechanism("ann_no_bias_direct", ann_no_bias, absorbing=False))
+register(Mechanism("ann_no_bias", lookup_sure, absorbing=False, prepare=lambda g, q: sure_table(without_biases(g), q),
+                   fallback=get("ann_no_bias_direct"), unsure=table_unsure))
 # the ANN as its decision table, built from the genome once per run (not bit-identical
 # to "ann" where an output lies within float32 rounding of 0.5; network.decision_table)
 register(Mechanism("ann_table", table_lookup, absorbing=False, prepare=decision_table))

@@ -51,6 +51,22 @@ def ravel(params) -> jnp.ndarray:
     return ravel_pytree(params)[0]
 
 
+@functools.cache
+def _bias_mask() -> jnp.ndarray:
+    """(N_GENES,) float32: 0 at the genome's bias genes, 1 at its weights."""
+    template = NETWORK.init(jax.random.PRNGKey(0), jnp.zeros((N_INPUTS,)))
+    masks = jax.tree_util.tree_map_with_path(
+        lambda path, leaf: jnp.full(leaf.shape, 0.0 if path[-1].key == "bias" else 1.0, jnp.float32), template)
+    return ravel(masks)
+
+
+def without_biases(genome: jnp.ndarray) -> jnp.ndarray:
+    """The genome with its 4 bias genes set to 0: the 15-weight network without bias
+    terms. Its bias genes still mutate but act on nothing, so evolving these genomes
+    under per-gene mutation is evolving the 15 weights alone."""
+    return genome * _bias_mask()
+
+
 def network_output(genome: jnp.ndarray, features: jnp.ndarray) -> jnp.ndarray:
     """Network output in (0, 1) for input features (..., 4) = (w, l, g, o)."""
     return NETWORK.apply(unravel(genome), features)
@@ -69,6 +85,11 @@ def ann_half_empty(key: jax.Array, x: DecisionInputs, genome: jnp.ndarray) -> jn
     0.5 makes the encoding colour-symmetric (an evolution variant, not the paper's).
     """
     return ann(key, _half_empty(x), genome)
+
+
+def ann_no_bias(key: jax.Array, x: DecisionInputs, genome: jnp.ndarray) -> jnp.ndarray:
+    """The ANN without bias terms (15 weights: `without_biases`), an evolution variant."""
+    return ann(key, x, without_biases(genome))
 
 
 def _half_empty(x: DecisionInputs) -> DecisionInputs:
