@@ -508,3 +508,11 @@ def test_the_network_without_biases_ignores_its_bias_genes():
     np.testing.assert_array_equal(dec, jax.vmap(lambda xi: nb_direct(key, xi, g))(x))
     np.testing.assert_array_equal(dec, np.asarray(network_output(without_biases(g), x.features()) >= 0.5))
     assert EvolutionSetup(network="ann_no_bias").validate().network == "ann_no_bias"
+
+
+def test_the_network_without_biases_evolves_end_to_end(tmp_path):
+    out = tmp_path / "nb"
+    assert evolve.main(TINY_ARGS + ["--generations", "2", "--network", "ann_no_bias", "--keep-elite-fitness",
+                                    "--mutation", "gaussian", "--out", str(out)]) == 0
+    setup = json.loads((out / "setup.json").read_text())
+    assert (setup["network"], setup["mutation"], setup["reevaluate_elite"]) == ("ann_no_bias", "gaussian", False)

@@ -7,6 +7,7 @@ import functools
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 from jax.flatten_util import ravel_pytree
 
@@ -52,12 +53,13 @@ def ravel(params) -> jnp.ndarray:
 
 
 @functools.cache
-def _bias_mask() -> jnp.ndarray:
-    """(N_GENES,) float32: 0 at the genome's bias genes, 1 at its weights."""
-    template = NETWORK.init(jax.random.PRNGKey(0), jnp.zeros((N_INPUTS,)))
-    masks = jax.tree_util.tree_map_with_path(
-        lambda path, leaf: jnp.full(leaf.shape, 0.0 if path[-1].key == "bias" else 1.0, jnp.float32), template)
-    return ravel(masks)
+def _bias_mask() -> np.ndarray:
+    """(N_GENES,) float32: 0 at the genome's bias genes, 1 at its weights (in ravel's
+    order; a NumPy constant, so that it can be cached whatever trace first asks for it)."""
+    template = jax.eval_shape(lambda: NETWORK.init(jax.random.PRNGKey(0), jnp.zeros((N_INPUTS,))))
+    leaves = jax.tree_util.tree_flatten_with_path(template)[0]
+    return np.concatenate([np.full(int(np.prod(leaf.shape)), 0.0 if path[-1].key == "bias" else 1.0, np.float32)
+                           for path, leaf in leaves])
 
 
 def without_biases(genome: jnp.ndarray) -> jnp.ndarray:
