@@ -8,9 +8,12 @@ body model, sensing range, queue size, sending during the receive window, the
 avoidance turn's reference, keeping a known sender's first-heard entry; for the argos
 preset the original code's timers, avoidance and MR ties). Writes fidelity.csv
 (one row per variant, mechanism, colour and difficulty, with each variant's sensing
-periods) and fidelity.md. The paper's numbers exist for rho* = 0.25 only (the others are
-withheld from our copy), so dT/dE are empty elsewhere. Finished cells are cached in
---out/raw under a key of the whole protocol (preset, settings, seed, duration, variant).
+periods, and each cell's distance from the paper's Table 1 in standard errors, z_T and
+z_E: cdmjax.analysis.paper_table) and fidelity.md: a table of the cells per variant, and
+the variants ranked by their distance from the paper (the sum of z_T^2 + z_E^2 over
+their cells, smallest first: the criterion the default model is chosen by). Finished cells
+are cached in --out/raw under a key of the whole protocol (preset, settings, seed,
+duration, variant).
 """
 
 from __future__ import annotations
@@ -26,16 +29,9 @@ import numpy as np
 
 from cdmjax.commands._flags import renamed
 from cdmjax import benchmark, io, mechanisms, metrics
+from cdmjax.analysis.paper_table import cell_deviation, distance, paper_table
 from cdmjax.config import PRESET_HELP, preset_flag, get_preset, model_digest, override, validate_difficulty
-from cdmjax.swarm.arena import BLACK, BLACK_OPINION, COLOURS, WHITE, WHITE_OPINION
-
-# Table 1 of the paper at rho* = 0.25: (mean T_N in s, E_N in %) per (mechanism, dominant).
-PAPER_025 = {
-    ("vm", BLACK): (94.9, 100.0), ("vm", WHITE): (94.9, 100.0),
-    ("mr", BLACK): (69.5, 96.7), ("mr", WHITE): (69.5, 96.7),
-    ("hc1", BLACK): (52.9, 100.0), ("hc1", WHITE): (51.5, 100.0),
-    ("hc2", BLACK): (50.6, 100.0), ("hc2", WHITE): (51.1, 100.0),
-}
+from cdmjax.swarm.arena import BLACK_OPINION, COLOURS, WHITE, WHITE_OPINION
 
 VARIANTS = {
     "base": {},
@@ -48,6 +44,7 @@ VARIANTS = {
     "no-send-in-receive": {"broadcast_while_receiving": False},
     "avoid-from-heading": {"avoid_from_heading": True},
     "keep-first-heard": {"refresh_known_sender": False},
+    "keep-first-heard+listen-in-receive-only": {"refresh_known_sender": False, "listen_during_exploration": False},
     "walk-timers-twice": {"walk_timers_twice": True},
     "mr-tie-to-dominant": {},  # the model unchanged; MR's ties go to the dominant colour (MR_TIES)
     "vector-avoidance": {"vector_avoidance": True},
@@ -74,7 +71,8 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--settings", type=int, default=d.settings, help=f"settings per cell (default {d.settings})")
     ap.add_argument("--preset", default="beeground", type=preset_flag, help="base preset (default beeground): " + PRESET_HELP)
     ap.add_argument("--variants", default=",".join(VARIANTS), help=f"comma-separated, of: {', '.join(VARIANTS)}")
-    ap.add_argument("--difficulties", default="0.25", help="comma-separated rho* (default 0.25)")
+    ap.add_argument("--difficulties", default="0.25,0.52,0.67,0.82",
+                    help="comma-separated rho* (default 0.25,0.52,0.67,0.82, the paper's four)")
     renamed(ap, "--rho", "--difficulties")
     ap.add_argument("--duration", type=float, default=d.duration, help=f"seconds per run (default {d.duration:g})")
     ap.add_argument("--seed", type=int, default=d.seed, help=f"seed (default {d.seed})")
@@ -99,7 +97,7 @@ def main(argv=None) -> int:
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    rows, cache = [], cell_cache(out, protocol)
+    rows, cache, paper = [], cell_cache(out, protocol), paper_table()
     for vname in names:
         p = presets[vname]
         periods = "; ".join(f"{k.removesuffix('_period')} {sec:g} s = {n} steps"
@@ -121,30 +119,22 @@ def main(argv=None) -> int:
                                                  dataclasses.replace(protocol, preset=p), mech_params=mp)
                         cache.put(f"{vname}_{mech}", rho, dom, res)
                     s = metrics.summarize(res["consensus_time"], res["exit"])
-                    ref_t, ref_e = PAPER_025.get((mech, dom), (math.nan, math.nan)) if rho == 0.25 else (math.nan,
-                                                                                                      math.nan)
+                    ref_t, ref_e = paper.get((mech, dom, rho), (math.nan, math.nan))
+                    dev = (cell_deviation(res["consensus_time"], res["exit"], ref_t, ref_e)
+                           if (mech, dom, rho) in paper else {})
                     rows.append(dict(variant=vname, mechanism=mech, dominant=dom, rho=rho, periods=periods,
                                      dt=p.config.dt, settings=s["settings"],
                                      mean_consensus_time=s["mean_consensus_time"],
                                      exit_probability=s["exit_probability"],
-                                     consensus_fraction=s["consensus_fraction"], paper_T=ref_t, paper_E=ref_e / 100,
-                                     rel_T=s["mean_consensus_time"] / ref_t - 1,
-                                     dE_points=100 * s["exit_probability"] - ref_e))
+                                     consensus_fraction=s["consensus_fraction"], paper_T=ref_t, paper_E=ref_e,
+                                     rel_T=dev.get("rel_T", math.nan), dE_points=dev.get("dE_points", math.nan),
+                                     sd_T=dev.get("sd_consensus_time", math.nan), z_T=dev.get("z_T", math.nan),
+                                     z_E=dev.get("z_E", math.nan)))
                     print(f"{vname:>24} rho*={rho:g} {mech:>4} {dom}: T_N {s['mean_consensus_time']:6.1f} s "
                           f"E_N {100 * s['exit_probability']:5.1f} % [{time.time() - t0:.0f} s]",
                           file=sys.stderr, flush=True)
     io.atomic_write_csv(out / "fidelity.csv", rows)
-    lines = ["| variant | rho* | mechanism | dominant | T_N [s] | paper | dT | E_N [%] | paper | dE [pt] |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
-    for r in rows:
-        if math.isnan(r["paper_T"]):
-            ref_t = d_t = ref_e = d_e = ""
-        else:
-            ref_t, d_t = f"{r['paper_T']}", f"{100 * r['rel_T']:+.1f} %"
-            ref_e, d_e = f"{100 * r['paper_E']:.1f}", f"{r['dE_points']:+.1f}"
-        lines.append(f"| {r['variant']} | {r['rho']:g} | {r['mechanism']} | {r['dominant']} "
-                     f"| {r['mean_consensus_time']:.1f} | {ref_t} | {d_t} | {100 * r['exit_probability']:.1f} "
-                     f"| {ref_e} | {d_e} |")
+    lines = markdown(rows, names)
     lines += ["", "Sensing periods per variant:", ""]
     for vname in names:
         lines.append(f"- {vname}: dt {presets[vname].config.dt:g} s; " + "; ".join(
@@ -152,6 +142,52 @@ def main(argv=None) -> int:
     io.atomic_write_text(out / "fidelity.md", "\n".join(lines) + "\n")
     print("\n".join(lines))
     return 0
+
+
+def ranking(rows: list[dict], names: list[str]) -> list[dict]:
+    """Per variant, over its cells with a paper value: their count, the distance from the
+    paper (paper_table.distance), the cells within 2 standard errors in both T_N and E_N,
+    the mean |dT| in per cent and |dE| in points; closest first."""
+    out = []
+    for v in names:
+        cells = [r for r in rows if r["variant"] == v and not math.isnan(r["z_T"])]
+        if not cells:
+            continue
+        out.append(dict(variant=v, cells=len(cells), distance=distance(cells),
+                        within_2se=sum(abs(r["z_T"]) <= 2 and abs(r["z_E"]) <= 2 for r in cells),
+                        mean_abs_dT_percent=100 * float(np.mean([abs(r["rel_T"]) for r in cells])),
+                        mean_abs_dE_points=float(np.mean([abs(r["dE_points"]) for r in cells]))))
+    return sorted(out, key=lambda r: r["distance"])
+
+
+def markdown(rows: list[dict], names: list[str]) -> list[str]:
+    """fidelity.md's lines: the ranking, then each variant's cells against the paper."""
+    lines = []
+    ranked = ranking(rows, names)
+    if ranked:
+        lines += ["Distance from the paper's Table 1: the sum of z_T^2 + z_E^2 over the cells (z: our cell "
+                  "minus the paper's in standard errors of both samples, the paper's 1000 settings counted); "
+                  "smallest first.", "",
+                  "| variant | cells | distance | within 2 SE (T and E) | mean abs dT | mean abs dE |",
+                  "|---|---|---|---|---|---|"]
+        lines += [f"| {r['variant']} | {r['cells']} | {r['distance']:.1f} | {r['within_2se']} "
+                  f"| {r['mean_abs_dT_percent']:.1f} % | {r['mean_abs_dE_points']:.1f} pt |" for r in ranked]
+        lines.append("")
+    for v in names:
+        lines += [f"### {v}", "",
+                  "| rho* | mechanism | dominant | T_N [s] | paper | dT | z_T | E_N [%] | paper | dE [pt] | z_E |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|"]
+        for r in (r for r in rows if r["variant"] == v):
+            if math.isnan(r["paper_T"]):
+                ref = ["", "", "", "", "", ""]
+            else:
+                ref = [f"{r['paper_T']:.1f}", f"{100 * r['rel_T']:+.1f} %", f"{r['z_T']:+.1f}",
+                       f"{100 * r['paper_E']:.1f}", f"{r['dE_points']:+.1f}", f"{r['z_E']:+.1f}"]
+            lines.append(f"| {r['rho']:g} | {r['mechanism']} | {r['dominant']} | {r['mean_consensus_time']:.1f} "
+                         f"| {ref[0]} | {ref[1]} | {ref[2]} | {100 * r['exit_probability']:.1f} | {ref[3]} "
+                         f"| {ref[4]} | {ref[5]} |")
+        lines.append("")
+    return lines
 
 
 if __name__ == "__main__":
