@@ -19,6 +19,7 @@ USER_COMMANDS = {
     "analyze": "SHAP, decision inputs and Figs. 4-5 of evolved networks",
     "report": "Table 1, the figures and the networks' claims redrawn from stored results",
     "fidelity": "model variants against the paper's Table 1",
+    "population": "every converged network of evolutions against VM and MR",
     "sweep": "how the rules generalise: grids of model parameters and swarm sizes",
     "table_search": "a rule's one-flip neighbourhood of decision tables",
     "front": "the speed-accuracy front: multi-objective evolution of decision rules; resumable",
