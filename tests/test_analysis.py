@@ -464,3 +464,38 @@ def test_networks_needed_is_the_smallest_count_with_the_power():
         assert power(n, rate, paper) >= 0.8 > power(n - 1, rate, paper), (rate, paper)
     assert networks_needed(0.0, 0.7) == 3  # 0.3^3 = 0.027 <= 0.05: three failures reject 0.7
     assert networks_needed(0.5, 0.5) is None
+
+
+def test_a_tie_at_100_percent_counts_as_more_accurate_in_every_draw():
+    """At the ceiling a strict comparison would count no network in draws where a baseline
+    reaches 100 % too (the [0, 1] interval of the 0.25 column): a tie at 100 % is met."""
+    from cdmjax.analysis.evolved import claims_two_level, difficulty_rows
+
+    n = 100
+    every = np.ones(n)
+    almost = np.r_[np.zeros(1), np.ones(n - 1)]  # VM at 99 %: 100 % in the draws that miss its one failure
+    cells = _exit_cells({"evo0": every, "evo1": every, "vm": almost, "mr": almost}, rho=0.25)
+    r = claims_two_level(cells, 0.25, draws=500)["more_accurate"]
+    assert (r["count"], r["rate_lo"], r["rate_hi"]) == (2, 1.0, 1.0)
+    assert difficulty_rows(cells)[0]["more_accurate_both_colours"] == 2
+    # a network below a baseline at 100 % still fails
+    cells = _exit_cells({"evo0": almost, "vm": every, "mr": every}, rho=0.25)
+    assert difficulty_rows(cells)[0]["more_accurate_both_colours"] == 0
+
+
+def test_the_papers_count_probability_is_predictive():
+    """Four networks, two always right and two never, baselines at 50 %: the pooled share's
+    draws are Binomial(4, 1/2) / 4, so the predictive P(at least 7 of 10) averages the
+    binomial tail over those shares, where the plugged-in share 1/2 gives 176/1024."""
+    from cdmjax.analysis.evolved import replicate_rows
+
+    n = 100
+    every, never, half = np.ones(n), np.zeros(n), np.arange(n) % 2
+    exits = {"s0-evo0": every, "s0-evo1": never, "s1-evo0": every, "s1-evo1": never, "vm": half, "mr": half}
+    rows = replicate_rows(_exit_cells(exits), draws=4000)
+    pooled = next(r for r in rows if r["replicate"] == "pooled" and r["claim"] == "more_accurate")
+    assert pooled["paper_count"] == 7 and pooled["paper_tail"] == ">="
+    assert pooled["p_paper_tail_plugged_in"] == pytest.approx(176 / 1024)
+    from scipy import stats
+    expected = sum(stats.binom.pmf(k, 4, 0.5) * stats.binom.sf(6, 10, k / 4) for k in range(5))
+    assert pooled["p_paper_tail"] == pytest.approx(expected, abs=0.02)

@@ -21,6 +21,9 @@ def _variant(root, name, hits, vm_e, fitness):
              median_colour_bias=0.1) for rho in rhos])
     io.atomic_write_csv(d / "benchmark" / "evolved_replicates.csv", [
         dict(rho=rho, claim="more_accurate", replicate="all", rate_lo=0.0, rate_hi=0.5) for rho in rhos])
+    io.atomic_write_csv(d / "benchmark" / "evolved_networks.csv", [
+        dict(network=f"evo{n}", rho=rho, dominant=dom, E_N=0.95 if n < hits[rho] else 0.1)
+        for rho in rhos for n in range(10) for dom in ("White", "Black")])
     io.atomic_write_csv(d / "benchmark" / "summary.csv", [
         dict(mechanism=m, dominant=dom, rho=rho, settings=300, exit_probability=vm_e if m == "vm" else 0.5)
         for m in ("vm", "mr") for dom in ("White", "Black") for rho in rhos])
@@ -41,7 +44,20 @@ def test_counts_rules_and_fisher_against_the_baseline(tmp_path, capsys):
     assert float(r["vm_E_N"]) == 0.8 and float(r["median_best_F"]) == 0.8
     assert float(rows[("base", 0.82)]["median_best_F"]) == 1.0
     md = (tmp_path / "out" / "variants.md").read_text()
-    assert "| var | 12 / 30 |" in md and "| base | 6 / 30 |  |" in md
+    # network scores (hard difficulties met): base 3, 2, 1 and seven 0; var 3, 2, 2, five 1, two 0
+    p = compare_variants.network_level_test([3, 2, 2, 1, 1, 1, 1, 1, 0, 0], [3, 2, 1] + [0] * 7)
+    assert f"| var | 12 / 30 | 10 | 1.20 | {p:.3f} |" in md and "| base | 6 / 30 | 10 | 0.60 |  |" in md
+    assert 0 < p < 1
+
+
+def test_the_network_level_test_on_hand_worked_splits():
+    # [1, 1] against [0, 0]: of the 6 splits of {1, 1, 0, 0} into two pairs, 2 are as extreme
+    assert compare_variants.network_level_test([1, 1], [0, 0]) == pytest.approx(2 / 6)
+    assert compare_variants.network_level_test([1, 0], [1, 0]) == 1.0
+    # the Monte Carlo form agrees with the exact one
+    a, b = [3, 2, 2, 1, 0], [1, 0, 0, 0, 1]
+    exact = compare_variants.network_level_test(a, b)
+    assert compare_variants.network_level_test(a, b, draws=100) == pytest.approx(exact, abs=0.1)
 
 
 def test_bad_variants_are_refused_before_reading(tmp_path, capsys):

@@ -4,7 +4,7 @@ Per network, colour and difficulty: T_N, E_N, C_N and Mann-Whitney tests of its
 consensus times against MR's and VM's. Per difficulty, the counts the paper reports:
 networks more accurate than both baselines in both colours (E_N above the higher of
 VM's and MR's, point estimates, as the paper's figure draws the baselines' best as a
-line), and networks faster than MR and than VM (lower mean T_N, two-sided Mann-Whitney
+line; a network and a baseline both at 100 % count as met: population.beats), and networks faster than MR and than VM (lower mean T_N, two-sided Mann-Whitney
 p < 0.05), per colour.
 """
 
@@ -14,6 +14,7 @@ import numpy as np
 
 from cdmjax import metrics
 from cdmjax.analysis import tables
+from cdmjax.analysis.population import beats
 from cdmjax.evolution.individuals import is_network, network_key
 from cdmjax.swarm.arena import BLACK, COLOURS, WHITE
 
@@ -70,7 +71,8 @@ def difficulty_rows(cells: dict) -> list[dict]:
         both = [n for n in nets if all((n, d) in by for d in COLOURS)]
         row = dict(rho=rho, networks=len(both))
         if len(best) == 2:
-            row["more_accurate_both_colours"] = sum(all(by[n, d]["E_N"] > best[d] for d in COLOURS) for n in both)
+            row["more_accurate_both_colours"] = sum(all(beats(by[n, d]["E_N"], best[d]) for d in COLOURS)
+                                                    for n in both)
         row["at_100_both_colours"] = sum(all(by[n, d]["E_N"] == 1.0 for d in COLOURS) for n in both)
         for base in ("mr", "vm"):
             for d in COLOURS:
@@ -78,7 +80,7 @@ def difficulty_rows(cells: dict) -> list[dict]:
             row[f"faster_than_{base}_both"] = sum(
                 all(by[n, d].get(f"faster_than_{base}") for d in COLOURS) for n in both)
         if "more_accurate_both_colours" in row and both:
-            hits = np.array([all(by[n, d]["E_N"] > best[d] for d in COLOURS) for n in both])
+            hits = np.array([all(beats(by[n, d]["E_N"], best[d]) for d in COLOURS) for n in both])
             row.update(count_spread(hits, PAPER_MORE_ACCURATE.get(rho)))
         row["median_colour_bias"] = float(np.median([by[n, WHITE]["colour_bias"] for n in both])) if both else np.nan
         row["paper_more_accurate"] = PAPER_MORE_ACCURATE.get(rho)
@@ -152,7 +154,7 @@ def claim_hits(cells: dict, rho: float, nets: list, idx: np.ndarray) -> dict:
     for j, net in enumerate(nets):
         for d in COLOURS:
             e, t = exits(net, d), times(net, d)
-            out["more_accurate"][:, j] &= e > np.maximum(base["vm", d][0], base["mr", d][0])
+            out["more_accurate"][:, j] &= beats(e, np.maximum(base["vm", d][0], base["mr", d][0]))
             out["at_100"][:, j] &= e == 1.0
             for m in ("mr", "vm"):
                 p = mann_whitney_p(t, base[m, d][1])
@@ -177,7 +179,8 @@ def claims_two_level(cells: dict, rho: float, nets=None, draws: int = 1000, seed
     estimate. `nets`: default every network in `cells`. `hits`: `claim_hits` of these
     networks on `settings_draws(n, draws, seed)`, when already computed (for several
     groups of one set of networks).
-    Returns {claim: dict(rate, rate_lo, rate_hi)} and networks."""
+    Returns {claim: dict(count, rate, rate_lo, rate_hi, draws: the bootstrap's shares)}
+    and networks."""
     nets = list(nets) if nets is not None else sorted({k[0] for k in cells if is_network(k[0])}, key=network_key)
     n = len(cells[("vm", WHITE, rho)]["exit"])
     rng = np.random.default_rng(seed)
@@ -191,7 +194,8 @@ def claims_two_level(cells: dict, rho: float, nets=None, draws: int = 1000, seed
         lo, hi = np.percentile(shares, [2.5, 97.5])
         count = point["more_accurate_both_colours" if claim == "more_accurate" else
                       "at_100_both_colours" if claim == "at_100" else f"{claim}_both"]
-        out[claim] = dict(count=int(count), rate=count / len(nets), rate_lo=float(lo), rate_hi=float(hi))
+        out[claim] = dict(count=int(count), rate=count / len(nets), rate_lo=float(lo), rate_hi=float(hi),
+                          draws=shares)
     return out
 
 
@@ -199,10 +203,12 @@ def replicate_rows(cells: dict, draws: int = 1000, seed: int = 0) -> list[dict]:
     """Per difficulty and claim (CLAIMS), per replicate (the tag of its networks' row
     names: s1 of s1-evo3) and pooled over all networks: the count and share of networks
     that meet the claim in both colours, with the two-level interval (`claims_two_level`),
-    and, under the pooled share, the probability that ten networks give the paper's count
-    exactly, and one as far from the expected count or further on the paper's side (at
-    least the paper's where it lies above, at most where below; binomial), and how many
-    networks would tell the pooled share from the paper's (`networks_needed`)."""
+    and the probability that ten networks give the paper's count exactly, and one as far
+    from the expected count or further on the paper's side (at least the paper's where it
+    lies above, at most where below): predictive, the binomial probability averaged over
+    the two-level bootstrap's shares (the share's uncertainty integrated), with the
+    plugged-in pooled share beside it (`p_paper_tail_plugged_in`), and how many networks
+    would tell the pooled share from the paper's (`networks_needed`)."""
     from scipy import stats
 
     nets = sorted({k[0] for k in cells if is_network(k[0])}, key=network_key)
@@ -224,15 +230,18 @@ def replicate_rows(cells: dict, draws: int = 1000, seed: int = 0) -> list[dict]:
                 c = r[claim]
                 row = dict(rho=rho, claim=claim, replicate=tag, networks=len(members), count=c["count"],
                            rate=c["rate"], rate_lo=c["rate_lo"], rate_hi=c["rate_hi"], paper_count=paper_counts.get(rho),
-                           p_paper_count=None, paper_tail=None, p_paper_tail=None,
+                           p_paper_count=None, paper_tail=None, p_paper_tail=None, p_paper_tail_plugged_in=None,
                            networks_needed=None)  # every row has every column
                 paper = paper_counts.get(rho)
                 if tag in ("pooled", "all") and paper is not None:
-                    row["p_paper_count"] = float(stats.binom.pmf(paper, 10, c["rate"]))
+                    draws = np.clip(c["draws"], 0.0, 1.0)
+                    row["p_paper_count"] = float(np.mean(stats.binom.pmf(paper, 10, draws)))
                     above = paper >= 10 * c["rate"]
                     row["paper_tail"] = ">=" if above else "<="
-                    row["p_paper_tail"] = float(stats.binom.sf(paper - 1, 10, c["rate"]) if above
-                                                else stats.binom.cdf(paper, 10, c["rate"]))
+                    tail = (lambda p: stats.binom.sf(paper - 1, 10, p)) if above else (
+                        lambda p: stats.binom.cdf(paper, 10, p))
+                    row["p_paper_tail"] = float(np.mean(tail(draws)))
+                    row["p_paper_tail_plugged_in"] = float(tail(c["rate"]))
                     row["networks_needed"] = networks_needed(c["rate"], paper / 10)
                 rows.append(row)
     return rows
@@ -283,17 +292,20 @@ def replicate_markdown(rows: list[dict]) -> list[str]:
             f"{c['count']} ({c['rate']:.2f} [{c['rate_lo']:.2f}, {c['rate_hi']:.2f}])" for c in cells) + " |")
     paper = [r for r in rows if r["p_paper_count"] is not None]
     if paper:
-        lines += ["", "Under the pooled share, the probability that ten networks give the paper's count: exactly, "
-                  "and as far from the expected count or further on the paper's side (binomial).", "",
+        lines += ["", "The probability that ten networks give the paper's count, exactly and as far from the "
+                  "expected count or further on the paper's side: predictive (the binomial probability averaged "
+                  "over the pooled share's two-level bootstrap, so that the share's uncertainty is counted), and "
+                  "with the pooled share plugged in.", "",
                   "Networks needed: the fewest at which a one-sided exact binomial test at level 0.05 rejects "
                   "the paper's rate with power 0.8 if the pooled share is the true one.", "",
-                  "| rho* | claim | pooled share | paper (of ten) | P(exactly) | P(tail) | networks needed |",
-                  "|---|---|---|---|---|---|---|"]
+                  "| rho* | claim | pooled share | paper (of ten) | P(exactly) | P(tail) | P(tail), plugged in "
+                  "| networks needed |",
+                  "|---|---|---|---|---|---|---|---|"]
         for r in paper:
             need = r.get("networks_needed")
             lines.append(f"| {r['rho']:g} | {CLAIM_LABEL[r['claim']]} | {r['rate']:.2f} | {r['paper_count']} | "
                          f"{r['p_paper_count']:.3g} | {r['paper_tail']} {r['paper_count']}: {r['p_paper_tail']:.3g} | "
-                         f"{'--' if need is None else need} |")
+                         f"{r['p_paper_tail_plugged_in']:.3g} | {'--' if need is None else need} |")
     return lines
 
 

@@ -19,13 +19,18 @@ from scipy import stats
 from cdmjax.mechanisms.table import input_rows, table_index, unpack
 
 
+def beats(e, best):
+    """E_N `e` more accurate than the better rule's `best` (elementwise): above it, or
+    both at 1 (the tie at the ceiling counted as met)."""
+    e, best = np.asarray(e, float), np.asarray(best, float)
+    return (e > best) | ((e == 1.0) & (best == 1.0))
+
+
 def more_accurate(e_net: np.ndarray, e_vm: np.ndarray, e_mr: np.ndarray) -> np.ndarray:
     """Whether each network (E_N of shape (..., 2): the two colours) is more accurate than
     VM and MR (E_N (2,) each) in both colours, with ties at E_N = 1 counted as met."""
     best = np.maximum(np.asarray(e_vm, float), np.asarray(e_mr, float))
-    e = np.asarray(e_net, float)
-    met = (e > best) | ((e == 1.0) & (best == 1.0))
-    return np.all(met, axis=-1)
+    return np.all(beats(e_net, best), axis=-1)
 
 
 def run_shares(hits: np.ndarray, copies: np.ndarray, run: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -14,12 +14,18 @@ and MR in both colours (with the benchmark's two-level 95 % interval on the rate
 median colour bias, VM's and MR's E_N (a variant of the model moves them too), the
 median best F of the evolution's last generation, and a two-sided Fisher exact test of
 the count against the baseline's (the networks' successes as two binomial samples; the
-settings' own noise is in the intervals, not in this test).
+settings' own noise is in the intervals, not in this test). Over the three hard
+difficulties together the test is at the network level: each network's score (at how
+many of rho* 0.52, 0.67, 0.82 it is more accurate than VM and MR in both colours) counted
+once, a permutation test of the variant's mean score against the baseline's
+(`network_level_test`), since one network's difficulties are not independent trials.
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
+import math
 import sys
 from pathlib import Path
 
@@ -27,6 +33,7 @@ import numpy as np
 from scipy import stats
 
 from cdmjax import io
+from cdmjax.analysis.population import beats
 from cdmjax.evolution.individuals import load_individuals
 
 HARD = (0.52, 0.67, 0.82)
@@ -81,18 +88,63 @@ def variant_rows(variants: list[tuple[str, Path, Path]]) -> list[dict]:
     return rows
 
 
-def pooled_rows(rows: list[dict], baseline: str) -> list[dict]:
+def network_scores(bench: Path) -> dict[str, int]:
+    """{network: at how many of rho* 0.52, 0.67, 0.82 it is more accurate than VM and MR in
+    both colours} from a benchmark's evolved_networks.csv and summary.csv (ties at 100 %
+    counted as met, as in the benchmark's counts)."""
+    best: dict = {}
+    for r in io.read_csv(bench / "summary.csv"):
+        if r["mechanism"] in ("vm", "mr"):
+            k = (round(float(r["rho"]), 6), r["dominant"])
+            best[k] = max(best.get(k, 0.0), float(r["exit_probability"]))
+    met: dict = {}
+    for r in io.read_csv(bench / "evolved_networks.csv"):
+        rho = round(float(r["rho"]), 6)
+        if not any(abs(rho - h) < 1e-9 for h in HARD):
+            continue
+        ok = bool(beats(float(r["E_N"]), best[rho, r["dominant"]]))
+        met[r["network"], rho] = met.get((r["network"], rho), True) and ok
+    scores: dict = {}
+    for (net, _), ok in met.items():
+        scores[net] = scores.get(net, 0) + int(ok)
+    return scores
+
+
+def network_level_test(a, b, draws: int = 200000, seed: int = 0) -> float:
+    """Two-sided permutation p of mean(a) - mean(b), each network one value: exact over
+    every split of the pooled values when there are at most `draws` of them, else from
+    `draws` random splits (the observed split counted)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    pooled, n = np.concatenate([a, b]), len(a)
+    observed = abs(a.mean() - b.mean())
+    total = pooled.sum()
+    tol = 1e-9 * max(1.0, observed)
+    if math.comb(len(pooled), n) <= draws:
+        diffs = [abs(sum(pooled[list(c)]) / n - (total - sum(pooled[list(c)])) / len(b))
+                 for c in itertools.combinations(range(len(pooled)), n)]
+        return float(np.mean(np.asarray(diffs) >= observed - tol))
+    rng = np.random.default_rng(seed)
+    hits = 1
+    for _ in range(draws):
+        perm = rng.permutation(pooled)
+        hits += abs(perm[:n].mean() - perm[n:].mean()) >= observed - tol
+    return float(hits / (draws + 1))
+
+
+def pooled_rows(rows: list[dict], baseline: str, scores: dict[str, dict[str, int]]) -> list[dict]:
     """Per variant, its more-accurate network-difficulties over rho* 0.52, 0.67 and 0.82
-    together, and Fisher's test of that total against the baseline's (the difficulties
-    share their networks, so this test is optimistic; read it as a summary)."""
+    together, its networks' mean score (`network_scores`), and the network-level
+    permutation test of the scores against the baseline's (`network_level_test`)."""
     out = []
     for name in dict.fromkeys(r["variant"] for r in rows):
         hard = [r for r in rows if r["variant"] == name and any(abs(r["rho"] - h) < 1e-9 for h in HARD)]
-        out.append(dict(variant=name, hits=sum(r["more_accurate"] for r in hard), trials=sum(r["networks"] for r in hard)))
+        out.append(dict(variant=name, hits=sum(r["more_accurate"] for r in hard),
+                        trials=sum(r["networks"] for r in hard), networks=len(scores[name]),
+                        mean_score=float(np.mean(list(scores[name].values())))))
     base = next(o for o in out if o["variant"] == baseline)
     for o in out:
-        o["p_fisher_vs_baseline"] = float("nan") if o is base else float(stats.fisher_exact(
-            [[o["hits"], o["trials"] - o["hits"]], [base["hits"], base["trials"] - base["hits"]]]).pvalue)
+        o["p_network_level_vs_baseline"] = float("nan") if o is base else network_level_test(
+            list(scores[o["variant"]].values()), list(scores[baseline].values()))
     return out
 
 
@@ -111,12 +163,14 @@ def markdown(rows: list[dict], pooled: list[dict]) -> str:
         lines.append(f"| {r['variant']} | {r['median_best_F']:.2f} | {r['rho']:g} | {r['more_accurate']} / "
                      f"{r['networks']} [{r['rate_lo']:.1f}, {r['rate_hi']:.1f}] | {r['at_100']} | {100 * r['median_colour_bias']:.1f} pt "
                      f"| {100 * r['vm_E_N']:.1f} % | {100 * r['mr_E_N']:.1f} % | {p} |")
-    lines += ["", "Over rho* 0.52, 0.67 and 0.82 together (network-difficulties more accurate than VM and MR; "
-              "the difficulties share their networks, so the test is a summary):", "",
-              "| variant | more accurate | p vs baseline |", "|---|---|---|"]
+    lines += ["", "Over rho* 0.52, 0.67 and 0.82 together: network-difficulties more accurate than VM and MR, "
+              "the networks' mean score (at how many of the three each is), and a permutation test of the "
+              "scores against the baseline's, each network once:", "",
+              "| variant | more accurate | networks | mean score | p vs baseline (network level) |",
+              "|---|---|---|---|---|"]
     for o in pooled:
-        p = "" if np.isnan(o["p_fisher_vs_baseline"]) else f"{o['p_fisher_vs_baseline']:.3f}"
-        lines.append(f"| {o['variant']} | {o['hits']} / {o['trials']} | {p} |")
+        p = "" if np.isnan(o["p_network_level_vs_baseline"]) else f"{o['p_network_level_vs_baseline']:.3f}"
+        lines.append(f"| {o['variant']} | {o['hits']} / {o['trials']} | {o['networks']} | {o['mean_score']:.2f} | {p} |")
     return "\n".join(lines) + "\n"
 
 
@@ -142,7 +196,7 @@ def main(argv=None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     rows = variant_rows(variants)
-    pooled = pooled_rows(rows, variants[0][0])
+    pooled = pooled_rows(rows, variants[0][0], {name: network_scores(bench) for name, _, bench in variants})
     out = Path(args.out)
     io.atomic_write_csv(out / "variants.csv", rows)
     text = markdown(rows, pooled)
