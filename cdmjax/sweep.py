@@ -25,6 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from cdmjax import benchmark, mechanisms, metrics
+from cdmjax.analysis import scaling
 from cdmjax.config import Preset, model_digest, override, resized, validate_difficulty
 from cdmjax.evolution.individuals import network_name
 from cdmjax.swarm import arena, devices
@@ -194,12 +195,18 @@ def run_group(entry: Entry, protocol: benchmark.Protocol, preset: Preset, points
     return out
 
 
-def row(entry: Entry, point: Point, preset: Preset, rho: float, dominant: str, cell: dict, index: float) -> dict:
-    """A tidy CSV row of one cell."""
+def row(entry: Entry, point: Point, preset: Preset, rho: float, dominant: str, cell: dict, index: float,
+        duration: float | None = None) -> dict:
+    """A tidy CSV row of one cell; with the runs' `duration`, also the Kaplan-Meier
+    restricted mean and median of its consensus times, the runs without a consensus
+    censored at the duration (analysis.scaling.km_summary)."""
     s = metrics.summarize(cell["consensus_time"], cell["exit"])
+    km = {} if duration is None else scaling.km_summary(cell["consensus_time"], duration)
     return dict(mechanism=entry.name, varied=point.varied, comm_range=point.comm_range, n_robots=point.n_robots,
                 queue_size=point.queue_size, cluster_scale=point.cluster_scale,
                 arena_size=round(float(preset.params.arena_size), 6), grid_tiles=preset.config.grid_tiles,
                 same_colour_neighbours=round(index, 4), rho=validate_difficulty(rho), dominant=dominant,
                 settings=s["settings"], mean_consensus_time=s["mean_consensus_time"],
-                exit_probability=s["exit_probability"], consensus_fraction=s["consensus_fraction"])
+                exit_probability=s["exit_probability"], consensus_fraction=s["consensus_fraction"],
+                restricted_mean_consensus_time=km.get("restricted_mean", ""),
+                km_median_consensus_time=km.get("median", ""))

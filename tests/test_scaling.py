@@ -18,12 +18,30 @@ def test_a_power_law_gives_its_exponent_and_a_constant_no_growth():
     assert (flat["sizes"], flat["n_min"], flat["n_max"]) == (6, 20, 1000)
 
 
-def test_log_n_and_linear_growth_are_told_apart():
+def test_log_n_linear_and_power_growth_are_told_apart_by_aic():
     log_n = scaling.growth_fit(N, [30 + 20 * np.log(n) for n in N])
-    assert log_n["grows"] == "closer to log N" and log_n["r2_log"] == pytest.approx(1.0)
+    assert log_n["grows"] == "closest to log N" and log_n["best_fit"] == "log"
+    assert log_n["weight_log"] == pytest.approx(1.0) and log_n["aic_log"] < log_n["aic_power"]
     linear = scaling.growth_fit(N, [30 + 0.5 * n for n in N])
-    assert linear["grows"] == "closer to N" and linear["r2_linear"] == pytest.approx(1.0)
+    assert linear["grows"] == "closest to N" and linear["weight_linear"] == pytest.approx(1.0)
     assert 0 < log_n["alpha"] < linear["alpha"] < 1
+    noisy_power = [7.0 * n ** 0.5 * (1 + 0.01 * (-1) ** i) for i, n in enumerate(N)]
+    fit = scaling.growth_fit(N, noisy_power)
+    assert fit["best_fit"] == "power" and fit["alpha_low"] < 0.5 < fit["alpha_high"]
+    # AIC of n points with RSS r and 3 parameters: n ln(r / n) + 6; equal-RSS fits weigh alike
+    assert scaling._aic(6.0, 6) == pytest.approx(6.0)
+
+
+def test_kaplan_meier_counts_the_censored_runs_at_the_duration():
+    # 10, 20, 30 s and one run without a consensus in 100 s: the survival curve is 3/4 from
+    # 10 s, 1/2 from 20 s, 1/4 from 30 s to 100 s: area 10 + 7.5 + 5 + 17.5 = 40 = the mean of
+    # min(T, 100); the median where it reaches 1/2, 20 s (the finished runs' mean would be 20)
+    km = scaling.km_summary([10.0, 20.0, 30.0, np.nan], 100.0)
+    assert km == dict(restricted_mean=pytest.approx(40.0), median=20.0, censored=0.25)
+    # more than half censored: no median, and the restricted mean is near the duration
+    km = scaling.km_summary([10.0, np.nan, np.nan], 100.0)
+    assert np.isnan(km["median"]) and km["restricted_mean"] == pytest.approx(70.0)
+    assert scaling.km_summary([np.nan, np.nan], 50.0)["restricted_mean"] == 50.0
 
 
 def test_too_few_sizes_are_refused():
@@ -48,6 +66,7 @@ def test_rows_average_the_colours_and_state_the_censored_share(tmp_path):
     assert [g["mechanism"] for g in growth] == ["hc2"]  # vm: two sizes with a consensus time only
     g = growth[0]
     want = scaling.growth_fit(N[:4], [10 * np.log(n) for n in N[:4]])
+    assert g["time"] == "mean"  # rows without a restricted mean: the finished runs' mean
     assert g["alpha"] == pytest.approx(want["alpha"]) and g["censored_max"] == pytest.approx(0.1)
     figures.growth_figure(rows, growth, tmp_path / "growth")
     panel = json.loads((tmp_path / "growth.json").read_text())[0]

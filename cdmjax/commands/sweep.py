@@ -14,11 +14,14 @@ and each evolved network of --evolved (a best_individuals.json or its folder; "n
 for rules only).
 
 Writes sweep.csv (one tidy row per row x grid point x colour x rho*: T_N, E_N, the
-consensus fraction, the floor's same-colour-neighbour fraction), heat maps of E_N and
+consensus fraction, the Kaplan-Meier restricted mean and median of the consensus time
+with the runs that reach none censored at --duration, the floor's
+same-colour-neighbour fraction), heat maps of E_N and
 T_N per rho* (heatmap_E_rho<rho>.png/pdf, heatmap_T_rho<rho>.png/pdf) and setup.json
 (the protocol, the grid, the wall time). With three swarm sizes or more, also growth.csv
-(per row and rho*: the mean T_N's growth with N, fitted as T ~ N^alpha with its 95 %
-interval, and whether it follows log N or N more closely; cdmjax/analysis/scaling.py)
+(per row and rho*: the restricted mean's growth with N, fitted as a power law T ~ N^alpha
+with its 95 % interval, as a + b ln N and as a + b N, compared by AIC;
+cdmjax/analysis/scaling.py)
 and growth.png/pdf/json (T_N against N). Finished cells are cached under --out/raw; a
 re-run with the same protocol only computes what is missing.
 """
@@ -112,7 +115,8 @@ def main(argv=None) -> int:
                 index = sweep.floor_index(protocol, preset, pts, rho) if batch is None else batch[3]
                 for p in pts:
                     for dom in COLOURS:
-                        rows.append(sweep.row(entry, p, preset, rho, dom, cells[p, dom], index[p]))
+                        rows.append(sweep.row(entry, p, preset, rho, dom, cells[p, dom], index[p],
+                                              protocol.duration))
     wall = time.time() - start
     order = {p.values(): i for i, p in enumerate(points)}
     rows.sort(key=lambda r: (r["rho"], order[(r["comm_range"], r["n_robots"], r["queue_size"], r["cluster_scale"])],
