@@ -492,7 +492,9 @@ def test_the_papers_count_probability_is_predictive():
     n = 100
     every, never, half = np.ones(n), np.zeros(n), np.arange(n) % 2
     exits = {"s0-evo0": every, "s0-evo1": never, "s1-evo0": every, "s1-evo1": never, "vm": half, "mr": half}
-    rows = replicate_rows(_exit_cells(exits), draws=4000)
+    cells = {**_exit_cells(exits, rho=0.52), **_exit_cells(exits, rho=0.67)}  # two difficulties in one call
+    rows = replicate_rows(cells, draws=4000)
+    assert {r["rho"] for r in rows} == {0.52, 0.67}
     pooled = next(r for r in rows if r["replicate"] == "pooled" and r["claim"] == "more_accurate")
     assert pooled["paper_count"] == 7 and pooled["paper_tail"] == ">="
     assert pooled["p_paper_tail_plugged_in"] == pytest.approx(176 / 1024)

@@ -234,13 +234,13 @@ def replicate_rows(cells: dict, draws: int = 1000, seed: int = 0) -> list[dict]:
                            networks_needed=None)  # every row has every column
                 paper = paper_counts.get(rho)
                 if tag in ("pooled", "all") and paper is not None:
-                    draws = np.clip(c["draws"], 0.0, 1.0)
-                    row["p_paper_count"] = float(np.mean(stats.binom.pmf(paper, 10, draws)))
+                    shares = np.clip(c["draws"], 0.0, 1.0)
+                    row["p_paper_count"] = float(np.mean(stats.binom.pmf(paper, 10, shares)))
                     above = paper >= 10 * c["rate"]
                     row["paper_tail"] = ">=" if above else "<="
                     tail = (lambda p: stats.binom.sf(paper - 1, 10, p)) if above else (
                         lambda p: stats.binom.cdf(paper, 10, p))
-                    row["p_paper_tail"] = float(np.mean(tail(draws)))
+                    row["p_paper_tail"] = float(np.mean(tail(shares)))
                     row["p_paper_tail_plugged_in"] = float(tail(c["rate"]))
                     row["networks_needed"] = networks_needed(c["rate"], paper / 10)
                 rows.append(row)

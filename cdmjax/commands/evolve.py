@@ -87,9 +87,11 @@ def parser() -> argparse.ArgumentParser:
     renamed(p, "--rho", "--difficulty", type=float)
     renamed(p, "--init-from", "--evolved")
     p.add_argument("--init-range", type=float, default=d.init_range,
-                   help=f"first generation's genes from U[-r, r] (default {d.init_range:g}, the paper's)")
+                   help=f"first generation's genes from U[-r, r] (default {d.init_range:g}, the author's released "
+                        "simulator's; the paper gives no range)")
     p.add_argument("--mutation-range", type=float, default=d.mutation_range,
-                   help=f"paper_ga's mutation adds U[-r, r] to a gene (default {d.mutation_range:g}, the paper's)")
+                   help=f"paper_ga's mutation adds U[-r, r] to a gene (default {d.mutation_range:g}, the author's "
+                        "released simulator's; the paper gives only 'a mutation rate of 0.2')")
     p.add_argument("--mutation", default=d.mutation, choices=["uniform", "gaussian"],
                    help="paper_ga's mutation: uniform (default: each gene with probability 0.2 by U[-r, r], "
                         "r = --mutation-range) or gaussian (every gene by N(0, 0.2^2): the paper's "

@@ -52,7 +52,7 @@ RESULT_FIELDS = ("consensus_time", "consensus_opinion", "exit", "final_correct_f
 
 def _genomes(n: int) -> np.ndarray:
     """n fixed genomes of the 4-3-1 network, uniform in [-4, 4]: weights large enough that
-    the decisions depend on every input (the paper's U[-0.5, 0.5] start is nearly flat)."""
+    the decisions depend on every input (the U[-0.5, 0.5] start is nearly flat)."""
     from cdmjax.mechanisms.network import N_GENES
     rnd = np.asarray(jax.random.uniform(jax.random.PRNGKey(21), (n, N_GENES), minval=-4.0, maxval=4.0))
     return rnd.astype(np.float32)

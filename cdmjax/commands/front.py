@@ -11,8 +11,8 @@ relative to HC2's, each averaged over the difficulties, with the colour bias (at
 --max-bias in every difficulty) as a constraint (cdmjax/analysis/front.py). A table is
 30 bits, one decision per input and its colour mirror (no colour bias by construction:
 only the White cells are run); the first population holds MR, HC2 and HC3 beside random
-tables. A network is its 19 weights in [-10, 10], the first population U[-0.5, 0.5] as
-the paper's GA starts, with the best networks of the evolutions named by --start-from
+tables. A network is its 19 weights in [-10, 10] (this project's bound), the first
+population U[-0.5, 0.5] as the paper's GA starts, with the best networks of the evolutions named by --start-from
 in its first places (the networks' counterpart of the seeded tables). NSGA-II selects
 networks on their colour bias as a third objective instead of the constraint (as a
 constraint, the networks that never decide, which have no bias, outrank every accurate,

@@ -156,7 +156,7 @@ class Evolution:
 
     def _first_population(self, run_keys):
         # Every strategy's first generation is the same U[-r, r] population (setup.init_range,
-        # the paper's r = 0.5 by default; the same genomes for one seed whatever the
+        # r = 0.5 by default, the author's released simulator's; the same genomes for one seed whatever the
         # strategy).
         s = self.setup
         keys = self._gen_keys(run_keys, jnp.int32(0))

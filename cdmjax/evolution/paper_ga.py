@@ -4,8 +4,7 @@ Fitness-proportionate (roulette) parent selection, offspring replace the parents
 (age-based survivor selection) except one unchanged elite, no crossover, each gene
 mutated with probability 0.2 by U[-0.4, 0.4]; initial genes U[-0.5, 0.5]. The paper
 gives only "a mutation rate of 0.2": the probability 0.2, the range 0.4 and the initial
-range 0.5 are this project's reading (the author's predecessor simulator mutates that
-way). `mutation="gaussian"` reads the rate as a step size instead: every gene mutated
+range 0.5 are the author's released simulator's. `mutation="gaussian"` reads the rate as a step size instead: every gene mutated
 by N(0, 0.2^2), which needs no value the paper does not give.
 
 Like every evosax algorithm it minimises: pass the negated fitness, ``-F``. The

@@ -48,15 +48,16 @@ class EvolutionSetup:
         durations: seconds per evaluation at each of `difficulties` (() for
             fitness.default_durations: `duration` scaled with HC2's consensus time).
         late_window: seconds averaged by the "late" variants.
-        init_from: "" (the paper's U[-0.5, 0.5] start) or the checkpoint.npz of another
+        init_from: "" (the U[-0.5, 0.5] start) or the checkpoint.npz of another
             evolution with the same runs, population and strategy, whose last population
             (run by run) is this one's first generation, evaluated under this setup's
             task: a second stage (e.g. another fitness) that starts where the first ended.
             The file is read whenever the setup is loaded, a resume included.
         init_range: the first generation's genes are drawn from U[-r, r] (every
-            strategy's common start; the paper's 0.5).
-        mutation_range: the paper GA's mutation adds U[-r, r] to a gene (this project's
-            0.4, from the author's predecessor simulator; paper_ga only).
+            strategy's common start; 0.5 by default, the author's released simulator's:
+            the paper gives no range).
+        mutation_range: the paper GA's mutation adds U[-r, r] to a gene (0.4 by default,
+            the author's released simulator's; paper_ga only).
         mutation: the paper GA's mutation, "uniform" (each gene with probability 0.2 by
             U[-mutation_range, mutation_range], the default) or "gaussian" (the "mutation
             rate of 0.2" read as a step size: every gene by N(0, 0.2^2)); paper_ga only.
