@@ -50,9 +50,9 @@ class SimConfig:
             heading (the paper's text); False (the paper simulator) from the nearest
             ray's direction.
         refresh_known_sender: a known sender's queue entry takes its newer opinion
-            (slot and order kept; the default since December 2026: it matches the
-            paper's rho* = 0.25 column better, docs/fidelity.md); False keeps the
-            first-heard entry (the ARGoS code, and cdmjax's results before the change).
+            (slot and order kept; the default, chosen on the paper's whole Table 1,
+            docs/fidelity.md); False keeps the first-heard entry (the ARGoS code, and
+            cdmjax's results before the default changed).
         walk_timers_twice: the random walk's straight and rotation timers are counted
             down twice per step (2 dt), so its segments last half their nominal time, as
             in the original ARGoS code; False (the default, the model as specified)
@@ -374,8 +374,9 @@ def validate_duration(duration: float) -> float:
     return duration
 
 
-# The model every result written before December 2026 was computed with differs from
-# today's presets in these fields only (the refresh default changed without a record).
+# The model every result written before results stored their model was computed with
+# differs from the current presets in these fields only (the refresh default changed
+# without a record).
 LEGACY_MODEL_CHANGES = {"refresh_known_sender": False}
 
 
@@ -416,7 +417,7 @@ def same_model(saved: dict | None, preset: Preset) -> bool:
     no record at all (results from before records existed) means LEGACY_MODEL_CHANGES."""
     now = model_record(preset)
     saved = dict(LEGACY_MODEL_CHANGES) if saved is None else saved
-    saved = {k: v for k, v in saved.items() if k not in COMPUTATION_FIELDS}  # records of December 2026 hold them
+    saved = {k: v for k, v in saved.items() if k not in COMPUTATION_FIELDS}  # some older records hold them
     return {**now, **saved} == now
 
 

@@ -67,7 +67,7 @@ def test_corrupt_or_foreign_checkpoints_are_refused(tmp_path, capsys):
 
 
 def test_results_of_another_model_are_refused(tmp_path, capsys):
-    """A changed default (here refresh_known_sender, December 2026) is caught on reuse."""
+    """A changed default (here refresh_known_sender) is caught on reuse."""
     out = tmp_path / "e"
     assert evolve.main(TINY_EVOLVE + ["--out", str(out)]) == 0
     ckpt = out / "checkpoint.npz"

@@ -67,7 +67,7 @@ def markdown(target_rows: list[dict], reference: str = REFERENCE) -> str:
     """target.md: the per-network summary, then every cell with its paired tests."""
     summary = network_summary(target_rows)
     ref = reference.upper()
-    lines = [f"# Evolved networks against issue 14's target ({ref})", "",
+    lines = [f"# Evolved networks against the speed-accuracy target ({ref})", "",
              f"Target, in both colours at every difficulty: E_N >= {ref}'s - {100 * E_MARGIN:g} point, mean T_N <= "
              f"{T_RATIO:g} x {ref}'s, colour bias |E_N White - E_N Black| <= {100 * BIAS_MAX:g} points (point "
              f"estimates). Paired tests on the shared settings: exact McNemar (exits), Wilcoxon signed-rank "

@@ -105,7 +105,7 @@ def resolve(args):
 
 
 # Version of what a cell's runs mean; a results folder of another version is not reused.
-# 2: early stop only on final outcomes (December 2026).
+# 2: early stop only on final outcomes.
 RESULTS_VERSION = 2
 RUNS = "runs.csv.gz"  # every run: mechanism, dominant, rho, setting, consensus_time, ...
 
