@@ -67,3 +67,39 @@ def test_bad_distributed_environment_is_a_clear_error():
                        env=dict(os.environ, CDMJAX_NUM_PROCESSES="2", CDMJAX_PROCESS_ID="5",
                                 CDMJAX_COORDINATOR="localhost:1"), timeout=120)
     assert r.returncode == 2 and r.stderr.strip().startswith("error: CDMJAX_PROCESS_ID")
+
+
+SLURM_STEP = dict(SLURM_JOB_ID="4242", SLURM_STEP_NODELIST="node[001-002]", SLURM_NTASKS="2", SLURM_PROCID="1",
+                  SLURM_LOCALID="0")
+
+
+def test_a_slurm_step_is_joined_by_jaxs_own_detection(monkeypatch):
+    """Without the CDMJAX_* variables, the variables a SLURM step of two tasks sets make a
+    command join through jax.distributed.initialize() with no arguments (JAX reads them);
+    the call is recorded, not made. With CDMJAX_NUM_PROCESSES set, that wins."""
+    from cdmjax.swarm import devices
+
+    calls = []
+    monkeypatch.setenv("XLA_FLAGS", os.environ.get("XLA_FLAGS", ""))  # the join rewrites it: restored after
+    monkeypatch.setattr(devices.jax.distributed, "initialize", lambda *a, **k: calls.append((a, k)))
+    monkeypatch.setattr(devices.jax.config, "update", lambda *a: None)
+    for k in (*devices.DISTRIBUTED_ENV, "OMPI_MCA_orte_hnp_uri", "OMPI_COMM_WORLD_SIZE"):
+        monkeypatch.delenv(k, raising=False)
+    for k, v in SLURM_STEP.items():
+        monkeypatch.setenv(k, v)
+    assert devices.scheduler_processes() == ("slurm", 2)
+    assert devices.init_distributed_from_env() and calls == [((), {})]
+    # JAX's own detection reads the same step: process 1 of 2, coordinator on the first node
+    from jax._src.clusters.slurm_cluster import SlurmCluster
+    assert SlurmCluster.is_env_present() and SlurmCluster.get_process_count() == 2
+    assert SlurmCluster.get_process_id() == 1 and SlurmCluster.get_coordinator_address(None, None).startswith("node001:")
+    # one task: no join; the project's own variables take precedence over the scheduler's
+    monkeypatch.setenv("SLURM_NTASKS", "1")
+    assert devices.scheduler_processes() is None and not devices.init_distributed_from_env()
+    monkeypatch.setenv("SLURM_NTASKS", "2")
+    monkeypatch.setenv("CDMJAX_NUM_PROCESSES", "1")
+    assert not devices.init_distributed_from_env() and len(calls) == 1
+    monkeypatch.delenv("CDMJAX_NUM_PROCESSES")
+    monkeypatch.setenv("SLURM_NTASKS", "two")
+    with pytest.raises(ValueError, match="not an integer"):
+        devices.scheduler_processes()

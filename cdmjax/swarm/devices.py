@@ -66,17 +66,39 @@ def use_host_cores(n: int | None = None) -> None:
 
 
 DISTRIBUTED_ENV = ("CDMJAX_COORDINATOR", "CDMJAX_NUM_PROCESSES", "CDMJAX_PROCESS_ID")
+# What a scheduler sets that jax.distributed.initialize() reads by itself: SLURM's (its
+# slurm_cluster's five variables) and Open MPI's mpirun (its ompi_cluster's).
+SLURM_ENV = ("SLURM_JOB_ID", "SLURM_STEP_NODELIST", "SLURM_NTASKS", "SLURM_PROCID", "SLURM_LOCALID")
+
+
+def scheduler_processes() -> tuple[str, int] | None:
+    """(scheduler, processes) when a SLURM step or an Open MPI run of more than one process
+    started this one, else None: the environments jax.distributed.initialize() detects."""
+    try:
+        if all(k in os.environ for k in SLURM_ENV) and int(os.environ["SLURM_NTASKS"]) > 1:
+            return "slurm", int(os.environ["SLURM_NTASKS"])
+        if "OMPI_MCA_orte_hnp_uri" in os.environ and int(os.environ.get("OMPI_COMM_WORLD_SIZE", "1")) > 1:
+            return "openmpi", int(os.environ["OMPI_COMM_WORLD_SIZE"])
+    except ValueError:
+        raise ValueError("SLURM_NTASKS or OMPI_COMM_WORLD_SIZE is not an integer") from None
+    return None
 
 
 def init_distributed_from_env() -> bool:
-    """Join a multi-process run if CDMJAX_NUM_PROCESSES > 1 (call before JAX starts).
+    """Join a multi-process run if CDMJAX_NUM_PROCESSES > 1 or, without CDMJAX_NUM_PROCESSES,
+    if a scheduler started several processes (`scheduler_processes`: SLURM, Open MPI);
+    call before JAX starts.
 
     Reads CDMJAX_COORDINATOR (host:port of process 0), CDMJAX_NUM_PROCESSES and
-    CDMJAX_PROCESS_ID; selects CPU collectives over gloo and calls
-    jax.distributed.initialize. Each process then contributes its own devices (on a CPU
-    one device per process: the host is not split) and `mesh()` spans them all.
-    Returns whether it joined one; ValueError on incomplete or bad values."""
+    CDMJAX_PROCESS_ID, or leaves them to jax.distributed.initialize()'s own detection of
+    the scheduler; selects CPU collectives over gloo and calls jax.distributed.initialize.
+    Each process then contributes its own devices (on a CPU one device per process: the
+    host is not split) and `mesh()` spans them all. Returns whether it joined one;
+    ValueError on incomplete or bad values."""
     env = {k: os.environ.get(k, "").strip() for k in DISTRIBUTED_ENV}
+    if env["CDMJAX_NUM_PROCESSES"] == "" and scheduler_processes() is not None:
+        _join()
+        return True
     if env["CDMJAX_NUM_PROCESSES"] in ("", "1"):
         return False
     try:
@@ -88,12 +110,18 @@ def init_distributed_from_env() -> bool:
         raise ValueError(f"CDMJAX_PROCESS_ID must lie in [0, {n}), got {pid}")
     if ":" not in env["CDMJAX_COORDINATOR"]:
         raise ValueError(f"CDMJAX_COORDINATOR must be host:port of process 0, got {env['CDMJAX_COORDINATOR']!r}")
+    _join(env["CDMJAX_COORDINATOR"], num_processes=n, process_id=pid)
+    return True
+
+
+def _join(*args, **kwargs) -> None:
+    """jax.distributed.initialize(*args, **kwargs) with one CPU device per process and CPU
+    collectives over gloo (no arguments: JAX reads the scheduler's environment)."""
     # one CPU device per process: drop a host split inherited through XLA_FLAGS
     os.environ["XLA_FLAGS"] = " ".join(f for f in os.environ.get("XLA_FLAGS", "").split() if not f.startswith(_FLAG))
     _patient_collectives()
     jax.config.update("jax_cpu_collectives_implementation", "gloo")
-    jax.distributed.initialize(env["CDMJAX_COORDINATOR"], num_processes=n, process_id=pid)
-    return True
+    jax.distributed.initialize(*args, **kwargs)
 
 
 def is_writer() -> bool:
