@@ -42,7 +42,7 @@ def test_each_violation_is_caught_in_its_run(preset):
         bad = violations(state, preset.config, preset.params)
         assert np.asarray(bad[name]).tolist() == [False, True, False], name
         others = [k for k, v in bad.items() if k != name and np.asarray(v).any()]
-        assert others == [] or name == "unique_senders" and others == [], (name, others)
+        assert others == [], (name, others)  # each corruption breaks its own invariant only
     self_sender = st.replace(queue=st.queue.replace(ids=st.queue.ids.at[3, 0, 1].set(3),
                                                        count=st.queue.count.at[3, 1].set(1)))
     assert np.asarray(violations(self_sender, preset.config, preset.params)["unique_senders"])[1]

@@ -98,6 +98,7 @@ def test_rays_see_robots_and_nothing_behind():
     assert bool(detected[0]) and int(nearest[0]) == 2
     # robot 2 looks along +x too: robot 0 ahead at 10 cm -> surface at 6.5 cm, detected
     assert np.isclose(float(dist[2, 2]), 0.1 - P.robot_radius, atol=1e-6)
+    assert bool(detected[2]) and int(nearest[2]) == 2
     # robot 1 looks away from everything (nearest wall is 93 cm ahead)
     assert not bool(detected[1])
 

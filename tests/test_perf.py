@@ -20,8 +20,12 @@ def test_the_throughput_command_counts_robot_steps_and_rates_by_their_definition
 
     from cdmjax.commands import throughput
 
+    import time
+
+    start = time.perf_counter()
     assert throughput.main(["--batches", "64", "--populations", "2", "--runs", "1", "--duration", "2",
                             "--numpy-duration", "0.5", "--repeats", "1", "--json"]) == 0
+    elapsed = time.perf_counter() - start
     out = json.loads(capsys.readouterr().out)
     rows = {r["kernel"]: r for r in out["rows"]}
     steps = 2.0 / 0.05
@@ -29,7 +33,11 @@ def test_the_throughput_command_counts_robot_steps_and_rates_by_their_definition
     assert rows["evolution"]["batch"] == 2 * 1 * 6 and rows["evolution"]["robot_steps"] == 12 * 20 * steps
     assert rows["numpy"]["robot_steps"] == 20 * 0.5 / 0.05
     for r in out["rows"]:
+        # a rate is its count over a wall time the command really spent: within the call's own
+        # elapsed time, so no rate is above what the whole call allows
+        assert 0 < r["wall_s"] <= elapsed
         assert r["robot_steps_per_s"] == pytest.approx(r["robot_steps"] / r["wall_s"])
+        assert r["robot_steps_per_s"] >= r["robot_steps"] / elapsed
     assert out["robot_steps_per_s"] == rows["benchmark"]["robot_steps_per_s"] and out["best_batch"] == 64
     evo = out["projection"]
     assert evo["evolution_robot_steps"] == 10 * 600 * 50 * 6 * 20 * 4000
@@ -92,7 +100,11 @@ def test_the_gpu_check_runs_its_main_path_on_the_cpu(tmp_path, capsys):
                                                                 ("bench-N20-all_pairs", "cpu"), ("bench-N20-grid", "cpu")]
     assert [r["neighbour_overflows"] for r in out["rows"][-2:]] == [0, 0] and out["rows"][-1]["neighbours"] == "grid"
     for r in out["rows"]:
+        # a rate is its count over a wall time the command really spent: within the call's own
+        # elapsed time, so no rate is above what the whole call allows
+        assert 0 < r["wall_s"] <= elapsed
         assert r["robot_steps_per_s"] == pytest.approx(r["robot_steps"] / r["wall_s"])
+        assert r["robot_steps_per_s"] >= r["robot_steps"] / elapsed
     assert out["projection"]["evolution_robot_steps"] == 10 * 600 * 50 * 6 * 20 * 4000
 
 

@@ -22,7 +22,15 @@ def test_the_replayed_run_is_the_benchmarks_run():
     assert (np.isnan(want) and got is None) or abs(got - round(want, 2)) < 1e-9
     assert bool(cell["exit"][2]) == data["exit"]
     assert len(data["time"]) == 120 and len(data["x"][0]) == 20  # 2400 steps / 20, 20 robots
-    assert data["white_share"][-1] == pytest.approx(np.mean(data["opinion"][-1]))
+    # the last frame (t = 120 s) against the kernel's own final state of that run, simulated
+    # without early stop: Black dominates, so the White share is 1 - the fraction correct
+    import jax
+    from cdmjax.swarm.simulator import simulate
+    settings, keys = benchmark.cell_settings(protocol, 0.52, "Black")
+    one = jax.tree_util.tree_map(lambda x: x[2:3], settings)
+    final = simulate(mechanisms.get("hc2"), one, keys[2:3], protocol.config, protocol.params, 120.0)
+    assert data["time"][-1] == 120.0
+    assert data["white_share"][-1] == pytest.approx(1.0 - float(final.final_correct_fraction[0]))
 
 
 def test_the_page_renders_every_frame_in_a_headless_browser(tmp_path, chromium):
