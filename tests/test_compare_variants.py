@@ -45,9 +45,10 @@ def test_counts_rules_and_fisher_against_the_baseline(tmp_path, capsys):
     assert float(rows[("base", 0.82)]["median_best_F"]) == 1.0
     md = (tmp_path / "out" / "variants.md").read_text()
     # network scores (hard difficulties met): base 3, 2, 1 and seven 0; var 3, 2, 2, five 1, two 0
+    # of the C(20, 10) = 184 756 splits of the twenty scores, a share 0.2803 is as far apart
     p = compare_variants.network_level_test([3, 2, 2, 1, 1, 1, 1, 1, 0, 0], [3, 2, 1] + [0] * 7)
+    assert p == pytest.approx(0.28035, abs=5e-5)
     assert f"| var | 12 / 30 | 10 | 1.20 | {p:.3f} |" in md and "| base | 6 / 30 | 10 | 0.60 |  |" in md
-    assert 0 < p < 1
 
 
 def test_the_network_level_test_on_hand_worked_splits():

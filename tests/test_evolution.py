@@ -285,6 +285,16 @@ def test_snapshots_follow_accuracy_and_bias_over_generations(tmp_path):
     assert counts["lines"][0]["y"] == [float(r["more_accurate_both_colours"]) for r in summary]
     assert biases["lines"][0]["y"] == [pytest.approx(100 * float(r["median_colour_bias"])) for r in summary]
     assert snapshots.main(["--evolved", str(tmp_path / "none"), "--out", str(tmp_path / "x")]) == 2
+    # the preset: the evolution's own by default (its snapshots' setup), or --preset
+    assert json.loads((out / "protocol.json").read_text())["model"]["ray_range"] == pytest.approx(0.08)
+    for f in (evo / "snapshots").glob("*.json"):
+        doc = json.loads(f.read_text())
+        doc["setup"]["preset"] = "paper:ray_range=0.09"
+        f.write_text(json.dumps(doc))
+    assert snapshots.main(args[:-1] + [str(tmp_path / "s2")]) == 0
+    assert json.loads((tmp_path / "s2" / "protocol.json").read_text())["model"]["ray_range"] == pytest.approx(0.09)
+    assert snapshots.main(args[:-1] + [str(tmp_path / "s3"), "--preset", "paper:ray_range=0.07"]) == 0
+    assert json.loads((tmp_path / "s3" / "protocol.json").read_text())["model"]["ray_range"] == pytest.approx(0.07)
 
 
 def test_fitness_variants_on_hand_made_fractions():

@@ -25,7 +25,12 @@ def test_fidelity_rows_periods_and_a_cache_keyed_on_the_protocol(tmp_path):
     assert len(rows) == 1 * 2 * 4 * 2  # variants x difficulties x mechanisms x colours
     dt01 = [r for r in rows if r["variant"] == "dt=0.1"][0]
     assert dt01["periods"].startswith("proximity 0.1 s = 1 steps") and dt01["dt"] == "0.1"
-    assert all(r["paper_T"] == "nan" for r in rows if r["rho"] == "0.82")
+    # every cell has the paper's value (its whole Table 1) and its distance in standard errors
+    vm = next(r for r in rows if (r["rho"], r["mechanism"], r["dominant"]) == ("0.82", "vm", "White"))
+    assert float(vm["paper_T"]) == 206.3 and float(vm["paper_E"]) == pytest.approx(0.602)
+    assert all(r["z_T"] not in ("", "nan") and r["z_E"] not in ("", "nan") for r in rows)
+    md = (out / "fidelity.md").read_text()
+    assert md.startswith("Distance from the paper's Table 1") and "| dt=0.1 | 16 |" in md
     # another seed in the same folder computes its own cells instead of reusing these
     assert fidelity.main(SMALL + ["--seed", "1", "--out", str(out)]) == 0
     again = io.read_csv(out / "fidelity.csv")

@@ -8,7 +8,8 @@ errors of the paper's T_N and E_N; the standard error counts both samples: this 
 spread the paper does not give (estimated by ours). The default run tests VM, MR and
 HC2 White-dominant (their Black cells mirror these run for run) and HC1 in both colours,
 on SETTINGS settings each (VM, the widest spread, on VM_SETTINGS), at Z = 4: a correct
-model fails a cell at one seed with probability 6e-5 (HC1 Black, 4 % faster than the paper's, lies 3.6 standard errors off,
+model fails one of the ten comparisons (T_N and E_N of five cells) at one seed with
+probability about 6e-4 (HC1 Black, 4 % faster than the paper's, lies 3.6 standard errors off,
 a difference docs/fidelity.md states; a smaller Z would fail it). Its power against a
 model whose T_N is 7 % off the paper's is printed by `pytest -s` and stated in
 docs/testing.md; the paper's own sampling error (1.3 % of VM's T_N) bounds it.
@@ -48,8 +49,18 @@ def _cell(name, preset="paper", seed=0, settings=SETTINGS, rho=0.25, dominant=WH
 
 
 def _se_t(ours: dict, n_other: int) -> float:
+    """The standard error of our mean T_N minus the other's: our runs' spread, over our
+    consensus count and over the other sample's (its settings at our consensus fraction)."""
     reached = ours["consensus_fraction"] * ours["settings"]
-    return ours["std_consensus_time"] * math.sqrt(1 / reached + 1 / n_other)
+    return ours["std_consensus_time"] * math.sqrt(1 / reached + 1 / (n_other * ours["consensus_fraction"]))
+
+
+def _se_e(ours: dict, n_other: int, e_other: float) -> float:
+    """The standard error of our E_N minus the other's: binomial, at the two samples' pooled
+    E_N (the paper's 100 % is itself a sample of 1000 settings, not a certainty)."""
+    n, q = ours["settings"], ours["exit_probability"]
+    pooled = (n * q + n_other * e_other) / (n + n_other)
+    return math.sqrt(pooled * (1 - pooled) * (1 / n + 1 / n_other))
 
 
 def power_against_shift(ours: dict, t_paper: float, shift: float = SHIFT, z: float = Z) -> float:
@@ -60,16 +71,14 @@ def power_against_shift(ours: dict, t_paper: float, shift: float = SHIFT, z: flo
 
 
 def _within(ours: dict, n_other: int, t_other: float, e_other: float, what: str, z: float = Z) -> None:
-    reached = ours["consensus_fraction"] * ours["settings"]
-    se_t = ours["std_consensus_time"] * math.sqrt(1 / reached + 1 / n_other)
+    se_t, se_e = _se_t(ours, n_other), _se_e(ours, n_other, e_other)
     q, p = ours["exit_probability"], e_other
-    floor = 1.0 / ours["settings"]  # a cell at 100 % still has a resolution of one run
-    se_e = math.sqrt(max(q * (1 - q), floor) / ours["settings"] + p * (1 - p) / n_other)
+    z_e = (q - p) / se_e if se_e > 0 else 0.0
     print(f"{what}: T {ours['mean_consensus_time']:.2f} vs {t_other:.2f} ({(ours['mean_consensus_time'] - t_other) / se_t:+.2f} SE, "
-          f"SE {se_t:.2f}); E {q:.4f} vs {p:.4f} ({(q - p) / se_e:+.2f} SE)")
+          f"SE {se_t:.2f}); E {q:.4f} vs {p:.4f} ({z_e:+.2f} SE)")
     assert abs(ours["mean_consensus_time"] - t_other) <= z * se_t, \
         f"{what}: T_N {ours['mean_consensus_time']:.1f} s against {t_other:.1f} s (SE {se_t:.2f} s)"
-    assert abs(q - p) <= z * se_e, f"{what}: E_N {100 * q:.1f} % against {100 * p:.1f} % (SE {100 * se_e:.2f} pt)"
+    assert abs(q - p) <= z * se_e or q == p, f"{what}: E_N {100 * q:.1f} % against {100 * p:.1f} % (SE {100 * se_e:.2f} pt)"
 
 
 @pytest.mark.heavy
@@ -85,7 +94,7 @@ def test_the_paper_presets_cells_at_rho_025_match_table_1(name, dominant):
 
 
 def test_the_power_against_a_shift_on_a_hand_worked_cell():
-    # SD 10 s over 1000 runs (SE sqrt(0.1 + 0.1) = 0.447 s), no offset, T 100 s: a 2 s shift is
+    # SD 10 s over 1000 runs, all reaching a consensus (SE sqrt(0.1 + 0.1) = 0.447 s), T 100 s: a 2 s shift is
     # 4.47 SE, so at Z = 4 the cell fails with probability Phi(0.47) (+ a negligible lower tail)
     ours = dict(consensus_fraction=1.0, settings=1000, std_consensus_time=10.0, mean_consensus_time=100.0)
     se = 10 * math.sqrt(0.002)

@@ -83,6 +83,20 @@ def test_cluster_bootstrap_difference_on_separated_groups():
     assert d == 1.0 and lo == 1.0 and hi == 1.0
 
 
+@pytest.mark.heavy
+def test_networks_in_a_padded_second_block_get_their_own_cells():
+    """Nine networks: the ninth runs in a second kernel call padded with copies of it, and
+    its cell equals benchmark.run_cell of its genome alone."""
+    import jax
+    genomes = np.asarray(jax.random.uniform(jax.random.PRNGKey(7), (9, 19), minval=-3, maxval=3))
+    protocol = benchmark.Protocol(settings=2, duration=20.0)
+    batched = population.network_cells(genomes, 0.82, "Black", protocol)
+    assert batched["exit"].shape == (9, 2)
+    cell = benchmark.run_cell(mechanisms.get("ann"), 0.82, "Black", protocol, mech_params=genomes[8])
+    np.testing.assert_array_equal(batched["consensus_time"][8], cell["consensus_time"])
+    np.testing.assert_array_equal(batched["exit"][8], cell["exit"])
+
+
 @pytest.mark.slow
 def test_population_command_benchmarks_each_distinct_network_as_run_cell_would(tmp_path):
     evo = tmp_path / "evo"

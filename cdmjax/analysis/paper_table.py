@@ -48,7 +48,9 @@ def cell_deviation(consensus_time, exits, paper_t: float, paper_e: float,
     pooled = (n * p_ours + paper_settings * paper_e) / (n + paper_settings)
     se_e = math.sqrt(pooled * (1 - pooled) * (1 / n + 1 / paper_settings))
     z_e = (p_ours - paper_e) / se_e if se_e > 0 else 0.0
-    return dict(mean_consensus_time=mean_t, sd_consensus_time=sd, se_T=se_t, z_T=(mean_t - paper_t) / se_t,
+    diff = mean_t - paper_t
+    z_t = diff / se_t if se_t > 0 else (0.0 if diff == 0 else math.copysign(math.inf, diff))
+    return dict(mean_consensus_time=mean_t, sd_consensus_time=sd, se_T=se_t, z_T=z_t,
                 exit_probability=p_ours, se_E=se_e, z_E=z_e, rel_T=mean_t / paper_t - 1,
                 dE_points=100 * (p_ours - paper_e))
 

@@ -27,7 +27,8 @@ GROWTH_FIELDS = ("mechanism", "rho", "time", "sizes", "n_min", "n_max", "alpha",
 def km_summary(consensus_time, duration: float) -> dict:
     """Kaplan-Meier of a cell's consensus times (NaN: no consensus within `duration`,
     censored there): restricted_mean, the mean of min(T, duration) as the area under the
-    survival curve to `duration`, and median (NaN where half the runs are censored)."""
+    survival curve to `duration`, and median (NaN where more than half the runs
+    are censored)."""
     t = np.asarray(consensus_time, float)
     done = t[np.isfinite(t)]
     censored = int(np.sum(~np.isfinite(t)))
@@ -61,12 +62,18 @@ def growth_fit(n, t) -> dict:
     n, t = n[ok], t[ok]
     if len(np.unique(n)) < 3:
         raise ValueError(f"a growth fit needs at least three swarm sizes with a consensus time, got {len(n)}")
+    dof = len(n) - 2
+    if np.ptp(t) == 0:  # no growth at all: every fit is exact, alpha is 0
+        nan = float("nan")
+        return dict(sizes=len(n), n_min=int(n.min()), n_max=int(n.max()), alpha=0.0, alpha_low=0.0, alpha_high=0.0,
+                    aic_power=nan, aic_log=nan, aic_linear=nan, weight_power=nan, weight_log=nan, weight_linear=nan,
+                    best_fit="none", grows="no growth")
     start = stats.linregress(np.log(n), np.log(t))
     (c, alpha), cov = optimize.curve_fit(lambda x, c, a: c * x ** a, n, t, p0=(np.exp(start.intercept), start.slope),
                                          maxfev=20000)
-    dof = len(n) - 2
     rss_power = float(np.sum((t - c * n ** alpha) ** 2))
-    stderr = float(np.sqrt(cov[1, 1])) if np.isfinite(cov[1, 1]) else 0.0
+    # no finite covariance (an exact fit or too few points): an interval without bounds
+    stderr = float(np.sqrt(cov[1, 1])) if np.isfinite(cov[1, 1]) else np.inf
     half = stats.t.ppf(0.975, dof) * stderr if dof > 0 else np.inf
     fits = {}
     for name, x in (("log", np.log(n)), ("linear", n)):
@@ -96,13 +103,14 @@ def by_size(rows: list[dict]) -> dict:
     """{(mechanism, rho*): (sizes, T, censored share)} of sweep rows (sweep.csv's, over
     n_robots at fixed other axes), each a list over the sizes in ascending order: T the
     two colours' restricted means averaged (`_time`), censored the share of runs without
-    a consensus."""
+    a consensus. A size at which no run reached a consensus is left out (its restricted
+    mean is the duration itself, which says nothing of the growth)."""
     cells = defaultdict(lambda: defaultdict(list))
     for r in rows:
         cells[(r["mechanism"], float(r["rho"]))][int(r["n_robots"])].append(r)
     out = {}
     for key, sizes in cells.items():
-        n = sorted(sizes)
+        n = [k for k in sorted(sizes) if any(float(r["consensus_fraction"]) > 0 for r in sizes[k])]
         out[key] = (n, [float(np.mean([_time(r) for r in sizes[k]])) for k in n],
                     [float(1 - np.mean([float(r["consensus_fraction"]) for r in sizes[k]])) for k in n])
     return out

@@ -78,6 +78,13 @@ def evolve_args(args, name: str) -> list[str]:
             "--strategy", name, "--out", str(Path(args.out) / name), *args.extra]
 
 
+def evolve_preset(args) -> str:
+    """The preset the strategies evolve under (a --preset among the evolve flags after --,
+    else evolve's default): the benchmark of their networks runs under it too."""
+    from cdmjax.commands import evolve
+    return evolve.parse_args(evolve_args(args, "paper_ga")).preset
+
+
 def check(args) -> list[str]:
     """Every strategy's setup, checked before any compute; returns the strategy names."""
     from cdmjax.commands import evolve
@@ -194,6 +201,7 @@ def main(argv=None) -> int:
             print(f"{name}: evolved in {time.time() - t0:.0f} s", file=sys.stderr)
         if args.benchmark_settings:
             code = benchmark.main(["--mechanisms", "vm,mr,hc2", "--evolved", str(folder / FILENAME),
+                                   "--preset", evolve_preset(args),
                                    "--settings", str(args.benchmark_settings), "--duration", str(args.benchmark_duration),
                                    "--difficulties",
                                    args.benchmark_difficulties, "--out", str(folder / "benchmark")])

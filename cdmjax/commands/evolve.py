@@ -98,7 +98,8 @@ def parser() -> argparse.ArgumentParser:
                         "'mutation rate of 0.2' read as a step size)")
     p.add_argument("--keep-elite-fitness", action="store_true",
                    help="paper_ga's elite keeps the fitness it was selected with (default: evaluated again "
-                        "in each generation's environments like every genome)")
+                        "in each generation's environments like every genome); the log's best_fitness is then "
+                        "that kept value")
     p.add_argument("--fixed-environments", action="store_true",
                    help="keep one set of evaluation environments per run (default: new ones each generation)")
     p.add_argument("--checkpoint-every", type=int, default=10, help="generations between checkpoints (default 10)")

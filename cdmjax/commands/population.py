@@ -20,8 +20,13 @@ computes that many runs' pieces and stops). When every run is done it writes:
 - shares.csv and population.md: per difficulty the share of converged genomes more
   accurate than VM and MR per run, per replicate and pooled with a two-level 95 %
   interval (runs, then genomes within a run), the probability of the paper's counts
-  under it (predictive, integrated over the share's uncertainty; beta-binomial and
-  plugged-in beside it), and what predicts a network's success at the hard difficulties.
+  under it (predictive, integrated over the share's uncertainty as its bootstrap gives
+  it; beta-binomial and plugged-in beside it), and what predicts a network's success at
+  the hard difficulties.
+
+The share reads the paper's "best individual of the last generation" as a converged
+genome drawn at random from its run. An evolution's own best_individuals.json takes the
+first genome at the top fitness instead, after the first generation the elite (slot 0).
 """
 
 from __future__ import annotations
@@ -173,7 +178,7 @@ def main(argv=None) -> int:
         return 2
     runs = [r for _, rs, _ in replicates for r in rs]
     key = (f"{protocol.preset.name}-{model_digest(protocol.preset)}_s{protocol.settings}_seed{protocol.seed}"
-           f"_d{protocol.duration:g}_f{args.min_fitness:g}")
+           f"_d{protocol.duration:g}_f{args.min_fitness:g}_rho{'-'.join(f'{r:g}' for r in rhos)}")
     raw = out / "raw" / key
     cells = [(rho, dom) for rho in rhos for dom in COLOURS]
     # the rules first (small), then the runs in a fixed shuffled order: a partial result is a random subset of runs
@@ -210,7 +215,11 @@ def main(argv=None) -> int:
         print(f"{len(runs) - len(missing)} of {len(runs)} runs done ({total_networks} networks in all); "
               f"run the same command again to continue", file=sys.stderr)
         return 0
-    report(out, raw, runs, replicates, cells, protocol, args)
+    try:
+        report(out, raw, runs, replicates, cells, protocol, args)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     return 0
 
 
@@ -228,6 +237,10 @@ def report(out: Path, raw: Path, runs, replicates, cells, protocol, args) -> Non
     for run in runs:
         with np.load(raw / f"{run.tag}.npz") as z:
             piece = {k: z[k] for k in z.files}
+        # a piece of an earlier population of the same run (an evolution continued since) is refused
+        if not (np.array_equal(piece["tables"], run.tables) and np.array_equal(piece["copies"], run.copies)):
+            raise ValueError(f"{raw / (run.tag + '.npz')} holds other networks than {run.tag}'s converged ones "
+                             "(the evolution changed since): delete it to recompute")
         for j in range(len(run.copies)):
             feats = pop.table_features(run.tables[j], protocol.config.queue_size)
             row = dict(replicate=run.replicate, run=run.run,

@@ -25,8 +25,8 @@ import numpy as np
 from cdmjax.commands._flags import renamed
 from cdmjax import benchmark as bench
 from cdmjax import io, mechanisms, metrics
-from cdmjax.config import validate_difficulty
-from cdmjax.evolution.individuals import load_individuals, network_key, network_name, network_of
+from cdmjax.config import PRESET_HELP, preset_flag, validate_difficulty
+from cdmjax.evolution.individuals import load_individuals, network_key, network_name, network_of, preset_of
 from cdmjax.swarm.arena import BLACK, COLOURS, WHITE
 
 
@@ -83,6 +83,9 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--duration", type=float, default=bench.Protocol.duration,
                     help=f"seconds per run (default {bench.Protocol.duration:g})")
     ap.add_argument("--seed", type=int, default=bench.Protocol.seed, help=f"seed (default {bench.Protocol.seed})")
+    ap.add_argument("--preset", default=None, type=preset_flag,
+                    help="model preset (default: the evolution's own, from its snapshots' setup; else paper): "
+                         + PRESET_HELP)
     ap.add_argument("--out", default="results/snapshots")
     return ap
 
@@ -95,7 +98,8 @@ def main(argv=None) -> int:
     try:
         snaps = snapshot_files(Path(args.evolved))
         rhos = [validate_difficulty(float(x)) for x in args.difficulties.split(",") if x.strip()]
-        protocol = bench.Protocol(settings=args.settings, duration=args.duration, seed=args.seed)
+        preset = args.preset or preset_of(snaps[0][1]) or "paper"
+        protocol = bench.Protocol(settings=args.settings, duration=args.duration, seed=args.seed, preset=preset)
         individuals = {gen: load_individuals(f) for gen, f in snaps}
         network = mechanisms.get(network_of(snaps[0][1]))
         io.check_out_folder(args.out)

@@ -120,3 +120,12 @@ def network_of(path) -> str:
         path = path / FILENAME
     doc = json.loads(path.read_text())
     return doc.get("setup", {}).get("network", "ann")
+
+
+def preset_of(path) -> str | None:
+    """The model preset the individuals were evolved under (setup.preset), None when the
+    file does not say."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / FILENAME
+    return json.loads(path.read_text()).get("setup", {}).get("preset")
