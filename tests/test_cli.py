@@ -72,7 +72,8 @@ def test_renamed_flags_warn_mean_the_current_flag_and_are_listed_in_the_changelo
     seen = 0
     for name, parser in _parsers().items():
         for old, current in _flags.renamed_flags(parser):
-            value = "0.5" if "difficult" in current else "evo3" if current == "--mechanism" else "White"
+            value = ("0.5" if "difficult" in current else "2" if current == "--runs" else "evo3" if current == "--mechanism"
+                     else "White")
             base = required.get(name, [])
             capsys.readouterr()
             assert vars(parser.parse_args(base + [old, value])) == vars(parser.parse_args(base + [current, value]))
@@ -81,4 +82,4 @@ def test_renamed_flags_warn_mean_the_current_flag_and_are_listed_in_the_changelo
             assert old not in parser.format_help().replace(current, "")
             assert f"`{name} {old}` → `{current}`" in changelog, (name, old)
             seen += 1
-    assert seen == 10
+    assert seen == 15

@@ -353,7 +353,7 @@ def test_a_second_stage_starts_from_the_first_stages_last_population(tmp_path):
     assert evolve.main(TINY_ARGS + ["--generations", "3", "--out", str(first)]) == 0
     # the same task as the first stage (its compiled evaluation serves both); a second stage
     # with another fitness is the same path with one more flag
-    stage2 = TINY_ARGS + ["--seed", "1", "--evolved", str(first), "--out", str(second)]
+    stage2 = TINY_ARGS + ["--seed", "1", "--start-from", str(first), "--out", str(second)]
     assert evolve.main(stage2 + ["--generations", "1"]) == 0
     one = EvolutionSetup(**saved_setup(json.loads((first / "setup.json").read_text())))
     a, _ = load_checkpoint(first / "checkpoint.npz", Evolution(one))
@@ -364,8 +364,8 @@ def test_a_second_stage_starts_from_the_first_stages_last_population(tmp_path):
     assert int(b.generation) == 1 and not np.array_equal(np.asarray(b.fitness), np.asarray(a.fitness))
     assert evolve.main(stage2 + ["--generations", "2", "--resume"]) == 0  # resumes like any run
     # a source of another shape, or none, is refused before any compute
-    assert evolve.main(["--runs", "3"] + TINY_ARGS[2:] + ["--evolved", str(first), "--out", str(tmp_path / "x")]) == 2
-    assert evolve.main(TINY_ARGS + ["--evolved", str(tmp_path / "none"), "--out", str(tmp_path / "y")]) == 2
+    assert evolve.main(["--runs", "3"] + TINY_ARGS[2:] + ["--start-from", str(first), "--out", str(tmp_path / "x")]) == 2
+    assert evolve.main(TINY_ARGS + ["--start-from", str(tmp_path / "none"), "--out", str(tmp_path / "y")]) == 2
 
 
 @pytest.mark.heavy

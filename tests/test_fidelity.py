@@ -4,7 +4,7 @@ from cdmjax import io
 from cdmjax.config import SimConfig, steps_of
 from cdmjax.commands import fidelity
 
-SMALL = ["--variants", "dt=0.1", "--difficulties", "0.25,0.82", "--settings", "3",
+SMALL = ["--models", "dt=0.1", "--difficulties", "0.25,0.82", "--settings", "3",
          "--duration", "30"]
 
 
@@ -37,5 +37,5 @@ def test_fidelity_rows_periods_and_a_cache_keyed_on_the_protocol(tmp_path):
     assert [r["mean_consensus_time"] for r in again] != [r["mean_consensus_time"] for r in rows]
     assert fidelity.main(SMALL + ["--out", str(out)]) == 0
     assert io.read_csv(out / "fidelity.csv") == rows  # and the first protocol's cells are still there
-    assert fidelity.main(["--variants", "base,warp-drive", "--out", str(tmp_path / "x")]) == 2
+    assert fidelity.main(["--models", "base,warp-drive", "--out", str(tmp_path / "x")]) == 2
     assert not (tmp_path / "x").exists()

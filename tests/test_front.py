@@ -72,7 +72,7 @@ def test_the_front_command_end_to_end_resumes_bit_for_bit(tmp_path, representati
     args = TINY + ["--representation", representation]
     a, b = tmp_path / "a", tmp_path / "b"
     with_benchmark = [x if x != "0" else "3" for x in args]  # --benchmark-settings 3
-    full = with_benchmark[:1] + ["3"] + with_benchmark[2:] + ["--rules", "hc2", "--benchmark-duration", "300"]
+    full = with_benchmark[:1] + ["3"] + with_benchmark[2:] + ["--mechanisms", "hc2", "--benchmark-duration", "300"]
     assert front_cli.main(full + ["--out", str(a)]) == 0
     summary = (a / "benchmark" / "summary.csv").read_text()
     cells = sorted((a / "benchmark" / "raw").glob("*/*.npz"))

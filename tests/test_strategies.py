@@ -70,7 +70,7 @@ def test_open_es_adam_uses_adam_and_needs_an_even_population():
 @pytest.mark.parametrize("bench", [0, pytest.param(4, marks=pytest.mark.slow)])
 def test_comparison_end_to_end_resumes_and_refuses_bad_input(tmp_path, capsys, bench):
     out = tmp_path / "cmp"
-    args = ["--strategies", "paper_ga,Open_ES_Adam", "--seeds", "2", "--generations", "2", "--population", "6",
+    args = ["--strategies", "paper_ga,Open_ES_Adam", "--runs", "2", "--generations", "2", "--population", "6",
             "--patterns", "1", "--benchmark-settings", str(bench), "--benchmark-difficulties", "0.52",
             "--benchmark-duration", "20", "--out", str(out), "--", "--duration", "8"]
     assert compare_strategies.main(args) == 0
@@ -91,7 +91,37 @@ def test_comparison_end_to_end_resumes_and_refuses_bad_input(tmp_path, capsys, b
     assert compare_strategies.main(args) == 0  # finished evolutions and cells are reused
     assert "finished earlier" in capsys.readouterr().err
     assert (out / "strategies.csv").read_text() == before
-    for bad in (["--strategies", "paper_ga,nope"], ["--seeds", "0"], ["--threshold", "1.5"],
+    for bad in (["--strategies", "paper_ga,nope"], ["--runs", "0"], ["--threshold", "1.5"],
                 ["--benchmark-difficulties", "1.3"]):
         assert compare_strategies.main(bad + ["--out", str(tmp_path / "bad")]) == 2
         assert not (tmp_path / "bad").exists()
+
+
+def test_the_benchmark_of_the_strategies_runs_under_the_preset_they_evolved_under(tmp_path, monkeypatch):
+    """The flags after -- go to evolve; a --preset among them reaches the benchmark too
+    (evolve and benchmark are replaced by recorders: no simulation)."""
+    from cdmjax.commands import benchmark, compare_strategies, evolve
+
+    calls = {}
+
+    def fake_evolve(argv):
+        calls["evolve"] = argv
+        return 0
+
+    class Stop(Exception):
+        pass
+
+    def fake_benchmark(argv):
+        calls["benchmark"] = argv
+        raise Stop
+
+    monkeypatch.setattr(evolve, "main", fake_evolve)
+    monkeypatch.setattr(benchmark, "main", fake_benchmark)
+    argv = ["--strategies", "paper_ga", "--runs", "2", "--generations", "2", "--population", "6",
+            "--benchmark-settings", "3", "--out", str(tmp_path / "c"), "--", "--preset", "paper:ray_range=0.09"]
+    with pytest.raises(Stop):
+        compare_strategies.main(argv)
+    assert calls["evolve"][-2:] == ["--preset", "paper:ray_range=0.09"]
+    b = calls["benchmark"]
+    assert b[b.index("--preset") + 1] == "paper:ray_range=0.09"
+    assert compare_strategies.evolve_preset(compare_strategies.parse_args(["--out", "x"])) == "paper"

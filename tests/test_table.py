@@ -98,7 +98,7 @@ def test_the_neighbourhood_search_end_to_end(tmp_path):
     assert len(rows) == 31 * 2  # HC2 and its 30 one-pair flips, in both colours
     assert {"p_exit", "p_time"} <= set(rows[0])  # paired tests against the base rule
     assert "hc2's one-flip neighbourhood" in (out / "neighbourhood.md").read_text()
-    assert table_search.main(["--base", "vm", "--out", str(tmp_path / "x")]) == 2
+    assert table_search.main(["--mechanism", "vm", "--out", str(tmp_path / "x")]) == 2
     assert table_search.main(["--difficulties", "1.5", "--out", str(tmp_path / "y")]) == 2
     assert table_search.main(["--flips", "2,3,1,1", "--out", str(tmp_path / "z")]) == 2  # 3 White of 2
 

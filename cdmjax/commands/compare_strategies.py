@@ -1,7 +1,7 @@
 """Compare evolution strategies on one budget.
 
     python -m experiments.compare_strategies                     # 4 strategies x 5 seeds x 100 generations
-    python -m experiments.compare_strategies --seeds 2 --generations 5 --benchmark-settings 20 --out results/tiny
+    python -m experiments.compare_strategies --runs 2 --generations 5 --benchmark-settings 20 --out results/tiny
     python -m experiments.compare_strategies -- --difficulties 0.25,0.52  # extra flags for every evolution
 
 Every strategy evolves the paper's network on the same task (by default the paper's:
@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from cdmjax import io
+from cdmjax.commands._flags import renamed
 from cdmjax.analysis import strategies as strat
 from cdmjax.config import validate_difficulty, validate_duration
 from cdmjax.evolution.individuals import FILENAME, is_network, network_key
@@ -44,7 +45,8 @@ def parser() -> argparse.ArgumentParser:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--strategies", default=DEFAULT_STRATEGIES,
                    help=f"comma-separated strategy names of experiments.evolve (default {DEFAULT_STRATEGIES})")
-    p.add_argument("--seeds", type=int, default=5, help="seeds per strategy (the evolution's runs; default 5)")
+    p.add_argument("--runs", type=int, default=5, help="independent runs per strategy, seeded from --seed (default 5)")
+    renamed(p, "--seeds", "--runs", type=int)
     p.add_argument("--generations", type=int, default=100, help="generations, the initial one included (default 100)")
     p.add_argument("--population", type=int, default=50, help="genomes per generation (default 50)")
     p.add_argument("--patterns", type=int, default=3, help="evaluation patterns, each also inverted (default 3)")
@@ -73,7 +75,7 @@ def parse_args(argv=None):
 
 
 def evolve_args(args, name: str) -> list[str]:
-    return ["--runs", str(args.seeds), "--generations", str(args.generations), "--population",
+    return ["--runs", str(args.runs), "--generations", str(args.generations), "--population",
             str(args.population), "--patterns", str(args.patterns), "--seed", str(args.seed),
             "--strategy", name, "--out", str(Path(args.out) / name), *args.extra]
 
@@ -95,8 +97,8 @@ def check(args) -> list[str]:
         raise ValueError("no strategy given")
     if len(set(names)) != len(names):
         raise ValueError(f"a strategy is named twice: {names}")
-    if args.seeds < 1:
-        raise ValueError(f"--seeds must be >= 1, got {args.seeds}")
+    if args.runs < 1:
+        raise ValueError(f"--runs must be >= 1, got {args.runs}")
     if not 0 < args.threshold <= 1:
         raise ValueError(f"--threshold must lie in (0, 1], got {args.threshold}")
     if args.benchmark_settings < 0:
@@ -185,7 +187,7 @@ def main(argv=None) -> int:
 
     out = Path(args.out)
     io.atomic_write_json(out / "comparison.json", dict(
-        strategies=names, seeds=args.seeds, generations=args.generations, population=args.population,
+        strategies=names, seeds=args.runs, generations=args.generations, population=args.population,
         patterns=args.patterns, seed=args.seed, threshold=args.threshold, extra=args.extra,
         benchmark_settings=args.benchmark_settings, benchmark_difficulties=args.benchmark_difficulties,
         benchmark_duration=args.benchmark_duration))

@@ -10,9 +10,10 @@ a generation; the first generation's includes compilation; unsure_genomes: how m
 the run's genomes the network's decision table was unsure of, so that their blocks of
 runs ran the direct network, empty for a network without that fallback), checkpoint.npz (the whole
 state, every --checkpoint-every generations), snapshots/best_gen{G:04d}.json (each run's
-best genome every --snapshot-every generations) and, at the end, best_individuals.json (the best genome of each run's last generation;
-format in cdmjax/evolution/individuals.py), which `python -m experiments.benchmark
---evolved DIR` takes. A resumed run is bit-identical to an uninterrupted one.
+best genome every --snapshot-every generations) and, at the end, best_individuals.json
+(the best genome of each run's last generation; format in
+cdmjax/evolution/individuals.py), which the benchmark and the analysis read from the
+folder. A resumed run is bit-identical to an uninterrupted one.
 """
 
 from __future__ import annotations
@@ -80,12 +81,13 @@ def parser() -> argparse.ArgumentParser:
                         "is empty: a colour-symmetric input) or ann_table (the ANN looked up in its decision "
                         "table, built once per run: faster, and equal to ann except where an output lies "
                         "within float32 rounding of 0.5)")
-    p.add_argument("--evolved", default="",
+    p.add_argument("--start-from", default="",
                    help="start from the last population of another evolution (its checkpoint.npz, or the "
                         "folder holding it; same --runs, --population and --strategy) instead of the "
                         "U[-0.5, 0.5] one: a second stage under another fitness, say")
     renamed(p, "--rho", "--difficulty", type=float)
-    renamed(p, "--init-from", "--evolved")
+    renamed(p, "--init-from", "--start-from")
+    renamed(p, "--evolved", "--start-from")
     p.add_argument("--init-range", type=float, default=d.init_range,
                    help=f"first generation's genes from U[-r, r] (default {d.init_range:g}, the author's released "
                         "simulator's; the paper gives no range)")
@@ -129,13 +131,13 @@ def setup_from_args(args) -> EvolutionSetup:
                           fitness=args.fitness, network=args.network,
                           difficulties=_floats(args.difficulties, "--difficulties"),
                           durations=_floats(args.durations, "--durations"), late_window=args.late_window,
-                          init_from=_checkpoint_path(args.evolved), init_range=args.init_range,
+                          init_from=_checkpoint_path(args.start_from), init_range=args.init_range,
                           mutation_range=args.mutation_range, mutation=args.mutation,
                           reevaluate_elite=not args.keep_elite_fitness)
 
 
 def _checkpoint_path(text: str) -> str:
-    """--evolved as the path of a checkpoint file (a folder means its checkpoint.npz)."""
+    """--start-from as the path of a checkpoint file (a folder means its checkpoint.npz)."""
     if not text:
         return ""
     path = Path(text)

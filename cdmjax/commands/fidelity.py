@@ -1,7 +1,7 @@
 """Fidelity study: VM, MR, HC1, HC2 against the paper's Table 1, one model option changed per row.
 
     python -m experiments.fidelity --settings 1000 --out results/fidelity
-    python -m experiments.fidelity --difficulties 0.25,0.52,0.67,0.82 --variants base,no-send-in-receive
+    python -m experiments.fidelity --difficulties 0.25,0.52,0.67,0.82 --models base,no-send-in-receive
 
 Each variant changes one option of the base preset (dt, listening during exploration,
 body model, sensing range, queue size, sending during the receive window, the
@@ -70,7 +70,10 @@ def parser() -> argparse.ArgumentParser:
     d = benchmark.Protocol
     ap.add_argument("--settings", type=int, default=d.settings, help=f"settings per cell (default {d.settings})")
     ap.add_argument("--preset", default="beeground", type=preset_flag, help="base preset (default beeground): " + PRESET_HELP)
-    ap.add_argument("--variants", default=",".join(VARIANTS), help=f"comma-separated, of: {', '.join(VARIANTS)}")
+    ap.add_argument("--models", default=",".join(VARIANTS),
+                    help=f"the model variants, each one option of --preset changed; comma-separated, of: "
+                         f"{', '.join(VARIANTS)} (default all)")
+    renamed(ap, "--variants", "--models")
     ap.add_argument("--difficulties", default="0.25,0.52,0.67,0.82",
                     help="comma-separated rho* (default 0.25,0.52,0.67,0.82, the paper's four)")
     renamed(ap, "--rho", "--difficulties")
@@ -88,7 +91,7 @@ def main(argv=None) -> int:
         protocol = benchmark.Protocol(settings=args.settings, duration=args.duration, seed=args.seed,
                                       preset=base)
         rhos = [validate_difficulty(float(x)) for x in args.difficulties.split(",") if x.strip()]
-        names = [v.strip() for v in args.variants.split(",") if v.strip()]
+        names = [v.strip() for v in args.models.split(",") if v.strip()]
         unknown = [v for v in names if v not in VARIANTS]
         if unknown:
             raise ValueError(f"unknown variant(s) {', '.join(unknown)}; known: {', '.join(VARIANTS)}")

@@ -26,7 +26,7 @@ relative time, the wall time), front.csv (the last generation's non-dominated fe
 rules: genome, objectives, E_N and T_N per cell) and setup.json. Then, unless
 --benchmark-settings 0, the front's rules on the full protocol (1000 settings per cell,
 400 s, on --benchmark-seed: not the settings they were selected on) beside the named
-rules (--rules) and the networks of --evolved, into benchmark/: summary.csv (E_N and T_N
+rules (--mechanisms) and the networks of --evolved, into benchmark/: summary.csv (E_N and T_N
 per rule and cell, error, time relative to HC2, colour bias), paired.csv (HC2 and HC3
 against their three nearest front rules: exact McNemar on the exits, Wilcoxon on the
 times, Holm-adjusted per reference rule), target.csv (each rule against the target),
@@ -49,6 +49,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from cdmjax import io, mechanisms
+from cdmjax.commands._flags import renamed
 from cdmjax.analysis import front
 from cdmjax.benchmark import Protocol
 from cdmjax.config import PRESET_HELP, preset_flag, get_preset, validate_difficulty
@@ -229,9 +230,10 @@ def parser() -> argparse.ArgumentParser:
                     help=f"its seconds per run (default {Protocol.duration:g}, the benchmark's)")
     ap.add_argument("--benchmark-seed", type=int, default=None,
                     help="its seed (default --seed + 1: never the settings the rules were selected on)")
-    ap.add_argument("--rules", default=",".join(NAMED_RULES),
+    ap.add_argument("--mechanisms", default=",".join(NAMED_RULES),
                     help=f"named rules benchmarked beside the front (default {','.join(NAMED_RULES)}; hc2, the "
                          "reference, always)")
+    renamed(ap, "--rules", "--mechanisms")
     ap.add_argument("--evolved", action="append", default=[],
                     help="an evolution's folder (or best_individuals.json) whose networks are benchmarked beside "
                          "the front; repeat it for several")
@@ -261,7 +263,7 @@ def main(argv=None) -> int:
                 raise ValueError("--benchmark-seed must differ from --seed: the front is measured on settings "
                                  "it was not selected on")
             bench = (Protocol(settings=args.benchmark_settings, duration=args.benchmark_duration, seed=bench_seed,
-                              preset=setup.preset), named_and_evolved(args.rules, args.evolved))
+                              preset=setup.preset), named_and_evolved(args.mechanisms, args.evolved))
     except (ValueError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -311,7 +313,7 @@ def named_and_evolved(rules: str, evolved: list[str]) -> list[front.Rule]:
     out = []
     for name in names:
         if mechanisms.get(name).name.startswith("ann"):
-            raise ValueError("--rules takes rules without genomes; pass networks with --evolved PATH")
+            raise ValueError("--mechanisms takes rules without genomes; pass networks with --evolved PATH")
         out.append(front.Rule(name, name))
     for path, tag in zip(evolved, replicate_tags(evolved)):
         net = network_of(path)

@@ -154,7 +154,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--limit", type=int, default=0,
                    help="compute at most this many runs' pieces in this call, then stop (default 0: all)")
     p.add_argument("--draws", type=int, default=10000, help="bootstrap draws (default 10000)")
-    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--out", default="results/population", help="output folder (default results/population)")
     return p
 
 

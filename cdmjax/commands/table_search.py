@@ -1,7 +1,7 @@
 """A rule's one-flip neighbourhood: every colour-symmetric rule that differs from it on one
 input and that input's mirror, benchmarked on the base rule's own settings.
 
-    python -m experiments.table_search --base hc2 --settings 300 --out docs/results/table_search
+    python -m experiments.table_search --mechanism hc2 --settings 300 --out docs/results/table_search
 
 A deterministic rule is a table of its decisions on the 60 valid inputs (|Q|, White
 count, g, o) (cdmjax/mechanisms/table.py). Flipping one decision and its colour mirror
@@ -29,6 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from cdmjax.commands._flags import renamed
 from cdmjax import io, mechanisms
 from cdmjax.benchmark import DOMINANTS, PAPER_DIFFICULTIES, Protocol, cell_settings
 from cdmjax.config import PRESET_HELP, preset_flag, validate_difficulty
@@ -108,7 +109,9 @@ def parser() -> argparse.ArgumentParser:
     """The flags of `cdmjax table_search`."""
     ap = argparse.ArgumentParser(prog="cdmjax table_search", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--base", default="hc2", help="a deterministic registered rule (default hc2)")
+    ap.add_argument("--mechanism", default="hc2", help="the deterministic registered rule whose flips are searched "
+                    "(default hc2)")
+    renamed(ap, "--base", "--mechanism")
     ap.add_argument("--difficulties", default=",".join(f"{r:g}" for r in PAPER_DIFFICULTIES))
     ap.add_argument("--settings", type=int, default=300, help="settings per cell (default 300)")
     ap.add_argument("--duration", type=float, default=400.0)
@@ -120,16 +123,16 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--dominants", default="White,Black",
                     help="colours of the cells (default both; a colour-symmetric rule's Black cell mirrors "
                          "its White one run for run)")
-    ap.add_argument("--out", required=True)
+    ap.add_argument("--out", default="results/table_search", help="output folder (default results/table_search)")
     return ap
 
 
 def main(argv=None) -> int:
     args = parser().parse_args(argv)
     try:
-        base = mechanisms.get(args.base)
+        base = mechanisms.get(args.mechanism)
         if base.name in (*NETWORKS, "table"):
-            raise ValueError(f"--base {base.name}: a rule without parameters is needed")
+            raise ValueError(f"--mechanism {base.name}: a rule without parameters is needed")
         rhos = [validate_difficulty(float(x)) for x in args.difficulties.split(",") if x.strip()]
         protocol = Protocol(settings=args.settings, duration=args.duration, seed=args.seed, preset=args.preset)
         flips = parse_flips(args.flips)

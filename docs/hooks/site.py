@@ -71,7 +71,7 @@ FOLDERS = {
                                  "consensus time's growth with N (`growth.csv`); [Results](../results.md)",
     "sweep_swarm_size_rules": "the six rules from 20 to 1000 robots, rho* 0.52 and 0.82, 1600 s runs, and the consensus "
                               "time's growth with N (`growth.csv`); [Results](../results.md)",
-    "table_search": "HC2's one-flip neighbourhood of decision tables (`cdmjax table_search --base hc2`); "
+    "table_search": "HC2's one-flip neighbourhood of decision tables (`cdmjax table_search --mechanism hc2`); "
                     "[Results](../results.md)",
     "target": "single networks against the speed-accuracy target on the full protocol; [Results](../results.md)",
     "throughput": "earlier speed measurements and interleaved comparisons ([Levers measured]"
