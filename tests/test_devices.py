@@ -123,6 +123,10 @@ def test_gpu_check_refuses_a_reference_of_another_model(tmp_path, monkeypatch, c
     monkeypatch.setattr(gpu_check, "REFERENCE", ref)
     assert gpu_check.main([]) == 2
     assert "another model" in capsys.readouterr().err
+    # --reference names the file (an installed package has no checkout beside it)
+    assert gpu_check.main(["--reference", str(ref)]) == 2 and "another model" in capsys.readouterr().err
+    assert gpu_check.main(["--reference", str(tmp_path / "none.json")]) == 2
+    assert "no reference at" in capsys.readouterr().err
 
 
 def test_split_devices_wait_for_each_other_at_collectives():

@@ -222,6 +222,9 @@ def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="cdmjax gpu_check", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--write-reference", action="store_true", help="store this machine's results as the reference")
+    ap.add_argument("--reference", default=str(REFERENCE),
+                    help="the CPU reference's file (default: docs/results/gpu_check_reference.json of the "
+                         "checkout; from an installed package, give the checkout's file)")
     ap.add_argument("--quick", action="store_true",
                     help="the agreement check and batches 4096,16384 under the device's policy alone, 10 s runs")
     ap.add_argument("--batches", default=None,
@@ -253,17 +256,18 @@ def main(argv=None) -> int:
         if getattr(args, name) is None:
             setattr(args, name, value)
     model = get_preset("paper")
+    reference = Path(args.reference)
     if not args.write_reference:  # check the reference before any compute
-        if not REFERENCE.exists():
-            print(f"error: no reference at {REFERENCE}; write it on a CPU with --write-reference", file=sys.stderr)
+        if not reference.exists():
+            print(f"error: no reference at {reference}; write it on a CPU with --write-reference", file=sys.stderr)
             return 2
         try:
-            ref = json.loads(REFERENCE.read_text())
+            ref = json.loads(reference.read_text())
         except ValueError:
-            print(f"error: {REFERENCE} is not JSON; write it again with --write-reference", file=sys.stderr)
+            print(f"error: {reference} is not JSON; write it again with --write-reference", file=sys.stderr)
             return 2
         if not same_model(ref.get("model"), model):
-            print(f"error: {REFERENCE} was computed with another model than today's 'paper' preset; "
+            print(f"error: {reference} was computed with another model than today's 'paper' preset; "
                   f"write it again on a CPU with --write-reference", file=sys.stderr)
             return 2
     start = time.perf_counter()
@@ -271,8 +275,8 @@ def main(argv=None) -> int:
     now = small_results()
     out["check_s"] = time.perf_counter() - start
     if args.write_reference:
-        io.atomic_write_json(REFERENCE, dict(now, backend=out["backend"], jax=out["jax"], model=model_record(model)))
-        print(json.dumps(dict(out, wrote=str(REFERENCE))))
+        io.atomic_write_json(reference, dict(now, backend=out["backend"], jax=out["jax"], model=model_record(model)))
+        print(json.dumps(dict(out, wrote=str(reference))))
         return 0
     out["comparison"] = compare(now, ref)
     if not args.quick:

@@ -54,9 +54,9 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--seed", type=int, default=d.seed, help=f"seed (default {d.seed})")
     ap.add_argument("--preset", default="paper", type=preset_flag, help="base model (default paper): " + PRESET_HELP)
     ap.add_argument("--mechanisms", default="vm,mr,hc1,hc2,dc", help="rules (default vm,mr,hc1,hc2,dc)")
-    ap.add_argument("--evolved", default="docs/results/evolution",
-                    help="evolved networks, a best_individuals.json or its folder; 'none' for rules only "
-                         "(default docs/results/evolution)")
+    ap.add_argument("--evolved", default="none",
+                    help="evolved networks, a best_individuals.json or its folder, e.g. docs/results/evolution in "
+                         "the checkout; 'none' (the default) for the rules only")
     ap.add_argument("--grid", action="append", default=[], metavar="AXIS=V1,V2,...",
                     help=f"replace an axis's values; axes: {', '.join(sweep.AXES)} (repeatable)")
     ap.add_argument("--full", action="store_true", help="every combination instead of one axis at a time")
