@@ -10,11 +10,14 @@ import pytest
 from cdmjax.commands import fingerprint
 
 STORED = json.loads(fingerprint.STORE.read_text())
-pytestmark = pytest.mark.skipif(
+# only the test that compares hashes needs the JAX the fingerprints were made on; the
+# others check the store and the digest, which hold on any version
+bit_for_bit = pytest.mark.skipif(
     jax.__version__ != STORED["environment"]["jax"],
     reason=f"NOT CHECKED: fingerprints made with JAX {STORED['environment']['jax']}, this is {jax.__version__}")
 
 
+@bit_for_bit
 def test_the_quick_subset_hashes_as_stored():
     got = fingerprint.fingerprints(fingerprint.QUICK)
     assert fingerprint.compare(got, STORED["cases"]) == []
