@@ -376,8 +376,24 @@ def test_target_rows_on_hand_made_cells():
     summary = {s["network"]: s for s in target.network_summary(rows)}
     assert summary["evo0"]["worst_E_N_shortfall"] == pytest.approx(0.1) and not summary["evo0"]["met"]
     assert summary["evo0"]["worst_T_N_ratio"] == pytest.approx(1.12) and summary["evo0"]["accurate_cells"] == 1
-    assert summary["evo1"]["met"] and summary["evo1"]["worst_colour_bias"] == 0
-    assert "| evo1 | 2 / 2 | 2 / 2 | 1 / 1 |" in target.markdown(rows)
+    # evo1 equals HC2 at 0.52 but has no hard cells: the target also asks for significance there
+    assert summary["evo1"]["worst_colour_bias"] == 0 and not summary["evo1"]["met"]
+    assert "| evo1 | 2 / 2 | 2 / 2 | 1 / 1 | no |" in target.markdown(rows)
+    # evo2: as HC2 at 0.52, always right at 0.67 and 0.82 where HC2 is right in half of 40 runs:
+    # 20 discordant pairs each, McNemar p = 2 * 0.5^20, Holm x 4: significant in all four hard cells
+    half = np.arange(40) % 2 == 0
+    hard = {("hc2", d, r): dict(consensus_time=t(50.0, 40), exit=half) for d in ("White", "Black") for r in (0.67, 0.82)}
+    hard.update({("evo2", d, r): dict(consensus_time=t(50.0, 40), exit=np.ones(40, bool))
+                 for d in ("White", "Black") for r in (0.67, 0.82)})
+    hard.update({("evo2", d, 0.52): hc2 for d in ("White", "Black")})
+    rows2 = target.rows({**cells, **hard})
+    s2 = {s["network"]: s for s in target.network_summary(rows2)}
+    assert s2["evo2"]["significantly_above_on_hard"] and s2["evo2"]["met"]
+    assert target.holm([2 * 0.5 ** 20] * 4) == pytest.approx([8 * 0.5 ** 20] * 4)
+    # the front's rows apply the same definition
+    from cdmjax.analysis import front
+    f = {r["rule"]: r for r in front.target_rows({**cells, **hard}, ["evo2"], (0.52, 0.67, 0.82))}
+    assert f["evo2"]["meets_target"] and f["evo2"]["significantly_above_on_hard"]
 
 
 def _exit_cells(exits: dict, rho=0.52):

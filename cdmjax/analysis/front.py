@@ -27,6 +27,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from cdmjax import mechanisms
+from cdmjax.analysis.target import (ALPHA as TARGET_ALPHA, BIAS_MAX as TARGET_BIAS, E_MARGIN as TARGET_E_MARGIN,
+                                    HARD as TARGET_HARD, T_RATIO as TARGET_T_RATIO, holm)
 from cdmjax.benchmark import Protocol, cell_settings
 from cdmjax.swarm.arena import COLOURS
 from cdmjax.swarm.simulator import simulate
@@ -165,21 +167,6 @@ def nearest(rows: list[dict], name: str, candidates: list[str], k: int = 3) -> l
     return sorted(dist, key=lambda c: (dist[c], c))[:k]
 
 
-def holm(p) -> np.ndarray:
-    """Holm's step-down adjusted p-values (NaN entries kept NaN and not counted).
-
-    scipy offers only Benjamini-Hochberg (false_discovery_control); Holm controls the
-    family-wise error, which a claim that one rule beats another needs."""
-    p = np.asarray(p, float)
-    out = np.full(p.shape, np.nan)
-    ok = np.flatnonzero(~np.isnan(p))
-    order = ok[np.argsort(p[ok], kind="stable")]
-    m = len(order)
-    running = 0.0
-    for i, j in enumerate(order):
-        running = max(running, min(1.0, (m - i) * p[j]))
-        out[j] = running
-    return out
 
 
 def paired_rows(cells: dict, pairs: list[tuple[str, str]], difficulties) -> list[dict]:
@@ -207,11 +194,12 @@ def paired_rows(cells: dict, pairs: list[tuple[str, str]], difficulties) -> list
     return out
 
 
-TARGET_E_MARGIN, TARGET_T_RATIO, TARGET_BIAS, TARGET_HARD = 0.01, 1.10, 0.03, (0.67, 0.82)
 
 
-def target_rows(cells: dict, rules: list[str], difficulties, reference: str = "hc2", alpha: float = 0.05) -> list[dict]:
-    """Per rule, the speed-accuracy target against the reference: E_N at least the
+def target_rows(cells: dict, rules: list[str], difficulties, reference: str = "hc2",
+                alpha: float = TARGET_ALPHA) -> list[dict]:
+    """Per rule, the speed-accuracy target against the reference (its one definition is
+    cdmjax/analysis/target.py's): E_N at least the
     reference's minus 1 point in every cell, significantly above it (exact McNemar,
     Holm-adjusted over the rule's hard cells) at rho* 0.67 and 0.82 in both colours, mean
     T_N at most 1.10 x the reference's in every cell, colour bias at most 3 points."""

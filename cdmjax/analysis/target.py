@@ -1,22 +1,54 @@
-"""The speed-accuracy target for an evolved network, measured against HC2 on benchmark cells.
+"""The speed-accuracy target for a rule or an evolved network, measured against HC2.
 
-The target: in both colours at every difficulty, E_N at least HC2's (point estimates;
-within 1 point counts), mean T_N at most 10 % above HC2's, and a colour bias |E_N White
-- E_N Black| of at most 3 points. The cells of one (rho*, colour) share their settings
-and run keys, so the network and HC2 are compared as paired samples: exact McNemar on
-the exits, Wilcoxon signed-rank on the consensus times of the runs where both reached
-a consensus.
+The target, its one definition (the front's `front.target_rows` and this module's
+`network_summary` both apply it): in both colours at every difficulty E_N at least HC2's
+minus 1 point (point estimates); at rho* 0.67 and 0.82 in both colours E_N above HC2's and
+significantly so (exact McNemar on the paired exits, Holm-adjusted over those four
+cells, p < 0.05); mean T_N at most 1.10 x HC2's in every cell; a colour bias |E_N White -
+E_N Black| of at most 3 points at every difficulty. The cells of one (rho*, colour) share
+their settings and run keys, so the tests are paired: exact McNemar on the exits,
+Wilcoxon signed-rank on the consensus times of the runs where both reached a consensus.
 """
 
 from __future__ import annotations
 
 
+import numpy as np
+
 from cdmjax import metrics
 from cdmjax.evolution.individuals import is_network, network_key
 from cdmjax.swarm.arena import BLACK, COLOURS, WHITE
 
-E_MARGIN, T_RATIO, BIAS_MAX = 0.01, 1.10, 0.03
+E_MARGIN, T_RATIO, BIAS_MAX, HARD, ALPHA = 0.01, 1.10, 0.03, (0.67, 0.82), 0.05
 REFERENCE = "hc2"
+
+
+def holm(p) -> np.ndarray:
+    """Holm's step-down adjusted p-values (NaN entries kept NaN and not counted).
+
+    scipy offers only Benjamini-Hochberg (false_discovery_control); Holm controls the
+    family-wise error, which a claim that one rule beats another needs."""
+    p = np.asarray(p, float)
+    out = np.full(p.shape, np.nan)
+    ok = np.flatnonzero(~np.isnan(p))
+    order = ok[np.argsort(p[ok], kind="stable")]
+    m = len(order)
+    running = 0.0
+    for i, j in enumerate(order):
+        running = max(running, min(1.0, (m - i) * p[j]))
+        out[j] = running
+    return out
+
+
+def significantly_above_on_hard(cells: list[dict]) -> bool:
+    """Whether a rule's rows (rho, E_N_diff, p_exit_mcnemar per cell) are above the
+    reference and significantly so, Holm-adjusted, in every hard cell (both colours at
+    rho* 0.67 and 0.82)."""
+    hard = [r for r in cells if any(abs(float(r["rho"]) - h) < 1e-9 for h in HARD)]
+    if len(hard) != 2 * len(HARD):
+        return False
+    adj = holm([r["p_exit_mcnemar"] for r in hard])
+    return bool(all(r["E_N_diff"] > 0 and p < ALPHA for r, p in zip(hard, adj)))
 
 
 def rows(cells: dict, reference: str = REFERENCE) -> list[dict]:
@@ -59,7 +91,9 @@ def network_summary(target_rows: list[dict]) -> list[dict]:
                         worst_E_N_shortfall=float(max(0.0, -min(r["E_N_diff"] for r in rs))),
                         worst_T_N_ratio=float(max(r["T_N_ratio"] for r in rs)),
                         worst_colour_bias=float(max(r["colour_bias"] for r in rs)),
-                        met=all(r["accurate_enough"] and r["fast_enough"] and r["unbiased_enough"] for r in rs)))
+                        significantly_above_on_hard=significantly_above_on_hard(rs),
+                        met=all(r["accurate_enough"] and r["fast_enough"] and r["unbiased_enough"] for r in rs)
+                        and significantly_above_on_hard(rs)))
     return out
 
 
@@ -70,15 +104,19 @@ def markdown(target_rows: list[dict], reference: str = REFERENCE) -> str:
     lines = [f"# Evolved networks against the speed-accuracy target ({ref})", "",
              f"Target, in both colours at every difficulty: E_N >= {ref}'s - {100 * E_MARGIN:g} point, mean T_N <= "
              f"{T_RATIO:g} x {ref}'s, colour bias |E_N White - E_N Black| <= {100 * BIAS_MAX:g} points (point "
-             f"estimates). Paired tests on the shared settings: exact McNemar (exits), Wilcoxon signed-rank "
-             f"(consensus times where both reached one).", "",
+             f"estimates); and at rho* {' and '.join(f'{h:g}' for h in HARD)} E_N above {ref}'s in both colours, "
+             f"significantly (exact McNemar, Holm-adjusted over those cells, p < {ALPHA:g}). Paired tests on the "
+             f"shared settings: exact McNemar (exits), Wilcoxon signed-rank (consensus times where both reached "
+             f"one).", "",
              "| network | cells accurate enough | cells fast enough | difficulties unbiased enough | "
-             "largest E_N shortfall | largest T_N ratio | largest colour bias | target met |",
-             "|---|---|---|---|---|---|---|---|"]
+             f"significantly above {ref} on the hard cells | largest E_N shortfall | largest T_N ratio | "
+             "largest colour bias | target met |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for s in sorted(summary, key=lambda s: (not s["met"], -(s["accurate_cells"] + s["fast_cells"]),
                                             s["worst_E_N_shortfall"])):
         lines.append(f"| {s['network']} | {s['accurate_cells']} / {s['cells']} | {s['fast_cells']} / {s['cells']} | "
-                     f"{s['unbiased_difficulties']} / {s['difficulties']} | {100 * s['worst_E_N_shortfall']:.1f} pt | "
+                     f"{s['unbiased_difficulties']} / {s['difficulties']} | "
+                     f"{'yes' if s['significantly_above_on_hard'] else 'no'} | {100 * s['worst_E_N_shortfall']:.1f} pt | "
                      f"{s['worst_T_N_ratio']:.2f} | {100 * s['worst_colour_bias']:.1f} pt | "
                      f"{'yes' if s['met'] else 'no'} |")
     lines += ["", "| network | rho* | dominant | E_N | E_N " + ref + " | McNemar p | T_N | T_N " + ref +
