@@ -37,11 +37,11 @@ CHECKED_IN = {
 def test_every_operation_with_a_backend_form_is_listed_and_checked():
     methods = {m for m in vars(backend.Forms) if not m.startswith("_") and callable(getattr(backend.Forms, m))}
     assert methods == set(backend.OPERATIONS) == set(CHECKED_IN)
-    from pathlib import Path
-    here = Path(__file__).parent
+    import importlib
     for where in CHECKED_IN.values():
         module, test = where.split("::")
-        assert f"def {test}(" in (here / module).read_text(), where
+        fn = getattr(importlib.import_module(module.removesuffix(".py")), test, None)
+        assert callable(fn) and fn.__name__.startswith("test_"), where  # a test pytest collects
 
 
 def test_the_policy_is_resolved_once_and_checked():

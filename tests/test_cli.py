@@ -39,8 +39,10 @@ def test_the_checkouts_experiments_modules_are_the_commands_and_are_not_installe
     assert checkout == set(cli.USER_COMMANDS) | set(cli.MAINTAINER_COMMANDS)
     for name in checkout:
         assert importlib.import_module(f"experiments.{name}") is importlib.import_module(f"cdmjax.commands.{name}")
-    project = (Path(__file__).parent.parent / "pyproject.toml").read_text()
-    assert 'include = ["cdmjax*"]' in project  # the wheel holds cdmjax alone
+    import tomllib
+    project = tomllib.loads((Path(__file__).parent.parent / "pyproject.toml").read_text())
+    assert project["tool"]["setuptools"]["packages"]["find"]["include"] == ["cdmjax*"]  # the wheel: cdmjax alone
+    assert project["tool"]["setuptools"]["package-data"]["cdmjax"] == ["data/*.csv"]  # with the paper's table
 
 
 def _parsers():
