@@ -142,6 +142,8 @@ def test_contacts_against_the_lists_push_exactly_as_against_all_robots():
     ("argos-code", 20, "hc2", dict(neighbour_slots=2, neighbour_capacity=3, comm_capacity=3)),
     pytest.param("paper", 20, "vm", dict(neighbour_slots=2, neighbour_capacity=2, comm_capacity=2),
                  marks=pytest.mark.slow),
+    # where `auto` switches to the grid (GRID_FROM) and the large-swarm results were computed
+    pytest.param("paper", 150, "hc2", {}, marks=pytest.mark.heavy),
     pytest.param("paper", 50, "hc2", {}, marks=pytest.mark.slow),  # a grown arena
     pytest.param("argos", 50, "vm", {}, marks=pytest.mark.slow),  # the contact solver, one pass
     pytest.param("paper", 50, "dc", {}, marks=pytest.mark.slow),  # qualities travel
