@@ -73,12 +73,16 @@ FOLDERS = {
                               "time's growth with N (`growth.csv`); [Results](../results.md)",
     "table_search": "HC2's one-flip neighbourhood of decision tables (`cdmjax table_search --mechanism hc2`); "
                     "[Results](../results.md)",
+    "population": "every converged genome of the three replicates' last populations against VM and MR "
+                  "(`cdmjax population`), in resumable per-run pieces under `raw/` until every run is done; "
+                  "[Limitations](../limitations.md)",
     "target": "single networks against the speed-accuracy target on the full protocol; [Results](../results.md)",
     "throughput": "earlier speed measurements and interleaved comparisons ([Levers measured]"
                   "(../performance-history.md)), and the swarm-size table with and without the grid "
                   "(`swarm_sizes_grid*.json`, [Devices](../devices.md))",
     "variants": "evolution variants (`--difficulty 0.52`; the model's open choices one at a time, 200 generations) "
-                "and their benchmarks, compared in `variants.md` (`cdmjax compare_variants`); [Evolution](../evolution.md)",
+                "and their benchmarks, compared in `variants.md` (`cdmjax compare_variants`); [Evolution](../evolution.md); "
+                "`no-bias/` is a 600-generation variant's checkpoint, not finished",
 }
 LINKED = (".md", ".png")  # files the site renders; the rest are listed by name
 
