@@ -122,7 +122,7 @@ class EvolutionSetup:
         if self.strategy != "paper_ga" and (self.mutation != "uniform" or not self.reevaluate_elite):
             raise ValueError(f"mutation and reevaluate_elite are the paper GA's; strategy {self.strategy!r} "
                              "has its own steps")
-        from cdmjax.evolution.loop import make_strategy  # (evosax: not needed to read a setup)
+        from cdmjax.evolution.algorithms import make_strategy  # (evosax: not needed to read a setup)
         make_strategy(self.strategy, self.population, self.mutation)
         return self
 
