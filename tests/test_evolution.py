@@ -520,6 +520,7 @@ def test_the_network_without_biases_ignores_its_bias_genes():
     assert EvolutionSetup(network="ann_no_bias").validate().network == "ann_no_bias"
 
 
+@pytest.mark.slow  # the options themselves are tested above; this runs them through the command
 def test_the_network_without_biases_evolves_end_to_end(tmp_path):
     out = tmp_path / "nb"
     assert evolve.main(TINY_ARGS + ["--generations", "2", "--network", "ann_no_bias", "--keep-elite-fitness",

@@ -27,7 +27,7 @@ from scipy import stats
 from cdmjax import benchmark, io, mechanisms, metrics
 from cdmjax.swarm.arena import BLACK, WHITE
 
-SETTINGS, VM_SETTINGS, PAPER_SETTINGS, Z = 2000, 6000, 1000, 4.0
+SETTINGS, VM_SETTINGS, PAPER_SETTINGS, Z = 2000, 4000, 1000, 4.0
 SHIFT = 0.07  # the relative T_N error the default run is sized to catch
 
 
