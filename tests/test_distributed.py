@@ -83,7 +83,7 @@ def test_a_slurm_step_is_joined_by_jaxs_own_detection(monkeypatch):
     monkeypatch.setenv("XLA_FLAGS", os.environ.get("XLA_FLAGS", ""))  # the join rewrites it: restored after
     monkeypatch.setattr(devices.jax.distributed, "initialize", lambda *a, **k: calls.append((a, k)))
     monkeypatch.setattr(devices.jax.config, "update", lambda *a: None)
-    for k in (*devices.DISTRIBUTED_ENV, "OMPI_MCA_orte_hnp_uri", "OMPI_COMM_WORLD_SIZE"):
+    for k in (*devices.DISTRIBUTED_ENV, "OMPI_MCA_orte_hnp_uri", "OMPI_COMM_WORLD_SIZE", "SLURM_STEP_NUM_TASKS"):
         monkeypatch.delenv(k, raising=False)
     for k, v in SLURM_STEP.items():
         monkeypatch.setenv(k, v)
@@ -93,6 +93,10 @@ def test_a_slurm_step_is_joined_by_jaxs_own_detection(monkeypatch):
     from jax._src.clusters.slurm_cluster import SlurmCluster
     assert SlurmCluster.is_env_present() and SlurmCluster.get_process_count() == 2
     assert SlurmCluster.get_process_id() == 1 and SlurmCluster.get_coordinator_address(None, None).startswith("node001:")
+    # a batch script of a two-task job run without srun: a step of one task, no join
+    monkeypatch.setenv("SLURM_STEP_NUM_TASKS", "1")
+    assert devices.scheduler_processes() is None
+    monkeypatch.delenv("SLURM_STEP_NUM_TASKS")
     # one task: no join; the project's own variables take precedence over the scheduler's
     monkeypatch.setenv("SLURM_NTASKS", "1")
     assert devices.scheduler_processes() is None and not devices.init_distributed_from_env()

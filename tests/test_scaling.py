@@ -73,3 +73,13 @@ def test_rows_average_the_colours_and_state_the_censored_share(tmp_path):
     line = next(x for x in panel["lines"] if x["label"].startswith("HC2"))
     assert line["x"] == N[:4] and line["y"] == pytest.approx([10 * np.log(n) for n in N[:4]])
     assert f"alpha {want['alpha']:.2f}" in line["label"]
+
+
+def test_a_size_without_any_consensus_is_left_out_of_the_fit_but_counted_as_censored():
+    rows = [dict(mechanism="mr", rho=0.82, n_robots=n, dominant=d, mean_consensus_time=10 * np.log(n),
+                 restricted_mean_consensus_time=10 * np.log(n), consensus_fraction=1.0)
+            for n in N[:4] for d in ("White", "Black")]
+    rows += [dict(mechanism="mr", rho=0.82, n_robots=1000, dominant=d, mean_consensus_time=float("nan"),
+                  restricted_mean_consensus_time=1600.0, consensus_fraction=0.0) for d in ("White", "Black")]
+    g = scaling.growth_rows(rows)[0]
+    assert (g["sizes"], g["n_max"], g["censored_max"]) == (4, 200, 1.0) and g["time"].startswith("restricted")

@@ -28,7 +28,8 @@ import numpy as np
 
 from cdmjax import mechanisms
 from cdmjax.analysis.target import (ALPHA as TARGET_ALPHA, BIAS_MAX as TARGET_BIAS, E_MARGIN as TARGET_E_MARGIN,
-                                    HARD as TARGET_HARD, T_RATIO as TARGET_T_RATIO, holm)
+                                    HARD as TARGET_HARD, T_RATIO as TARGET_T_RATIO, holm,
+                                    significantly_above_on_hard)
 from cdmjax.benchmark import Protocol, cell_settings
 from cdmjax.swarm.arena import COLOURS
 from cdmjax.swarm.simulator import simulate
@@ -207,7 +208,7 @@ def target_rows(cells: dict, rules: list[str], difficulties, reference: str = "h
     out = []
     for name in rules:
         e_ok = t_ok = True
-        hard_p, hard_up, bias = [], [], 0.0
+        hard, bias = [], 0.0
         for rho in difficulties:
             e = {}
             for dom in COLOURS:
@@ -217,11 +218,10 @@ def target_rows(cells: dict, rules: list[str], difficulties, reference: str = "h
                 t_ok &= metrics.mean_consensus_time(a["consensus_time"]) <= TARGET_T_RATIO * \
                     metrics.mean_consensus_time(b["consensus_time"])
                 if any(abs(rho - h) < 1e-9 for h in TARGET_HARD):
-                    hard_p.append(metrics.mcnemar_exact(a["exit"], b["exit"])[1])
-                    hard_up.append(e[dom] > metrics.exit_probability(b["exit"]))
+                    hard.append(dict(rho=rho, E_N_diff=e[dom] - metrics.exit_probability(b["exit"]),
+                                     p_exit_mcnemar=metrics.mcnemar_exact(a["exit"], b["exit"])[1]))
             bias = max(bias, abs(e[COLOURS[0]] - e[COLOURS[1]]))
-        adj = holm(hard_p)
-        above = bool(len(adj) == 2 * len(TARGET_HARD) and all(up and p < alpha for up, p in zip(hard_up, adj)))
+        above = significantly_above_on_hard(hard, alpha)
         out.append(dict(rule=name, accurate_enough=bool(e_ok), significantly_above_on_hard=above,
                         fast_enough=bool(t_ok), unbiased_enough=bool(bias <= TARGET_BIAS), colour_bias=bias,
                         meets_target=bool(e_ok and above and t_ok and bias <= TARGET_BIAS)))

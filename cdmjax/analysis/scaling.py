@@ -118,15 +118,21 @@ def by_size(rows: list[dict]) -> dict:
 
 def growth_rows(rows: list[dict]) -> list[dict]:
     """One row per (mechanism, rho*) of sweep rows: `growth_fit` of the time over the sizes
-    (`by_size`), which time it is, and the largest censored share at any size. Rules with
-    fewer than three sizes that reached a consensus are left out."""
+    (`by_size`), which time it is, and the largest censored share at any size (a size
+    left out of the fit for want of any consensus counts at 1). Rules with fewer than three
+    sizes that reached a consensus are left out."""
     out = []
     restricted = all(r.get("restricted_mean_consensus_time", "") not in ("", None) for r in rows)
-    for (mech, rho), (n, t, censored) in by_size(rows).items():
+    for (mech, rho), (n, t, _) in by_size(rows).items():
         try:
             fit = growth_fit(n, t)
         except ValueError:  # too few sizes with a consensus time
             continue
+        # the censored share over every size, those left out of the fit (no consensus at all) included
+        per_size = defaultdict(list)
+        for r in rows:
+            if r["mechanism"] == mech and float(r["rho"]) == rho:
+                per_size[int(r["n_robots"])].append(1 - float(r["consensus_fraction"]))
         out.append(dict(mechanism=mech, rho=rho, time="restricted mean (Kaplan-Meier)" if restricted else "mean",
-                        **fit, censored_max=max(censored)))
+                        **fit, censored_max=max(float(np.mean(v)) for v in per_size.values())))
     return out

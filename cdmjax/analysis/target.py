@@ -40,7 +40,7 @@ def holm(p) -> np.ndarray:
     return out
 
 
-def significantly_above_on_hard(cells: list[dict]) -> bool:
+def significantly_above_on_hard(cells: list[dict], alpha: float = ALPHA) -> bool:
     """Whether a rule's rows (rho, E_N_diff, p_exit_mcnemar per cell) are above the
     reference and significantly so, Holm-adjusted, in every hard cell (both colours at
     rho* 0.67 and 0.82)."""
@@ -48,7 +48,7 @@ def significantly_above_on_hard(cells: list[dict]) -> bool:
     if len(hard) != 2 * len(HARD):
         return False
     adj = holm([r["p_exit_mcnemar"] for r in hard])
-    return bool(all(r["E_N_diff"] > 0 and p < ALPHA for r, p in zip(hard, adj)))
+    return bool(all(r["E_N_diff"] > 0 and p < alpha for r, p in zip(hard, adj)))
 
 
 def rows(cells: dict, reference: str = REFERENCE) -> list[dict]:

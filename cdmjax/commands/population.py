@@ -197,6 +197,12 @@ def main(argv=None) -> int:
         run = runs[i]
         path = raw / f"{run.tag}.npz"
         if path.exists():
+            with np.load(path) as z:  # a piece of an earlier population of this run: refused now, not at the end
+                same = np.array_equal(z["tables"], run.tables) and np.array_equal(z["copies"], run.copies)
+            if not same:
+                print(f"error: {path} holds other networks than {run.tag}'s converged ones (the evolution changed "
+                      "since): delete it to recompute", file=sys.stderr)
+                return 2
             continue
         if args.limit and done_here >= args.limit:
             break

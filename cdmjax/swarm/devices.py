@@ -75,12 +75,15 @@ def scheduler_processes() -> tuple[str, int] | None:
     """(scheduler, processes) when a SLURM step or an Open MPI run of more than one process
     started this one, else None: the environments jax.distributed.initialize() detects."""
     try:
-        if all(k in os.environ for k in SLURM_ENV) and int(os.environ["SLURM_NTASKS"]) > 1:
-            return "slurm", int(os.environ["SLURM_NTASKS"])
+        # a step's own task count where srun set it: a batch script run without srun has the
+        # job's SLURM_NTASKS but a step of one task, and must not wait for peers
+        tasks = int(os.environ.get("SLURM_STEP_NUM_TASKS", os.environ.get("SLURM_NTASKS", "1")))
+        if all(k in os.environ for k in SLURM_ENV) and tasks > 1:
+            return "slurm", tasks
         if "OMPI_MCA_orte_hnp_uri" in os.environ and int(os.environ.get("OMPI_COMM_WORLD_SIZE", "1")) > 1:
             return "openmpi", int(os.environ["OMPI_COMM_WORLD_SIZE"])
     except ValueError:
-        raise ValueError("SLURM_NTASKS or OMPI_COMM_WORLD_SIZE is not an integer") from None
+        raise ValueError("SLURM_NTASKS, SLURM_STEP_NUM_TASKS or OMPI_COMM_WORLD_SIZE is not an integer") from None
     return None
 
 

@@ -63,7 +63,7 @@ FOLDERS = {
                  "(`cdmjax snapshots --evolved docs/results/evolution`); [Evolution](../evolution.md)",
     "strategies": "evolution strategies compared on one budget (`cdmjax compare_strategies --out "
                   "docs/results/strategies`); [Evolution](../evolution.md)",
-    "sweep": "the rules over model parameters and swarm sizes (`cdmjax sweep --out docs/results/sweep`); "
+    "sweep": "the rules over model parameters and swarm sizes (`cdmjax sweep --evolved docs/results/evolution --out docs/results/sweep`); "
              "[Results](../results.md)",
     "sweep_swarm_size": "the rules and the ten networks at 200 robots, rho* 0.52 and 0.82, 1600 s runs (`cdmjax sweep "
                         "--full --grid n_robots=200 ... --out docs/results/sweep_swarm_size`); [Results](../results.md)",
