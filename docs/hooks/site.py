@@ -82,7 +82,7 @@ FOLDERS = {
                   "(`swarm_sizes_grid*.json`, [Devices](../devices.md))",
     "variants": "evolution variants (`--difficulty 0.52`; the model's open choices one at a time, 200 generations) "
                 "and their benchmarks, compared in `variants.md` (`cdmjax compare_variants`); [Evolution](../evolution.md); "
-                "`no-bias/` is a 600-generation variant's checkpoint, not finished",
+                "`no-bias/` the 600-generation variant without bias terms (its population benchmark not yet run)",
 }
 LINKED = (".md", ".png")  # files the site renders; the rest are listed by name
 
