@@ -120,9 +120,9 @@ def network_level_test(a, b, draws: int = 200000, seed: int = 0) -> float:
     total = pooled.sum()
     tol = 1e-9 * max(1.0, observed)
     if math.comb(len(pooled), n) <= draws:
-        diffs = [abs(sum(pooled[list(c)]) / n - (total - sum(pooled[list(c)])) / len(b))
-                 for c in itertools.combinations(range(len(pooled)), n)]
-        return float(np.mean(np.asarray(diffs) >= observed - tol))
+        sums = np.array([pooled[list(c)].sum() for c in itertools.combinations(range(len(pooled)), n)])
+        diffs = np.abs(sums / n - (total - sums) / len(b))
+        return float(np.mean(diffs >= observed - tol))
     rng = np.random.default_rng(seed)
     hits = 1
     for _ in range(draws):

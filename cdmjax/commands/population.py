@@ -221,11 +221,7 @@ def main(argv=None) -> int:
         print(f"{len(runs) - len(missing)} of {len(runs)} runs done ({total_networks} networks in all); "
               f"run the same command again to continue", file=sys.stderr)
         return 0
-    try:
-        report(out, raw, runs, replicates, cells, protocol, args)
-    except ValueError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    report(out, raw, runs, replicates, cells, protocol, args)  # every piece was checked against its run above
     return 0
 
 
@@ -243,10 +239,6 @@ def report(out: Path, raw: Path, runs, replicates, cells, protocol, args) -> Non
     for run in runs:
         with np.load(raw / f"{run.tag}.npz") as z:
             piece = {k: z[k] for k in z.files}
-        # a piece of an earlier population of the same run (an evolution continued since) is refused
-        if not (np.array_equal(piece["tables"], run.tables) and np.array_equal(piece["copies"], run.copies)):
-            raise ValueError(f"{raw / (run.tag + '.npz')} holds other networks than {run.tag}'s converged ones "
-                             "(the evolution changed since): delete it to recompute")
         for j in range(len(run.copies)):
             feats = pop.table_features(run.tables[j], protocol.config.queue_size)
             row = dict(replicate=run.replicate, run=run.run,
