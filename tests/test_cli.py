@@ -1,5 +1,6 @@
 """The `cdmjax` command dispatches to the commands; `python -m experiments.X` runs the same."""
 
+import argparse
 import pkgutil
 from pathlib import Path
 
@@ -85,3 +86,85 @@ def test_renamed_flags_warn_mean_the_current_flag_and_are_listed_in_the_changelo
             assert f"`{name} {old}` → `{current}`" in changelog, (name, old)
             seen += 1
     assert seen == 15
+
+
+def test_every_flag_has_help_and_every_command_shows_its_defaults():
+    """Each command's --help explains every flag and shows the defaults (the shared formatter)."""
+    problems = []
+    for name, parser in _parsers().items():
+        if parser.formatter_class is not _flags.HelpFormatter:
+            problems.append(f"{name}: formatter {parser.formatter_class.__name__}, not _flags.HelpFormatter")
+        shown = [a for a in parser._actions if not isinstance(a, argparse._HelpAction) and a.help != argparse.SUPPRESS]
+        problems += [f"{name} {(a.option_strings or [a.dest])[0]}: no help" for a in shown
+                     if not (a.help or "").strip()]
+        if any(a.default is not None and a.option_strings for a in shown) and "default" not in parser.format_help():
+            problems.append(f"{name}: --help shows no default")
+    assert not problems, "\n".join(problems)
+
+
+def test_the_formatter_appends_a_default_unless_the_help_states_it():
+    parser = argparse.ArgumentParser(formatter_class=_flags.HelpFormatter)
+    parser.add_argument("--duration", type=float, default=400.0, help="seconds per run")
+    parser.add_argument("--settings", type=int, default=100, help="settings per cell (default 100)")
+    parser.add_argument("--json", action="store_true", help="print JSON")
+    text = " ".join(parser.format_help().split())
+    assert "seconds per run (default 400)" in text and "(default 100)" in text and text.count("default") == 2
+
+
+def test_evolved_is_repeatable_wherever_it_is_taken():
+    """--evolved keeps every value given, in order, and one --evolved is still one evolution."""
+    takers = {name: parser for name, parser in _parsers().items()
+              if not isinstance(parser._option_string_actions.get("--evolved"), (_flags.Renamed, type(None)))}
+    assert {"benchmark", "analyze", "population", "sweep", "front", "snapshots", "replay"} <= set(takers)
+    for name, parser in takers.items():
+        assert parser.parse_args(["--evolved", "a", "--evolved", "b"]).evolved == ["a", "b"], name
+        assert parser.parse_args(["--evolved", "a"]).evolved == ["a"], name
+    snapshots = takers["snapshots"]  # the old spelling adds to the list too
+    assert snapshots.parse_args(["--evolved", "a", "--evolution", "b"]).evolved == ["a", "b"]
+
+
+def _evolution(folder: Path, seed: int, runs=(0, 1), preset: str = "paper") -> Path:
+    """An evolution's folder: best_individuals.json and one snapshot, run r's genome filled with 10 r + seed."""
+    import numpy as np
+
+    from cdmjax.evolution.individuals import save_individuals
+    from cdmjax.mechanisms.network import N_GENES
+
+    inds = [dict(run=r, fitness=1.0, genome=np.full(N_GENES, 10 * r + seed)) for r in runs]
+    setup = {"setup": dict(seed=seed, network="ann", preset=preset)}
+    save_individuals(folder / "best_individuals.json", inds, extra=setup)
+    save_individuals(folder / "snapshots" / "best_gen0010.json", inds, extra=setup)
+    return folder
+
+
+def test_several_evolutions_networks_are_named_by_replicate_as_the_benchmark_names_them(tmp_path):
+    a, b = _evolution(tmp_path / "a", seed=1), _evolution(tmp_path / "b", seed=2, runs=(3,))
+    assert [n.name for n in _flags.evolved_networks([a])] == ["evo0", "evo1"]
+    networks = _flags.evolved_networks([a, str(b / "best_individuals.json")])
+    assert [n.name for n in networks] == ["s1-evo0", "s1-evo1", "s2-evo3"]
+    assert float(networks[2].genome[0]) == 32 and networks[2].network == "ann"
+
+    from cdmjax.commands import replay, snapshots, sweep
+
+    evolved = sweep.evolved_paths(["none", str(a), str(b)])  # 'none', the old default, adds no evolution
+    assert [e.name for e in sweep.sweep_rows(["vm"], evolved)] == ["vm", "s1-evo0", "s1-evo1", "s2-evo3"]
+    assert [(e.tag, sorted(e.individuals)) for e in snapshots.evolutions([a, b])] == [("s1", [10]), ("s2", [10])]
+    mech, genome = replay.evolved_network("s2-evo3", [str(a), str(b)])
+    assert mech.name == "ann" and float(genome[0]) == 32
+
+
+def test_a_missing_evolution_or_network_is_a_one_line_error_before_any_compute(tmp_path, capsys):
+    from cdmjax.commands import replay, snapshots, sweep
+
+    a, b = _evolution(tmp_path / "a", seed=1), _evolution(tmp_path / "b", seed=2, preset="argos")
+    missing, out = str(tmp_path / "missing"), tmp_path / "out"
+    cases = [(sweep.main, ["--evolved", str(a), "--evolved", missing], "no evolved individuals"),
+             (snapshots.main, ["--evolved", str(a), "--evolved", missing], "no snapshots"),
+             (snapshots.main, ["--evolved", str(a), "--evolved", str(b)], "different presets"),
+             (replay.main, ["--evolved", str(a), "--evolved", missing, "--mechanism", "evo0"], "no evolved individuals"),
+             (replay.main, ["--evolved", str(a), "--evolved", str(b), "--mechanism", "evo0"], "s1-evo0, s1-evo1, s2-evo0")]
+    for main, argv, message in cases:
+        assert main(argv + ["--out", str(out)]) == 2, argv
+        err = capsys.readouterr().err
+        assert message in err and err.startswith("error: ") and err.count("\n") == 1, (argv, err)
+    assert not out.exists()

@@ -27,7 +27,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from cdmjax.commands._flags import renamed
+from cdmjax.commands._flags import HelpFormatter, renamed
 from cdmjax import io, mechanisms
 from cdmjax.swarm import arena, simulator
 from cdmjax.analysis import figures, shap_analysis
@@ -142,14 +142,14 @@ def approaches_markdown(importances: dict, importances3: dict) -> list[str]:
 def parser() -> argparse.ArgumentParser:
     """The flags of `cdmjax analyze`."""
     ap = argparse.ArgumentParser(prog="cdmjax analyze", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+                                 formatter_class=HelpFormatter)
     ap.add_argument("--evolved", action="append", required=True,
                     help="best_individuals.json or the folder holding it; repeat for several evolutions")
-    ap.add_argument("--out", default="results/analysis")
+    ap.add_argument("--out", default="results/analysis", help="output folder")
     ap.add_argument("--difficulty", type=float, default=0.25, help="difficulty rho* of the input-distribution run (default 0.25)")
     renamed(ap, "--rho", "--difficulty", type=float)
-    ap.add_argument("--duration", type=float, default=200.0)
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--duration", type=float, default=200.0, help="seconds of the input-distribution run")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the input-distribution run")
     ap.add_argument("--preset", default="paper", type=preset_flag, help="model preset: " + PRESET_HELP)
     return ap
 

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cdmjax.commands._flags import renamed
+from cdmjax.commands._flags import HelpFormatter, renamed
 from cdmjax import benchmark, io, mechanisms, metrics
 from cdmjax.config import PRESET_HELP, preset_flag, validate_difficulty
 from cdmjax.evolution.individuals import is_network, load_individuals, network_name, network_of, replicate_tags
@@ -32,7 +32,7 @@ DEFAULT_MECHANISMS = ",".join(benchmark.PAPER_MECHANISMS)
 def parser() -> argparse.ArgumentParser:
     """The flags of `cdmjax benchmark`."""
     p = argparse.ArgumentParser(prog="cdmjax benchmark", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+                                formatter_class=HelpFormatter)
     p.add_argument("--mechanisms", default=DEFAULT_MECHANISMS,
                    help=f"comma-separated registry names (default {DEFAULT_MECHANISMS}; "
                         f"known: {', '.join(mechanisms.names())}); evolved networks are added with --evolved")

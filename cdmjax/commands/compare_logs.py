@@ -14,6 +14,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from cdmjax.commands._flags import HelpFormatter
 from cdmjax import io
 
 FIELDS = ("best_fitness", "mean_fitness", "min_fitness")
@@ -42,9 +43,9 @@ def compare(a, b) -> dict:
 def parser() -> argparse.ArgumentParser:
     """The flags of `cdmjax compare_logs`."""
     ap = argparse.ArgumentParser(prog="cdmjax compare_logs", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("first")
-    ap.add_argument("second")
+                                 formatter_class=HelpFormatter)
+    ap.add_argument("first", help="an evolution's folder (holding its log.csv)")
+    ap.add_argument("second", help="the other evolution's folder")
     return ap
 
 

@@ -20,6 +20,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from cdmjax.commands._flags import HelpFormatter
+
 HERE = Path(__file__).resolve().parents[2]  # this checkout
 
 
@@ -39,10 +41,10 @@ def row_key(row: dict) -> str:
 def parser() -> argparse.ArgumentParser:
     """The flags of `cdmjax compare_speed`."""
     ap = argparse.ArgumentParser(prog="cdmjax compare_speed", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+                                 formatter_class=HelpFormatter)
     ap.add_argument("--baseline", required=True, help="the other checkout (e.g. a git worktree of the previous commit)")
     ap.add_argument("--rounds", type=int, default=3, help="interleaved rounds (default 3)")
-    ap.add_argument("--json", action="store_true")
+    ap.add_argument("--json", action="store_true", help="print one JSON object with every rate")
     ap.add_argument("throughput_args", nargs=argparse.REMAINDER, help="-- then experiments.throughput's arguments")
     return ap
 

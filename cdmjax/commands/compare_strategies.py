@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from cdmjax import io
-from cdmjax.commands._flags import renamed
+from cdmjax.commands._flags import HelpFormatter, renamed
 from cdmjax.analysis import strategies as strat
 from cdmjax.config import validate_difficulty, validate_duration
 from cdmjax.evolution.individuals import FILENAME, is_network, network_key
@@ -42,7 +42,7 @@ DEFAULT_STRATEGIES = "paper_ga,SimpleGA,CMA_ES,Open_ES_Adam"
 def parser() -> argparse.ArgumentParser:
     """The flags of `cdmjax compare_strategies`."""
     p = argparse.ArgumentParser(prog="cdmjax compare_strategies", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+                                formatter_class=HelpFormatter)
     p.add_argument("--strategies", default=DEFAULT_STRATEGIES,
                    help=f"comma-separated strategy names of experiments.evolve (default {DEFAULT_STRATEGIES})")
     p.add_argument("--runs", type=int, default=5, help="independent runs per strategy, seeded from --seed (default 5)")

@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
+from cdmjax.commands._flags import HelpFormatter
 from cdmjax import io
 from cdmjax.analysis.population import beats
 from cdmjax.evolution.individuals import load_individuals
@@ -177,9 +178,9 @@ def markdown(rows: list[dict], pooled: list[dict]) -> str:
 def parser() -> argparse.ArgumentParser:
     """The flags of `cdmjax compare_variants`."""
     ap = argparse.ArgumentParser(prog="cdmjax compare_variants", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+                                 formatter_class=HelpFormatter)
     ap.add_argument("--variant", action="append", default=[], help="NAME=EVOLVED[:BENCHMARK]; the first is the baseline")
-    ap.add_argument("--out", default="results/variants")
+    ap.add_argument("--out", default="results/variants", help="output folder")
     return ap
 
 

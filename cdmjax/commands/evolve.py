@@ -28,7 +28,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from cdmjax.commands._flags import renamed
+from cdmjax.commands._flags import HelpFormatter, renamed
 from cdmjax import io
 from cdmjax.config import PRESET_HELP, preset_flag
 from cdmjax.evolution.individuals import FILENAME, save_individuals
@@ -42,7 +42,7 @@ LOG_FIELDS = ["run", "generation", "best_fitness", "mean_fitness", "min_fitness"
 def parser() -> argparse.ArgumentParser:
     """The flags of `cdmjax evolve`."""
     p = argparse.ArgumentParser(prog="cdmjax evolve", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+                                formatter_class=HelpFormatter)
     d = EvolutionSetup()
     p.add_argument("--runs", type=int, default=d.runs, help=f"independent runs (default {d.runs})")
     p.add_argument("--generations", type=int, default=d.generations,
@@ -53,7 +53,7 @@ def parser() -> argparse.ArgumentParser:
                         "learning rate 0.01) or an evosax algorithm name, e.g. CMA_ES, Open_ES, SimpleGA; "
                         "every strategy starts from the same U[-0.5, 0.5] population (a distribution-based "
                         "one centred on its best genome)")
-    p.add_argument("--seed", type=int, default=d.seed)
+    p.add_argument("--seed", type=int, default=d.seed, help="the evolution's seed (its runs, settings and keys)")
     p.add_argument("--preset", default=d.preset, type=preset_flag, help="model preset: " + PRESET_HELP)
     p.add_argument("--patterns", type=int, default=d.patterns,
                    help=f"evaluation patterns, each also run inverted (default {d.patterns})")

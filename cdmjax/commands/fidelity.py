@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cdmjax.commands._flags import renamed
+from cdmjax.commands._flags import HelpFormatter, renamed
 from cdmjax import benchmark, io, mechanisms, metrics
 from cdmjax.analysis.paper_table import cell_deviation, distance, paper_table
 from cdmjax.config import PRESET_HELP, preset_flag, get_preset, model_digest, override, validate_difficulty
@@ -66,7 +66,7 @@ def cell_cache(out: Path, protocol: benchmark.Protocol) -> benchmark.CellCache:
 def parser() -> argparse.ArgumentParser:
     """The flags of `cdmjax fidelity`."""
     ap = argparse.ArgumentParser(prog="cdmjax fidelity", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+                                 formatter_class=HelpFormatter)
     d = benchmark.Protocol
     ap.add_argument("--settings", type=int, default=d.settings, help=f"settings per cell (default {d.settings})")
     ap.add_argument("--preset", default="beeground", type=preset_flag, help="base preset (default beeground): " + PRESET_HELP)
@@ -79,7 +79,7 @@ def parser() -> argparse.ArgumentParser:
     renamed(ap, "--rho", "--difficulties")
     ap.add_argument("--duration", type=float, default=d.duration, help=f"seconds per run (default {d.duration:g})")
     ap.add_argument("--seed", type=int, default=d.seed, help=f"seed (default {d.seed})")
-    ap.add_argument("--out", default="results/fidelity")
+    ap.add_argument("--out", default="results/fidelity", help="output folder; finished cells are cached in its raw/")
     return ap
 
 

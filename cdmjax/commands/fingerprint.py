@@ -36,6 +36,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from cdmjax.commands._flags import HelpFormatter
 from cdmjax import io, mechanisms
 from cdmjax.config import NEIGHBOURS, get_preset, override, resized
 from cdmjax.swarm import arena, devices, simulator
@@ -180,7 +181,7 @@ def compare(got: dict, stored: dict) -> list[str]:
 def parser() -> argparse.ArgumentParser:
     """The flags of `cdmjax fingerprint`."""
     ap = argparse.ArgumentParser(prog="cdmjax fingerprint", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+                                 formatter_class=HelpFormatter)
     mode = ap.add_mutually_exclusive_group(required=True)
     mode.add_argument("--check", action="store_true", help="compare with the stored hashes; exit 1 on a difference")
     mode.add_argument("--write", action="store_true", help="compute every case and store its hashes")

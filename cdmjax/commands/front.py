@@ -49,7 +49,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from cdmjax import io, mechanisms
-from cdmjax.commands._flags import renamed
+from cdmjax.commands._flags import HelpFormatter, renamed
 from cdmjax.analysis import front
 from cdmjax.benchmark import Protocol
 from cdmjax.config import PRESET_HELP, preset_flag, get_preset, validate_difficulty
@@ -213,15 +213,17 @@ def parser() -> argparse.ArgumentParser:
     """The flags of `cdmjax front`."""
     d = FrontSetup()
     ap = argparse.ArgumentParser(prog="cdmjax front", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--representation", default=d.representation, choices=["table", "ann"])
-    ap.add_argument("--generations", type=int, default=d.generations)
-    ap.add_argument("--population", type=int, default=d.population, help="even, at least 4")
+                                 formatter_class=HelpFormatter)
+    ap.add_argument("--representation", default=d.representation, choices=["table", "ann"],
+                    help="what evolves: a colour-symmetric decision table or the paper's 4-3-1 network")
+    ap.add_argument("--generations", type=int, default=d.generations, help="generations of NSGA-II")
+    ap.add_argument("--population", type=int, default=d.population, help="rules per generation, even, at least 4")
     ap.add_argument("--settings", type=int, default=d.settings, help="settings per cell and generation")
-    ap.add_argument("--duration", type=float, default=d.duration)
-    ap.add_argument("--difficulties", default=",".join(f"{r:g}" for r in d.difficulties))
+    ap.add_argument("--duration", type=float, default=d.duration, help="seconds per run")
+    ap.add_argument("--difficulties", default=",".join(f"{r:g}" for r in d.difficulties),
+                    help="comma-separated difficulties rho* the objectives are averaged over")
     ap.add_argument("--max-bias", type=float, default=d.max_bias, help="colour bias allowed in every difficulty")
-    ap.add_argument("--seed", type=int, default=d.seed)
+    ap.add_argument("--seed", type=int, default=d.seed, help="seed of the settings, the run keys and the search")
     ap.add_argument("--preset", default=d.preset, type=preset_flag, help="model preset: " + PRESET_HELP)
     ap.add_argument("--benchmark-settings", type=int, default=1000,
                     help="settings per cell of the full-protocol benchmark of the front beside the named rules "
@@ -241,7 +243,7 @@ def parser() -> argparse.ArgumentParser:
                     help="(ann) an evolution's folder (or best_individuals.json) whose networks open the first "
                          "population beside random ones; repeat it for several")
     ap.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
-    ap.add_argument("--out", default="results/front")
+    ap.add_argument("--out", default="results/front", help="output folder")
     return ap
 
 

@@ -46,7 +46,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from cdmjax.commands._flags import renamed
+from cdmjax.commands._flags import HelpFormatter, renamed
 from cdmjax import benchmark, io, mechanisms
 from cdmjax.config import get_preset, model_record, same_model
 from cdmjax.evolution.fitness import FitnessTask, environments, evaluate
@@ -220,7 +220,7 @@ def _ints(text: str) -> list[int]:
 def parser() -> argparse.ArgumentParser:
     """The flags of `cdmjax gpu_check`."""
     ap = argparse.ArgumentParser(prog="cdmjax gpu_check", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+                                 formatter_class=HelpFormatter)
     ap.add_argument("--write-reference", action="store_true", help="store this machine's results as the reference")
     ap.add_argument("--reference", default=str(REFERENCE),
                     help="the CPU reference's file (default: docs/results/gpu_check_reference.json of the "

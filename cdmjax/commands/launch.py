@@ -25,6 +25,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from cdmjax.commands._flags import HelpFormatter
+
 
 def free_port() -> int:
     with socket.socket() as s:
@@ -35,7 +37,7 @@ def free_port() -> int:
 def parser() -> argparse.ArgumentParser:
     """The flags of `cdmjax launch`."""
     ap = argparse.ArgumentParser(prog="cdmjax launch", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+                                 formatter_class=HelpFormatter)
     ap.add_argument("--processes", type=int, default=2, help="processes to start (default 2)")
     ap.add_argument("--port", type=int, default=0, help="coordinator port (default: a free one)")
     ap.add_argument("--logs", default=None, help="folder for the other processes' output (default: discarded)")

@@ -42,6 +42,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from cdmjax.commands._flags import HelpFormatter
 from cdmjax import benchmark, io, mechanisms, metrics
 from cdmjax.analysis import population as pop
 from cdmjax.analysis.evolved import PAPER_MORE_ACCURATE
@@ -139,7 +140,7 @@ def cell_name(rho: float, dominant: str) -> str:
 def parser() -> argparse.ArgumentParser:
     """The flags of `cdmjax population`."""
     p = argparse.ArgumentParser(prog="cdmjax population", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter,
+                                formatter_class=HelpFormatter,
                                 epilog="Defaults are shown with each flag.")
     p.add_argument("--evolved", action="append", default=[], required=True,
                    help="an evolution's folder (its checkpoint.npz); repeat for replicates")

@@ -6,6 +6,9 @@
 `--seed` is the benchmark's seed and `--setting` the run's index in its cell (default 0):
 together they fix the setting and the run's key, so the replayed run is run `--setting`
 of `python -m experiments.benchmark --seed S` in that cell (same consensus time, tested).
+An evolved network is named as that benchmark names it: with the benchmark's --evolved
+flags (repeated for several evolutions), --mechanism evo3, or s1-evo3 for the network of
+run 3 of the evolution of seed 1.
 The file needs no network: the data and the player (a canvas, a time slider, play/pause,
 the share of White opinions over time) are inline. Robots are drawn as discs filled with
 their opinion's colour on the tile floor (light grey: White tiles, dark grey: Black
@@ -25,10 +28,10 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from cdmjax.commands._flags import renamed
+from cdmjax.commands._flags import HelpFormatter, add_evolved, evolved_networks, renamed
 from cdmjax import benchmark, io, mechanisms
 from cdmjax.config import PRESET_HELP, preset_flag, validate_difficulty
-from cdmjax.evolution.individuals import is_network, load_individuals, network_name, network_of
+from cdmjax.evolution.individuals import is_network
 from cdmjax.swarm import simulator
 from cdmjax.swarm.arena import COLOURS
 
@@ -143,21 +146,33 @@ def parser() -> argparse.ArgumentParser:
     """The flags of `cdmjax replay`."""
     d = benchmark.Protocol
     ap = argparse.ArgumentParser(prog="cdmjax replay", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+                                 formatter_class=HelpFormatter)
     ap.add_argument("--mechanism", default="hc2", help=f"a registered rule ({', '.join(mechanisms.names())}), "
-                    "or evo<k> with --evolved")
-    ap.add_argument("--evolved", default=None, help="best_individuals.json (or its folder) for --mechanism evo<k>")
+                    "or an evolved network with --evolved: evo<k>, or s<seed>-evo<k> for several evolutions")
+    add_evolved(ap, "an evolution's folder (or its best_individuals.json) holding the network --mechanism names; "
+                    "repeat it as for the benchmark: the networks are then named by replicate (s1-evo3)")
     ap.add_argument("--difficulty", type=float, default=0.52, help="difficulty rho* (default 0.52)")
     renamed(ap, "--rho", "--difficulty", type=float)
     renamed(ap, "--network", "--mechanism")
-    ap.add_argument("--dominant", default=COLOURS[0], choices=COLOURS)
+    ap.add_argument("--dominant", default=COLOURS[0], choices=COLOURS, help="the dominant colour")
     ap.add_argument("--seed", type=int, default=d.seed, help=f"the benchmark's seed (default {d.seed})")
     ap.add_argument("--setting", type=int, default=0, help="the run's index in its benchmark cell (default 0)")
     ap.add_argument("--duration", type=float, default=d.duration, help=f"seconds (default {d.duration:g})")
     ap.add_argument("--preset", default=d.preset, type=preset_flag, help="model preset: " + PRESET_HELP)
     ap.add_argument("--stride", type=int, default=10, help="steps per frame (default 10 = 0.5 s)")
-    ap.add_argument("--out", default="run.html")
+    ap.add_argument("--out", default="run.html", help="the HTML file written")
     return ap
+
+
+def evolved_network(name: str, evolved: list[str]):
+    """(network mechanism, genome) of the network `name` of the evolutions `evolved`, named as
+    a benchmark of them names it; ValueError otherwise."""
+    if not is_network(name):
+        raise ValueError(f"with --evolved, --mechanism must name an evolved network (evo<k>), got {name!r}")
+    networks = {n.name: n for n in evolved_networks(evolved)}
+    if name not in networks:
+        raise ValueError(f"{name} is not in {', '.join(evolved)}; the networks there are {', '.join(networks)}")
+    return mechanisms.get(networks[name].network), networks[name].genome
 
 
 def main(argv=None) -> int:
@@ -169,13 +184,7 @@ def main(argv=None) -> int:
         protocol = benchmark.Protocol(duration=args.duration, seed=args.seed, preset=args.preset)
         mech_params = None
         if args.evolved:
-            name = args.mechanism
-            if not is_network(name):
-                raise ValueError(f"with --evolved, --mechanism must name an evolved network (evo<k>), got {name!r}")
-            inds = {network_name(i["run"]): i for i in load_individuals(args.evolved)}
-            if name not in inds:
-                raise ValueError(f"{name} is not in {args.evolved}; it holds {', '.join(inds)}")
-            mech, mech_params = mechanisms.get(network_of(args.evolved)), np.asarray(inds[name]["genome"], np.float32)
+            mech, mech_params = evolved_network(args.mechanism, args.evolved)
         else:
             mech = mechanisms.get(args.mechanism)
             if mech.name.startswith("ann"):

@@ -20,6 +20,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from cdmjax.commands._flags import HelpFormatter
 from cdmjax import io
 from cdmjax.analysis import figures, tables
 from cdmjax.evolution.individuals import is_network
@@ -34,9 +35,9 @@ def find(root: Path, name: str) -> Path | None:
 def parser() -> argparse.ArgumentParser:
     """The flags of `cdmjax report`."""
     ap = argparse.ArgumentParser(prog="cdmjax report", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+                                 formatter_class=HelpFormatter)
     ap.add_argument("--results", required=True, help="folder with summary.csv (and shap.csv, inputs.csv)")
-    ap.add_argument("--out", default="results/report")
+    ap.add_argument("--out", default="results/report", help="output folder")
     return ap
 
 

@@ -21,11 +21,13 @@ import argparse
 import json
 import sys
 import time
+import zlib
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from cdmjax.commands._flags import HelpFormatter
 from cdmjax import invariants, mechanisms
 from cdmjax.swarm import arena
 from cdmjax.config import PRESETS, get_preset
@@ -37,7 +39,8 @@ MECHANISMS = ("vm", "mr", "hc1", "hc2", "dc", "ann")
 
 def run_one(preset_name: str, mech_name: str, runs: int, n_steps: int, seed: int) -> dict:
     p = get_preset(preset_name)
-    key = jax.random.fold_in(jax.random.PRNGKey(seed), hash((preset_name, mech_name)) % (1 << 30))
+    # a stable hash of the case (Python's str hash is salted per process)
+    key = jax.random.fold_in(jax.random.PRNGKey(seed), zlib.crc32(f"{preset_name}/{mech_name}".encode()) % (1 << 30))
     k_rho, k_set, k_run, k_gen = jax.random.split(key, 4)
     settings = []
     rhos = np.asarray(jax.random.choice(k_rho, jnp.array([0.25, 0.52, 0.67, 0.82]), (runs,)))
@@ -58,14 +61,15 @@ def run_one(preset_name: str, mech_name: str, runs: int, n_steps: int, seed: int
 def parser() -> argparse.ArgumentParser:
     """The flags of `cdmjax soak`."""
     ap = argparse.ArgumentParser(prog="cdmjax soak", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+                                 formatter_class=HelpFormatter)
     ap.add_argument("--robot-steps", type=float, default=1e8, help="total robot-steps (default 1e8)")
     ap.add_argument("--min-per-combination", type=float, default=1e6,
                     help="robot-steps at least per preset x mechanism (default 1e6)")
     ap.add_argument("--runs", type=int, default=64, help="runs per combination (default 64)")
-    ap.add_argument("--presets", default=",".join(PRESETS))
-    ap.add_argument("--mechanisms", default=",".join(MECHANISMS))
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--presets", default=",".join(PRESETS), help="comma-separated model presets")
+    ap.add_argument("--mechanisms", default=",".join(MECHANISMS),
+                    help="comma-separated mechanisms; ann with random genomes U[-4, 4]")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the settings, difficulties and genomes")
     return ap
 
 

@@ -10,8 +10,9 @@ robots with the arena grown at the preset's tile size to keep the density
 (--fixed-arena keeps it); queue capacity 1, 2, 4, 8 (l = |Q| / |Q|max); floor
 structure: uniform tiles (scale 0) and clustered floors at smoothing scales 1, 2, 4
 tiles, always with the exact tile count of rho*. Rows: the rules named by --mechanisms
-and each evolved network of --evolved (a best_individuals.json or its folder; "none"
-for rules only).
+and each evolved network of --evolved (an evolution's folder or its best_individuals.json;
+repeat it for several evolutions, whose rows are then named by replicate, s1-evo3, as the
+benchmark names them; "none" for rules only).
 
 Writes sweep.csv (one tidy row per row x grid point x colour x rho*: T_N, E_N, the
 consensus fraction, the Kaplan-Meier restricted mean and median of the consensus time
@@ -33,11 +34,10 @@ import sys
 import time
 from pathlib import Path
 
-from cdmjax.commands._flags import renamed
+from cdmjax.commands._flags import HelpFormatter, add_evolved, evolved_networks, renamed
 from cdmjax import benchmark, io, mechanisms, sweep
 from cdmjax.analysis import figures, scaling
 from cdmjax.config import PRESET_HELP, preset_flag, validate_difficulty
-from cdmjax.evolution import individuals as indiv
 from cdmjax.evolution.loop import NETWORKS
 from cdmjax.swarm.arena import COLOURS
 
@@ -46,7 +46,7 @@ def parser() -> argparse.ArgumentParser:
     """The flags of `cdmjax sweep`."""
     d = benchmark.Protocol
     ap = argparse.ArgumentParser(prog="cdmjax sweep", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+                                 formatter_class=HelpFormatter)
     ap.add_argument("--difficulties", default="0.52", help="comma-separated difficulties rho* (default 0.52)")
     renamed(ap, "--rho", "--difficulties")
     ap.add_argument("--settings", type=int, default=100, help="settings per cell (default 100)")
@@ -54,19 +54,34 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--seed", type=int, default=d.seed, help=f"seed (default {d.seed})")
     ap.add_argument("--preset", default="paper", type=preset_flag, help="base model (default paper): " + PRESET_HELP)
     ap.add_argument("--mechanisms", default="vm,mr,hc1,hc2,dc", help="rules (default vm,mr,hc1,hc2,dc)")
-    ap.add_argument("--evolved", default="none",
-                    help="evolved networks, a best_individuals.json or its folder, e.g. docs/results/evolution in "
-                         "the checkout; 'none' (the default) for the rules only")
+    add_evolved(ap, "an evolution's folder (or its best_individuals.json), e.g. docs/results/evolution in the "
+                    "checkout, whose networks are swept beside the rules; repeat it for several evolutions, whose "
+                    "rows are then named by replicate (s1-evo3); 'none' adds none (without networks: the rules only)")
     ap.add_argument("--grid", action="append", default=[], metavar="AXIS=V1,V2,...",
                     help=f"replace an axis's values; axes: {', '.join(sweep.AXES)} (repeatable)")
     ap.add_argument("--full", action="store_true", help="every combination instead of one axis at a time")
     ap.add_argument("--fixed-arena", action="store_true", help="keep the arena's size for every swarm size")
-    ap.add_argument("--out", default="results/sweep")
+    ap.add_argument("--out", default="results/sweep", help="output folder; finished cells are cached in its raw/")
     return ap
 
 
 def parse(argv):
     return parser().parse_args(argv)
+
+
+def evolved_paths(values: list[str]) -> list[str]:
+    """The evolutions of --evolved; 'none' (the rules only, the single flag's old default) adds none."""
+    return [v for v in values if v.lower() != "none"]
+
+
+def sweep_rows(rules: list[str], evolved: list[str]) -> list[sweep.Entry]:
+    """The sweep's rows, checked before any compute: the rules by name, then every network of
+    the evolutions `evolved` (evo<run>, or <replicate>-evo<run> for several evolutions)."""
+    for r in rules:
+        if mechanisms.get(r).name in NETWORKS:
+            raise ValueError(f"{r} needs a genome: give networks with --evolved")
+    networks = [sweep.Entry(n.name, mechanisms.get(n.network), n.genome) for n in evolved_networks(evolved)]
+    return sweep.entries(rules) + networks
 
 
 def main(argv=None) -> int:
@@ -78,12 +93,8 @@ def main(argv=None) -> int:
         rhos = [validate_difficulty(float(x)) for x in args.difficulties.split(",") if x.strip()]
         grid = sweep.parse_grid(args.grid)
         rules = [x.strip() for x in args.mechanisms.split(",") if x.strip()]
-        for r in rules:
-            if mechanisms.get(r).name in NETWORKS:
-                raise ValueError(f"{r} needs a genome: give networks with --evolved")
-        inds = None if args.evolved.lower() == "none" else indiv.load_individuals(args.evolved)
-        network = "ann" if inds is None else indiv.network_of(args.evolved)
-        rows_of = sweep.entries(rules, inds, network)
+        evolved = evolved_paths(args.evolved)
+        rows_of = sweep_rows(rules, evolved)
         if not rows_of:
             raise ValueError("nothing to sweep: no --mechanisms and --evolved none")
         points = sweep.grid_points(protocol.preset, grid, args.full)
@@ -135,7 +146,7 @@ def main(argv=None) -> int:
         paths += figures.growth_figure(sized, growth, out / "growth")
     io.atomic_write_json(out / "setup.json", dict(
         protocol.record(), rhos=rhos, grid={a: list(grid[a]) for a in sweep.AXES}, full=args.full,
-        fixed_arena=args.fixed_arena, rows=[e.name for e in rows_of], evolved=args.evolved,
+        fixed_arena=args.fixed_arena, rows=[e.name for e in rows_of], evolved=evolved,
         points=len(points), kernel_shapes=len(groups), wall_s=round(wall, 1)))
     print(f"wrote {out / 'sweep.csv'} ({len(rows)} rows) and {len(paths)} figures in {wall:.0f} s", file=sys.stderr)
     return 0

@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cdmjax.commands._flags import renamed
+from cdmjax.commands._flags import HelpFormatter, renamed
 from cdmjax import io, mechanisms
 from cdmjax.benchmark import DOMINANTS, PAPER_DIFFICULTIES, Protocol, cell_settings
 from cdmjax.config import PRESET_HELP, preset_flag, validate_difficulty
@@ -108,14 +108,15 @@ def run(tables, protocol: Protocol, rho: float, dominant: str) -> list[dict]:
 def parser() -> argparse.ArgumentParser:
     """The flags of `cdmjax table_search`."""
     ap = argparse.ArgumentParser(prog="cdmjax table_search", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+                                 formatter_class=HelpFormatter)
     ap.add_argument("--mechanism", default="hc2", help="the deterministic registered rule whose flips are searched "
                     "(default hc2)")
     renamed(ap, "--base", "--mechanism")
-    ap.add_argument("--difficulties", default=",".join(f"{r:g}" for r in PAPER_DIFFICULTIES))
+    ap.add_argument("--difficulties", default=",".join(f"{r:g}" for r in PAPER_DIFFICULTIES),
+                    help="comma-separated difficulties rho*")
     ap.add_argument("--settings", type=int, default=300, help="settings per cell (default 300)")
-    ap.add_argument("--duration", type=float, default=400.0)
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--duration", type=float, default=400.0, help="seconds per run")
+    ap.add_argument("--seed", type=int, default=0, help="the benchmark's seed of settings and runs")
     ap.add_argument("--preset", default="paper", type=preset_flag, help="model preset: " + PRESET_HELP)
     ap.add_argument("--flips", default="", help="only the flips of these inputs, 'Q,white,g,o;...' (each with "
                     "its mirror; default: all 30)")

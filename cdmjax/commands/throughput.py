@@ -27,6 +27,7 @@ import sys
 
 import jax
 
+from cdmjax.commands._flags import HelpFormatter
 from cdmjax.config import PRESET_HELP, preset_flag
 from cdmjax.perf import (ALL_PAIRS_UP_TO, REPEATS, cpu_model, measure_benchmark, measure_evolution, measure_numpy, projection,
                          step_cost)
@@ -41,7 +42,7 @@ def _unsure(row) -> str:
 def parser() -> argparse.ArgumentParser:
     """The flags of `cdmjax throughput`."""
     ap = argparse.ArgumentParser(prog="cdmjax throughput", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+                                 formatter_class=HelpFormatter)
     ap.add_argument("--batches", default="64,256,1024,4096", help="benchmark-kernel batch sizes")
     ap.add_argument("--populations", default="10,50", help="evolution-kernel populations (x 10 runs x 6 envs)")
     ap.add_argument("--robots", default="", help="also time the benchmark kernel at these swarm sizes "
