@@ -42,6 +42,8 @@ from cdmjax.evolution.fitness import swarm_fitness
 inds = evo.best_individuals(state)
 runs = evo.evaluation_runs(np.stack([i["genome"] for i in inds]), int(state.generation))  # simulate(), not the batched fitness
 assert np.allclose(np.asarray(swarm_fitness(runs.late_correct_fraction, "min")), best[-1]), (runs.late_correct_fraction, best[-1])
+assert wide.setup.genome_size == (4 * 4 + 4) + (4 * 4 + 4) + (4 + 1) and wide_state.population.shape[-1] == 45
+assert int(wide_state.generation) == wide.setup.generations
 """,
     "04_shap.ipynb": """
 assert np.abs(values.sum(1) + res["base_value"] - model(data)).max() < 1e-9

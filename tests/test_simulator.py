@@ -325,7 +325,7 @@ def test_unmodulated_dissemination_ignores_the_quality():
                       samples=jnp.array([10.0, 10.0]), matches=jnp.array([2.0, 9.0]),
                       heard_once=jnp.array([False, False]), quality=jnp.zeros(2))
     roles = phases.Roles(sender=jnp.zeros(2, bool), listener=jnp.zeros(2, bool), deciding=jnp.zeros(2, bool),
-                         ending=jnp.ones(2, bool))
+                         ending=jnp.ones(2, bool), sampling=jnp.zeros(2, bool))
     mod, flat = phases.restart(ph, roles, u, prm, True), phases.restart(ph, roles, u, prm, False)
     np.testing.assert_allclose(np.asarray(mod.quality), [0.2, 0.9], rtol=1e-6)  # rho_hat kept for messages
     np.testing.assert_allclose(np.asarray(flat.quality), [0.2, 0.9], rtol=1e-6)
@@ -456,3 +456,18 @@ def test_decisions_of_the_deciding_robots_alone_are_the_dense_decisions():
             got = decide(deciding)
             np.testing.assert_array_equal(np.asarray(got)[d], np.asarray(dense)[d], err_msg=name)
             assert got.dtype == jnp.int32
+
+
+def test_step_and_simulate_refuse_vmap(preset):
+    # vmapped, every lax.cond of the step would run both branches: they batch runs themselves
+    settings, keys = settings_and_keys(preset, 2)
+    mech = mechanisms.get("hc2")
+    one = lambda s, k: simulator.simulate(mech, jax.tree_util.tree_map(lambda x: x[None], s), k[None],  # noqa: E731
+                                          preset.config, preset.params, 1.0)
+    with pytest.raises(ValueError, match="refuse jax.vmap"):
+        jax.vmap(one)(settings, keys)
+    states, _, st = simulator.start(keys, settings, preset.config, preset.params)
+    with pytest.raises(ValueError, match="refuse jax.vmap"):
+        jax.vmap(lambda t: simulator.step(states, t, st, None, mech, preset.config, preset.params))(jnp.arange(2))
+    # unbatched calls go through, jitted or not
+    assert simulator.step(states, 0, st, None, mech, preset.config, preset.params).opinion.shape == (20, 2)

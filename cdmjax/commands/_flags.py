@@ -47,6 +47,24 @@ def add_evolved(parser: argparse.ArgumentParser, help: str) -> None:
     parser.add_argument("--evolved", action="append", default=[], help=help)
 
 
+def add_import(parser: argparse.ArgumentParser) -> None:
+    """The --import flag, repeatable: Python modules that register mechanisms or networks."""
+    parser.add_argument("--import", dest="imports", action="append", default=[], metavar="MODULE",
+                        help="import this Python module first (repeatable), so that the mechanisms and networks "
+                             "it registers can be named")
+
+
+def import_modules(names) -> None:
+    """Import each module of --import; ValueError naming the one that fails."""
+    import importlib
+
+    for name in names:
+        try:
+            importlib.import_module(name)
+        except Exception as e:  # any failure of a user's module is the user's error message
+            raise ValueError(f"--import {name}: {type(e).__name__}: {e}") from None
+
+
 class Network(NamedTuple):
     """One evolved network of --evolved: its row name, network mechanism and genome."""
 

@@ -21,8 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-from cdmjax.commands._flags import HelpFormatter, renamed
+from cdmjax.commands._flags import HelpFormatter, add_import, import_modules, renamed
 from cdmjax import benchmark, io, mechanisms, metrics
+from cdmjax.mechanisms import networks
 from cdmjax.config import PRESET_HELP, preset_flag, validate_difficulty
 from cdmjax.evolution.individuals import is_network, load_individuals, network_name, network_of, replicate_tags
 
@@ -55,6 +56,7 @@ def parser() -> argparse.ArgumentParser:
                    help="draw the Black cells' settings and run keys independently of the White ones "
                         "(default: Black mirrors White with the same keys, tested as paired samples)")
     p.add_argument("--batch-size", type=int, default=1000, help="runs per jitted call (default 1000)")
+    add_import(p)
     p.add_argument("--out", default="results/benchmark", help="output folder (default results/benchmark)")
     return p
 
@@ -65,6 +67,7 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 def resolve(args):
     """Check every input before any compute; returns (mechanism entries, difficulties, protocol)."""
+    import_modules(args.imports)
     protocol = benchmark.Protocol(settings=args.settings, duration=args.duration, seed=args.seed,
                                   preset=args.preset, independent_colours=args.independent_colours)
     rhos = [validate_difficulty(float(x)) for x in args.difficulties.split(",") if x.strip()]
@@ -79,8 +82,8 @@ def resolve(args):
     entries = []  # (row name, Mechanism, params)
     for name in [m.strip() for m in args.mechanisms.split(",") if m.strip()]:
         mech = mechanisms.get(name)
-        if mech.name.startswith("ann"):
-            raise ValueError("'ann' needs genomes: pass evolved networks with --evolved PATH")
+        if networks.evolvable(mech.name):
+            raise ValueError(f"{name!r} is a network and needs genomes: pass evolved networks with --evolved PATH")
         entries.append((name, mech, None))
     if args.evolved_runs and not args.evolved:
         raise ValueError("--evolved-runs needs --evolved")

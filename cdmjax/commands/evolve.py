@@ -28,12 +28,12 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from cdmjax.commands._flags import HelpFormatter, renamed
+from cdmjax.commands._flags import HelpFormatter, add_import, import_modules, renamed
 from cdmjax import io
 from cdmjax.config import PRESET_HELP, preset_flag
 from cdmjax.evolution.individuals import FILENAME, save_individuals
 from cdmjax.evolution.fitness import VARIANTS
-from cdmjax.evolution.loop import (NETWORKS, Evolution, EvolutionSetup, load_checkpoint, save_checkpoint,
+from cdmjax.evolution.loop import (Evolution, EvolutionSetup, load_checkpoint, save_checkpoint,
                                    strategy_names)
 
 LOG_FIELDS = ["run", "generation", "best_fitness", "mean_fitness", "min_fitness", "wall_s", "unsure_genomes"]
@@ -76,11 +76,17 @@ def parser() -> argparse.ArgumentParser:
                    help="seconds per evaluation at each of --difficulties (default: --duration scaled with "
                         "HC2's mean consensus time, 200, 280, 350, 430 s at the paper's four: as many "
                         "consensus times at every difficulty as the paper's 200 s at 0.25)")
-    p.add_argument("--network", default=d.network, choices=list(NETWORKS),
-                   help="ann (the paper's, default), ann_half_empty (w = 0.5 instead of 0 when the queue "
-                        "is empty: a colour-symmetric input) or ann_table (the ANN looked up in its decision "
+    p.add_argument("--network", default=d.network,
+                   help="ann (the paper's), ann_half_empty (w = 0.5 instead of 0 when the queue "
+                        "is empty: a colour-symmetric input), ann_table (the ANN looked up in its decision "
                         "table, built once per run: faster, and equal to ann except where an output lies "
-                        "within float32 rounding of 0.5)")
+                        "within float32 rounding of 0.5), ann_no_bias (its bias genes read as 0), "
+                        "ann_hidden<H> (H hidden units, as --hidden) or a network registered with "
+                        "mechanisms.register_network in a module given to --import")
+    p.add_argument("--hidden", type=int, default=None,
+                   help="the paper's network with this many hidden units (--network ann_hidden<H>; the "
+                        "paper's has 3)")
+    add_import(p)
     p.add_argument("--start-from", default="",
                    help="start from the last population of another evolution (its checkpoint.npz, or the "
                         "folder holding it; same --runs, --population and --strategy) instead of the "
@@ -149,6 +155,12 @@ def main(argv=None) -> int:
     out = Path(args.out)
     ckpt = out / "checkpoint.npz"
     try:
+        import_modules(args.imports)
+        if args.hidden is not None:
+            if args.network != EvolutionSetup.network:
+                raise ValueError("--hidden and --network name the network twice: give one")
+            from cdmjax.mechanisms.networks import hidden_network
+            args.network = hidden_network(args.hidden)
         setup = setup_from_args(args)
         if args.strategy not in strategy_names():
             raise ValueError(f"unknown strategy {args.strategy!r}; known: {', '.join(strategy_names())}")

@@ -38,7 +38,7 @@ from cdmjax.commands._flags import HelpFormatter, add_evolved, evolved_networks,
 from cdmjax import benchmark, io, mechanisms, sweep
 from cdmjax.analysis import figures, scaling
 from cdmjax.config import PRESET_HELP, preset_flag, validate_difficulty
-from cdmjax.evolution.loop import NETWORKS
+from cdmjax.mechanisms import networks
 from cdmjax.swarm.arena import COLOURS
 
 
@@ -78,10 +78,10 @@ def sweep_rows(rules: list[str], evolved: list[str]) -> list[sweep.Entry]:
     """The sweep's rows, checked before any compute: the rules by name, then every network of
     the evolutions `evolved` (evo<run>, or <replicate>-evo<run> for several evolutions)."""
     for r in rules:
-        if mechanisms.get(r).name in NETWORKS:
+        if networks.evolvable(mechanisms.get(r).name):
             raise ValueError(f"{r} needs a genome: give networks with --evolved")
-    networks = [sweep.Entry(n.name, mechanisms.get(n.network), n.genome) for n in evolved_networks(evolved)]
-    return sweep.entries(rules) + networks
+    evolved_rows = [sweep.Entry(n.name, mechanisms.get(n.network), n.genome) for n in evolved_networks(evolved)]
+    return sweep.entries(rules) + evolved_rows
 
 
 def main(argv=None) -> int:

@@ -25,13 +25,14 @@ def strategy_names() -> list[str]:
     return [*EXTRA_STRATEGIES, *sorted(algorithms)]
 
 
-def make_strategy(name: str, population: int, mutation: str = "uniform"):
-    """The named algorithm over flat genomes of N_GENES, with its default params.
+def make_strategy(name: str, population: int, mutation: str = "uniform", genome_size: int = N_GENES):
+    """The named algorithm over flat genomes of `genome_size` (the paper network's by
+    default), with its default params.
 
     "paper_ga" is the paper's GA (paper_ga.PaperGA, with its `mutation`), "Open_ES_Adam" evosax's Open_ES
     with optax.adam(OPEN_ES_ADAM_LEARNING_RATE); any other name is an evosax algorithm.
     """
-    template = jnp.zeros((N_GENES,))
+    template = jnp.zeros((genome_size,))
     if name == "paper_ga":
         return paper_ga.PaperGA(population, template, mutation=mutation)
     from evosax.algorithms import algorithms

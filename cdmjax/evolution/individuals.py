@@ -75,8 +75,11 @@ def replicate_tags(paths) -> list[str]:
 
 def save_individuals(path, individuals: list[dict], extra: dict | None = None) -> None:
     """Atomically write individuals [{run, fitness, generation, genome}] to `path`."""
-    doc = {"format": FORMAT, "network": "4-3-1 sigmoid MLP, genome = flax params raveled (jax.flatten_util)",
-           "n_genes": N_GENES, **(extra or {}),
+    sizes = {int(np.asarray(i["genome"]).size) for i in individuals}
+    if len(sizes) > 1:
+        raise ValueError(f"individuals of several genome sizes: {sorted(sizes)}")
+    doc = {"format": FORMAT, "network": "the setup's network, genome = flax params raveled (jax.flatten_util)",
+           "n_genes": sizes.pop() if sizes else N_GENES, **(extra or {}),
            "individuals": [dict(run=int(i["run"]), fitness=float(i["fitness"]),
                                 generation=int(i.get("generation", -1)),
                                 genome=[float(g) for g in np.asarray(i["genome"]).ravel()])
@@ -103,13 +106,26 @@ def load_individuals(path) -> list[dict]:
             arr = np.asarray(genome, dtype=float)
         except (TypeError, ValueError):
             raise ValueError(f"{path}: run {ind.get('run')} has a genome that is not a list of numbers") from None
-        if arr.ndim != 1 or arr.size != N_GENES:
-            raise ValueError(f"{path}: run {ind.get('run')} has a genome of shape {arr.shape}, expected ({N_GENES},)")
+        n_genes = _genome_size(doc)
+        if arr.ndim != 1 or arr.size != n_genes:
+            raise ValueError(f"{path}: run {ind.get('run')} has a genome of shape {arr.shape}, expected ({n_genes},)")
         if not np.all(np.isfinite(arr)):
             raise ValueError(f"{path}: run {ind.get('run')} has non-finite genes")
     if not doc.get("individuals"):
         raise ValueError(f"{path} holds no individuals")
     return doc["individuals"]
+
+
+def _genome_size(doc: dict) -> int:
+    """The genome size a best_individuals document's network has (its setup's network;
+    the paper network's 19 without one)."""
+    network = doc.get("setup", {}).get("network", "ann")
+    from cdmjax.mechanisms.networks import genome_size
+    try:
+        return genome_size(network)
+    except ValueError:
+        raise ValueError(f"the individuals' network {network!r} is not registered: import the module that "
+                         "registers it (--import)") from None
 
 
 def network_of(path) -> str:

@@ -27,7 +27,6 @@ from cdmjax import io, mechanisms
 from cdmjax.config import get_preset, model_record, same_model
 from cdmjax.evolution import paper_ga
 from cdmjax.evolution.fitness import environments, evaluate, window
-from cdmjax.mechanisms.network import N_GENES
 from cdmjax.swarm import devices
 from cdmjax.swarm.devices import Execution
 from cdmjax.evolution.setup import NETWORKS, EvolutionSetup  # noqa: F401  (re-exported)
@@ -65,7 +64,7 @@ class Evolution:
         preset = get_preset(setup.preset)
         self.config, self.params = preset.config, preset.params
         self.task = setup.task()
-        self.es = make_strategy(setup.strategy, setup.population, setup.mutation)
+        self.es = make_strategy(setup.strategy, setup.population, setup.mutation, setup.genome_size)
         if es_params is None:
             es_params = self.es.default_params
             if setup.strategy == "paper_ga":
@@ -128,7 +127,7 @@ class Evolution:
         s = self.setup
         keys = self._gen_keys(run_keys, jnp.int32(0))
         init_range = getattr(self.es_params, "init_range", s.init_range)
-        return jax.vmap(lambda k: paper_ga.initial_population(k, s.population, N_GENES, init_range))(keys[:, 0])
+        return jax.vmap(lambda k: paper_ga.initial_population(k, s.population, s.genome_size, init_range))(keys[:, 0])
 
     def _start_state(self, run_keys, pop, fitness) -> EvolutionState:
         # A population-based algorithm starts from the first generation; a
@@ -189,7 +188,7 @@ class Evolution:
     def state_template(self) -> EvolutionState:
         """Shapes and dtypes of the state, without computing it (for restoring checkpoints)."""
         s = self.setup
-        pop = jax.ShapeDtypeStruct((s.runs, s.population, N_GENES), jnp.float32)
+        pop = jax.ShapeDtypeStruct((s.runs, s.population, s.genome_size), jnp.float32)
         fitness = jax.ShapeDtypeStruct((s.runs, s.population), jnp.float32)
         return jax.eval_shape(self._start_state, self.run_keys, pop, fitness)
 

@@ -12,7 +12,7 @@ import dataclasses
 from cdmjax.config import get_preset, validate_difficulty, validate_duration
 from cdmjax.evolution.fitness import VARIANTS, FitnessTask
 
-# mechanisms driven by a genome of N_GENES
+# the paper network's mechanisms (cdmjax.mechanisms.networks has every evolvable network)
 NETWORKS = ("ann", "ann_half_empty", "ann_table", "ann_direct", "ann_half_empty_direct", "ann_no_bias",
             "ann_no_bias_direct")
 
@@ -42,7 +42,9 @@ class EvolutionSetup:
         network: the network mechanism evolved: "ann", the paper's (by its decision
             table, the direct network where the table is unsure; the same decisions as
             "ann_direct", the network evaluated robot by robot), "ann_half_empty" (and
-            its "ann_half_empty_direct"), or "ann_table", the table alone.
+            its "ann_half_empty_direct"), "ann_table", the table alone, "ann_no_bias",
+            the paper's network with another hidden size ("ann_hidden<H>"), or any
+            network registered with mechanisms.register_network (cdmjax/mechanisms/networks.py).
         difficulties: evaluate at these rho* (P patterns and inverses each) instead of
             `rho` alone; () is the paper's single difficulty.
         durations: seconds per evaluation at each of `difficulties` (() for
@@ -111,8 +113,7 @@ class EvolutionSetup:
         if VARIANTS[self.fitness][0] == "late" and not 0 < self.late_window <= shortest:
             raise ValueError(f"late_window must lie in (0, {shortest:g}] s (the shortest evaluation), "
                              f"got {self.late_window}")
-        if self.network not in NETWORKS:
-            raise ValueError(f"unknown network {self.network!r}; known: {', '.join(NETWORKS)}")
+        self.genome_size  # ValueError for a name that is not a network
         get_preset(self.preset)
         for name in ("init_range", "mutation_range"):
             if not getattr(self, name) > 0:
@@ -123,8 +124,14 @@ class EvolutionSetup:
             raise ValueError(f"mutation and reevaluate_elite are the paper GA's; strategy {self.strategy!r} "
                              "has its own steps")
         from cdmjax.evolution.algorithms import make_strategy  # (evosax: not needed to read a setup)
-        make_strategy(self.strategy, self.population, self.mutation)
+        make_strategy(self.strategy, self.population, self.mutation, self.genome_size)
         return self
+
+    @property
+    def genome_size(self) -> int:
+        """The evolved network's genome size (its parameter count)."""
+        from cdmjax.mechanisms.networks import genome_size
+        return genome_size(self.network)
 
     def task(self) -> FitnessTask:
         """The fitness task this setup evaluates."""

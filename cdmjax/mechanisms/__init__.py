@@ -10,7 +10,9 @@ from __future__ import annotations
 from cdmjax.mechanisms.network import (N_GENES, ann, ann_half_empty, ann_no_bias, decision_table, lookup_sure, sure_table,
                                        table_unsure, without_biases)
 from cdmjax.mechanisms.table import lookup as table_lookup
-from cdmjax.mechanisms.base import DecisionInputs, Mechanism, MechanismFn, make_inputs, pick
+from cdmjax.mechanisms.base import DecisionInputs, Mechanism, MechanismFn, Memory, make_inputs, pick
+from cdmjax.mechanisms import bayesian, networks
+from cdmjax.mechanisms.networks import register_network
 from cdmjax.mechanisms.hand_coded import (direct_comparison, hc1, hc2, hc2_ground_empty, hc2_ground_short, hc3, hc3_evo2,
                                           majority_rule, voter_model)
 
@@ -26,7 +28,10 @@ def register(mechanism: Mechanism, overwrite: bool = False) -> Mechanism:
 
 
 def get(name: str) -> Mechanism:
-    """Look up a mechanism by name; ValueError naming the known ones otherwise."""
+    """Look up a mechanism by name (a network known by its name alone, ann_hidden<H>,
+    registered on first use); ValueError naming the known ones otherwise."""
+    if name not in _REGISTRY:
+        networks.ensure(name)
     if name not in _REGISTRY:
         raise ValueError(f"unknown mechanism {name!r}; known: {', '.join(sorted(_REGISTRY))}")
     return _REGISTRY[name]
@@ -53,6 +58,10 @@ register(Mechanism("hc2_ground_empty", hc2_ground_empty, absorbing=False))
 # DC keeps o unless a sender's opinion differs and its quality is higher: with every
 # entry equal to o it returns o (absorbing). Its dissemination is not modulated.
 register(Mechanism("dc", direct_comparison, absorbing=True, modulated=False, uses_quality=True))
+# The Bayesian rule (Ebert et al. 2020, as read in cdmjax/mechanisms/bayesian.py) keeps a
+# Beta posterior per robot; committed robots never change, undecided ones follow their
+# posterior, so a consensus can still be left: not absorbing.
+register(Mechanism("bayes", bayesian.bayes, absorbing=False, memory=bayesian.MEMORY))
 # The ANN decides by its decision table, built from the genome once per run (HC2's
 # speed); a batch holding a genome on whose table two float32 evaluations of the network
 # might disagree (network.unsure_inputs; about 4e-4 of random genomes) runs the network
@@ -76,6 +85,6 @@ register(Mechanism("ann_table", table_lookup, absorbing=False, prepare=decision_
 register(Mechanism("table", table_lookup, absorbing=False))
 
 __all__ = [
-    "DecisionInputs", "Mechanism", "MechanismFn", "make_inputs", "pick", "register", "get", "names",
+    "DecisionInputs", "Mechanism", "MechanismFn", "Memory", "make_inputs", "register_network", "pick", "register", "get", "names",
     "voter_model", "majority_rule", "hc1", "hc2", "hc3", "hc3_evo2", "hc2_ground_short", "hc2_ground_empty", "direct_comparison", "ann", "ann_half_empty", "decision_table", "table_lookup", "N_GENES",
 ]

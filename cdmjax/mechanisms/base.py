@@ -41,8 +41,30 @@ class DecisionInputs:
         return jnp.stack([self.w, self.l, self.g, self.o], axis=-1)
 
 
-# A mechanism maps (key, inputs of ONE robot, params) to the new opinion (int32 0/1).
-MechanismFn = Callable[[jax.Array, DecisionInputs, Any], jnp.ndarray]
+# A mechanism maps (key, inputs of ONE robot, params) to the new opinion (int32 0/1);
+# one with a Memory maps (key, inputs, params, memory) to (opinion, memory).
+MechanismFn = Callable[..., Any]
+
+
+@dataclasses.dataclass(frozen=True)
+class Memory:
+    """What a mechanism remembers of one robot between its decisions, and how it changes.
+
+    The memory is a pytree of arrays of one robot (a posterior's counts, say); the
+    simulator keeps one per robot in the state and changes it only through these
+    functions and the mechanism's own `fn`, which then takes the memory and returns it
+    with the opinion: `fn(key, inputs, params, memory) -> (opinion, memory)`.
+
+    Attributes:
+        init: `init(params) -> memory`, a robot's memory at the start of a run (`params`
+            as `fn` takes them, one run's; None for a rule without params).
+        observe: None, or `observe(memory, g, params) -> memory`: applied at each of the
+            robot's ground samples (every ground_period while it explores), `g` the
+            reading, 1 White, 0 Black (float).
+    """
+
+    init: Callable[[Any], Any]
+    observe: Callable[[Any, jnp.ndarray, Any], Any] | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -71,6 +93,8 @@ class Mechanism:
             kernel, a block of runs) in which `unsure(prepared params)` holds for some
             run runs `fallback` instead, on the unprepared params (`simulator.with_form`).
         unsure: with `fallback`, `unsure(one run's prepared params) -> bool`.
+        memory: None, or the per-robot Memory the mechanism keeps (its `fn` then takes
+            and returns it: Memory's signature).
     """
 
     name: str
@@ -81,6 +105,7 @@ class Mechanism:
     prepare: Callable[[Any, int], Any] | None = None
     fallback: "Mechanism | None" = None
     unsure: Callable[[Any], Any] | None = None
+    memory: Memory | None = None
 
     def __post_init__(self):
         if (self.fallback is None) != (self.unsure is None):
@@ -88,11 +113,19 @@ class Mechanism:
         if self.fallback is not None and (self.fallback.absorbing, self.fallback.modulated, self.fallback.uses_quality) != (
                 self.absorbing, self.modulated, self.uses_quality):
             raise ValueError(f"mechanism {self.name!r}: its fallback {self.fallback.name!r} has other flags")
+        if self.memory is not None and self.fallback is not None:
+            raise ValueError(f"mechanism {self.name!r}: a mechanism with a memory has no fallback")
 
-    def __call__(self, key, inputs, params=None):
+    def __call__(self, key, inputs, params=None, memory=None):
         """One robot's decision on its inputs, `params` as a run holds them (a genome,
         say): prepared here for a mechanism with a `prepare` (the kernel prepares once
-        per run and calls `fn`), and decided by the fallback where that is unsure."""
+        per run and calls `fn`), and decided by the fallback where that is unsure. A
+        mechanism with a memory takes the robot's `memory` (default: `init`'s) and
+        returns (opinion, memory)."""
+        if self.memory is not None:
+            params = self.prepared(params, inputs.queue.shape[-1], batched=False)
+            memory = self.memory.init(params) if memory is None else memory
+            return self.fn(key, inputs, params, memory)
         if self.prepare is None or params is None:
             return self.fn(key, inputs, params)
         prepared = self.prepare(params, inputs.queue.shape[-1])

@@ -61,6 +61,8 @@ def lookup(key: jax.Array, x: DecisionInputs, table: jnp.ndarray) -> jnp.ndarray
 def rule_table(mechanism, queue_max: int, params=None) -> jnp.ndarray:
     """The packed table of a deterministic registered mechanism (its decision on every
     input); ValueError for one that draws (VM, DC: its decisions differ between keys)."""
+    if mechanism.memory is not None:
+        raise ValueError(f"{mechanism.name}: it decides on a memory of its own, so it has no decision table")
     x = table_inputs(queue_max)
     decide = jax.vmap(mechanism.fn, in_axes=(0, 0, None))
     tables = [pack(decide(jax.random.split(jax.random.PRNGKey(seed), x.size.shape[0]), x, params))

@@ -48,12 +48,14 @@ class Roles:
         listener: stores what it receives.
         deciding: ends its dissemination now: applies its mechanism.
         ending: ends its exploration now: starts disseminating.
+        sampling: takes a ground sample now (exploring, at a ground period).
     """
 
     sender: jnp.ndarray
     listener: jnp.ndarray
     deciding: jnp.ndarray
     ending: jnp.ndarray
+    sampling: jnp.ndarray
 
 
 def start(u: jnp.ndarray, params: ModelParams) -> Phase:
@@ -76,7 +78,7 @@ def advance(phase: Phase, opinion, ground, sample_now, params: ModelParams, conf
     listener = heard_once if config.listen_during_exploration else receiving
     sender = phase.disseminating if config.broadcast_while_receiving else phase.disseminating & ~receiving
     roles = Roles(sender=sender, listener=listener, deciding=phase.disseminating & (phase_left <= 0),
-                  ending=exploring & (phase_left <= 0))
+                  ending=exploring & (phase_left <= 0), sampling=sample)
     return phase.replace(phase_left=phase_left, samples=samples, matches=matches, heard_once=heard_once), roles
 
 

@@ -53,6 +53,8 @@ class SwarmState:
         overflows: (*batch) int32, the polls and broadcast rounds at which the swarm's
             lists or cells overflowed, so that its batch ran all pairs (config.grid;
             else None).
+        memory: the mechanism's per-robot memory (Mechanism.memory; `initial_memory`),
+            each leaf (N, *leaf, *batch); None for a mechanism without one.
     """
 
     body: motion.Body
@@ -63,6 +65,7 @@ class SwarmState:
     key: jax.Array
     near: Any = None
     overflows: Any = None
+    memory: Any = None
 
 
 @struct.dataclass
@@ -163,14 +166,38 @@ def step(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: Me
     (G, G, *batch)); `mech_params` has a leading batch axis and is what the mechanism's
     `fn` takes (`Mechanism.prepared` of the runs' params). `policy`: the backend's forms
     (cdmjax/swarm/backend.py; the same state whichever). Returns the new state (and,
-    when `with_inputs`, the (decided, inputs) of this step).
+    when `with_inputs`, the (decided, inputs) of this step). Batches itself: refuses
+    `jax.vmap` (`unbatched`).
     """
+    state, t, setting, mech_params = unbatched((state, t, setting, mech_params))
+    return _step_at(state, t, setting, mech_params, mechanism, config, params, with_inputs, policy)
+
+
+def _step_at(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: Mechanism,
+             config: SimConfig, params: ModelParams, with_inputs: bool = False, policy: str = backend.AUTO):
+    """`step` (without its vmap guard: what the rollouts call)."""
     forms, n = backend.forms(policy, t), config.n_robots
     u_motion, u_decision = forms.once_pair(lambda k: rng.step_uniforms(k, t, n, forms), state.key)
     words = _Words(lambda: rng.step_mechanism_words(state.key, t, n, forms),
                    lambda robot, swarm: rng.mechanism_words_at(state.key, t, robot, swarm, forms))
     return _step(state, t, setting, mech_params, mechanism, config, params, u_motion, u_decision, words, forms,
                  with_inputs)
+
+
+@jax.custom_batching.custom_vmap
+def unbatched(tree):
+    """`tree` itself; under `jax.vmap`, a ValueError. `step` and `simulate` batch their
+    runs themselves: vmapped, every conditional of the step (the proximity poll, the
+    broadcast round, the fallbacks) would become both of its branches at every step,
+    silently, and the early stop would wait for a predicate over the vmapped axis."""
+    return tree
+
+
+@unbatched.def_vmap
+def _refuse_vmap(axis_size, in_batched, tree):
+    raise ValueError("simulate and step take a batch of runs themselves (simulate: a leading batch axis of settings, "
+                     "keys and params; step: the swarm axis last), so they refuse jax.vmap, under which every "
+                     "conditional of the step would run both branches: pass the batch to them instead")
 
 
 def step_with_noise(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: Mechanism,
@@ -204,11 +231,17 @@ def _step(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: M
     phase, roles = phases.advance(state.phase, state.opinion, g, _due(t, config, config.ground_period), params,
                                   config)
     queue, overflows = _broadcast(state, t, body, roles, mechanism, config, params, overflows, forms)
-    decided = _decisions(mechanism, roles.deciding, words, queue, g, state.opinion, state.phase.quality,
-                         mech_params, config.queue_size, forms)
+    if mechanism.memory is None:
+        decided, memory = _decisions(mechanism, roles.deciding, words, queue, g, state.opinion, state.phase.quality,
+                                     mech_params, config.queue_size, forms), None
+    else:
+        memory = _observe(mechanism.memory, state.memory, g, roles.sampling, mech_params)
+        decided, memory = _decide_with_memory(mechanism, roles.deciding, words.every(), messaging.view(queue), g,
+                                              state.opinion, state.phase.quality, mech_params, config.queue_size,
+                                              memory)
     new_state = state.replace(body=body, walk=walk, near=near, overflows=overflows, opinion=jnp.where(roles.deciding, decided, state.opinion),
                               phase=phases.restart(phase, roles, u_decision, params, mechanism.modulated, forms),
-                              queue=messaging.clear(queue, roles.deciding))
+                              queue=messaging.clear(queue, roles.deciding), memory=memory)
     if with_inputs:
         inputs = _inputs(messaging.view(queue), g, state.opinion, state.phase.quality, config.queue_size)
         return new_state, (roles.deciding, inputs.features())
@@ -319,6 +352,67 @@ def _decide(mechanism: Mechanism, keys, queue_view, g, o, own_quality, mech_para
     return jax.vmap(per_robot, in_axes=(2, 1, in_mp), out_axes=1)(keys, inputs, mech_params), inputs
 
 
+def _robotwise(fn, mech_params, batch_ndim: int, *arrays, robot_axes=None, swarm_axes=None, out_axes=-1):
+    """`fn(one run's params, *one robot's arrays)` over robots (each array's
+    `robot_axes`, default axis 0) and swarms (`swarm_axes`, default each array's last
+    axis; `mech_params` their leading axis), the outputs' swarm axis at `out_axes`."""
+    robot_axes = (0,) * len(arrays) if robot_axes is None else tuple(robot_axes)
+    per_robot = jax.vmap(fn, in_axes=(None,) + robot_axes)
+    if batch_ndim == 0:
+        return per_robot(mech_params, *arrays)
+    swarm_axes = (-1,) * len(arrays) if swarm_axes is None else tuple(swarm_axes)
+    return jax.vmap(per_robot, in_axes=(None if mech_params is None else 0,) + swarm_axes,
+                    out_axes=out_axes)(mech_params, *arrays)
+
+
+def _select(mask, new, old):
+    """`new` where `mask` (one robot's bool), else `old`, leaf by leaf."""
+    return jax.tree_util.tree_map(lambda a, b: jnp.where(mask, a, b), new, old)
+
+
+def _observe(memory_spec, memory, g, sampling, mech_params):
+    """Every robot's memory after this step's ground samples (`Memory.observe` where the
+    robot samples; unchanged without an observe)."""
+    if memory_spec.observe is None:
+        return memory
+    return _robotwise(lambda p, m, g, s: _select(s, memory_spec.observe(m, g, p), m), mech_params, g.ndim - 1,
+                      memory, g, sampling)
+
+
+def _decide_with_memory(mechanism: Mechanism, deciding, keys, queue_view, g, o, own_quality, mech_params,
+                        queue_max: int, memory):
+    """The decisions (N, *batch) and memories of a mechanism with a memory: `fn` on every
+    robot, its memory kept where the robot does not decide (the plain form on every
+    backend: the CPU's few-robot gather serves mechanisms without memory)."""
+    inputs = _inputs(queue_view, g, o, own_quality, queue_max)
+
+    def one(p, key, x, m, d):
+        opinion, new = mechanism.fn(key, x, p, m)
+        return jnp.asarray(opinion, jnp.int32), _select(d, new, m)
+
+    # keys (2, N, *batch); the inputs (N, *batch, ...) as _inputs builds them
+    return _robotwise(one, mech_params, o.ndim - 1, keys, inputs, memory, deciding, robot_axes=(1, 0, 0, 0),
+                      swarm_axes=(2, 1, -1, -1), out_axes=(1, -1))
+
+
+def initial_memory(mechanism: Mechanism, mech_params, n_robots: int, batch: int | None):
+    """Every robot's memory at the start of a batch of `batch` runs (Memory.init of each
+    run's params, leading axis B, or None), in the kernel's layout (N, *leaf, B); one
+    swarm's (N, *leaf) when `batch` is None; None without a memory."""
+    if mechanism.memory is None:
+        return None
+    init = mechanism.memory.init
+    if batch is None:
+        one = jax.tree_util.tree_map(jnp.asarray, init(mech_params))
+        return jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n_robots,) + x.shape), one)
+    if mech_params is None:
+        runs = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(jnp.asarray(x), (batch,) + jnp.shape(x)), init(None))
+    else:
+        runs = jax.vmap(init)(mech_params)
+    return jax.tree_util.tree_map(
+        lambda x: jnp.broadcast_to(jnp.moveaxis(x, 0, -1)[None], (n_robots,) + x.shape[1:] + (batch,)), runs)
+
+
 def _inputs(queue_view, g, o, own_quality, queue_max: int):
     """Every robot's DecisionInputs (batched, the queue axis moved last) from
     messaging.view's (opinions, qualities, |Q|) and its own sensors."""
@@ -417,6 +511,7 @@ def simulate(
             late_correct_fraction averages the fraction correct (0: none; not with
             early_stop, which may end a run before its window).
     """
+    settings, keys, mech_params, run_params = unbatched((settings, keys, mech_params, run_params))
     n_steps = config.n_steps(validate_duration(duration))
     late_steps = late_window_steps(late_window, duration, config, early_stop)
     if settings.position.ndim != 3 or settings.position.shape[1] != config.n_robots:
@@ -512,7 +607,7 @@ def with_form(mechanism: Mechanism, mech_params, queue_max: int, run):
 
 def _advance(mechanism, config, params, settings, mech_params, with_inputs=False, policy=backend.AUTO):
     """step of a batch with its mechanism's params as `fn` takes them (`with_form`)."""
-    return lambda state, t: step(state, t, settings, mech_params, mechanism, config, params, with_inputs, policy)
+    return lambda state, t: _step_at(state, t, settings, mech_params, mechanism, config, params, with_inputs, policy)
 
 
 @partial(jax.jit, static_argnums=(0, 1, 2, 3, 4, 5))
@@ -565,10 +660,12 @@ def _rollout(mechanism, config, early_stop, chunk_steps, settings, keys, per_run
     n_steps, late_steps = lengths
     late_steps = late_steps if late else None
     late_after = None if late_steps is None else n_steps - late_steps
-    init = (states, trackers)
+    init_states, init_trackers = states, trackers
 
     def run(mechanism, mech_params):
         advance = _advance(mechanism, config, params, settings, mech_params, policy=policy)
+        init = (init_states.replace(memory=initial_memory(mechanism, mech_params, config.n_robots, keys.shape[0])),
+                init_trackers)
 
         def body(t, carry):
             states, trackers = carry
@@ -645,6 +742,7 @@ def _trajectory(mechanism, config, n_steps, policy, settings, keys, mech_params,
 
     def run(mechanism, mech_params):
         advance = _advance(mechanism, config, params, settings, mech_params, with_inputs=True, policy=policy)
+        states0 = states.replace(memory=initial_memory(mechanism, mech_params, config.n_robots, keys.shape[0]))
 
         def body(carry, t):
             states, trackers = carry
@@ -655,7 +753,7 @@ def _trajectory(mechanism, config, n_steps, policy, settings, keys, mech_params,
                           jnp.moveaxis(inputs, 1, -1))
             return (states, trackers), trace
 
-        (end, trackers_end), trace = jax.lax.scan(body, (states, trackers), jnp.arange(n_steps))
+        (end, trackers_end), trace = jax.lax.scan(body, (states0, trackers), jnp.arange(n_steps))
         steps = jnp.full(keys.shape[:1], n_steps, jnp.int32)
         return trace, _results(trackers_end, end.opinion, settings.dominant, steps, config.dt, overflows=end.overflows)
 
