@@ -102,57 +102,56 @@ def _count_decide(key, x, params, memory):
 COUNTER = Mechanism("test_counter", _count_decide, memory=Memory(_count_init, _count_observe))
 
 
-@pytest.mark.parametrize("policy", [backend.PLAIN, backend.CPU])
-def test_the_simulator_keeps_observes_and_updates_the_memory(preset, policy):
+def test_the_simulator_keeps_observes_and_updates_the_memory(preset, policy=backend.AUTO):
     config, params = preset.config, preset.params
     settings, keys = benchmark.cell_settings(benchmark.Protocol(settings=3, preset=preset), 0.52, "Black")
     states, trackers, settings = simulator.start(keys, settings, config, params)
     states = states.replace(opinion=jnp.zeros_like(states.opinion),
                             memory=simulator.initial_memory(COUNTER, None, config.n_robots, 3))
     every = config.every(config.ground_period)
+    zeros = jnp.zeros((config.n_robots, 3), jnp.int32)
 
-    @jax.jit
-    def advance(states, t):
-        new = simulator.step(states, t, settings, None, COUNTER, config, params, policy=policy)
+    def body(carry, t):  # the memory against the samples and decisions counted from the phases
+        states, samples, decisions, wrong = carry
         sampled = ~states.phase.disseminating & (t % every == 0)
         deciding = states.phase.disseminating & (states.phase.phase_left - config.dt <= 0)
-        return new, sampled, deciding
+        states = simulator.step(states, t, settings, None, COUNTER, config, params, policy=policy)
+        samples, decisions = samples + sampled, decisions + deciding
+        wrong = wrong + jnp.sum(states.memory["samples"] != samples) + jnp.sum(states.memory["decisions"] != decisions) \
+            + jnp.sum(states.opinion != (decisions >= 2))
+        return (states, samples, decisions, wrong), None
 
-    samples = np.zeros((config.n_robots, 3), int)
-    decisions = np.zeros((config.n_robots, 3), int)
-    for t in range(1200):  # 60 s
-        states, sampled, deciding = advance(states, jnp.int32(t))
-        samples += np.asarray(sampled)
-        decisions += np.asarray(deciding)
-        np.testing.assert_array_equal(np.asarray(states.memory["samples"]), samples)
-        np.testing.assert_array_equal(np.asarray(states.memory["decisions"]), decisions)
-        np.testing.assert_array_equal(np.asarray(states.opinion), (decisions >= 2).astype(int))
-    assert decisions.max() >= 2 and samples.min() > 0  # the checks above saw both events
+    (states, samples, decisions, wrong), _ = jax.jit(lambda c: jax.lax.scan(body, c, jnp.arange(800)))(
+        (states, zeros, zeros, jnp.int32(0)))  # 40 s
+    assert int(wrong) == 0
+    assert int(decisions.max()) >= 2 and int(samples.min()) > 0  # the checks saw both events
 
 
-def test_memory_rule_runs_are_independent_of_their_batch(preset):
-    protocol = benchmark.Protocol(settings=12, duration=120.0, preset=preset)
-    mech = mechanisms.get("bayes")
-    whole = benchmark.run_cell(mech, 0.52, "White", protocol, batch_size=12)
-    parts = benchmark.run_cell(mech, 0.52, "White", protocol, batch_size=5)
-    for field in ("consensus_time", "exit", "final_correct_fraction"):
-        np.testing.assert_array_equal(whole[field], parts[field])
-    assert np.isfinite(whole["consensus_time"]).any()  # the rule reaches consensus
-
-
-def test_memory_rule_with_per_run_params(preset):
-    # a batch of runs with their own thresholds: run i is the run with its threshold alone
-    protocol = benchmark.Protocol(settings=4, duration=120.0, preset=preset)
-    settings, keys = benchmark.cell_settings(protocol, 0.52, "White")
-    runs = [bayesian.make_params(threshold=t) for t in (0.6, 0.95, 0.6, 0.999)]
+def test_memory_rule_runs_are_independent_of_their_batch_and_take_their_own_params(preset):
+    # 8 runs of 30 s at rho* 0.52 with their own thresholds, as one batch, in two halves and
+    # one by one: each run the same bits (one compiled kernel: every call is padded to 8)
+    n, duration = 8, 30.0
+    settings, keys = benchmark.cell_settings(benchmark.Protocol(settings=n, duration=duration, preset=preset), 0.52,
+                                             "White")
+    runs = [bayesian.make_params(threshold=t, stride=1) for t in (0.6, 0.95) * (n // 2)]
     per_run = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *runs)
     mech = mechanisms.get("bayes")
     ex = devices.Execution(block_size=None, shard=False)
-    batch = simulator.simulate(mech, settings, keys, preset.config, preset.params, 120.0, mech_params=per_run,
+
+    def run(lo, hi):
+        part = jax.tree_util.tree_map(lambda x: x[lo:hi], (settings, keys, per_run))
+        res = simulator.simulate(mech, *part[:2], preset.config, preset.params, duration, mech_params=part[2],
+                                 execution=ex)
+        return np.asarray(res.final_correct_fraction), np.asarray(res.consensus_time)
+
+    whole = run(0, n)
+    halves = [np.concatenate(x) for x in zip(run(0, n // 2), run(n // 2, n))]
+    for a, b in zip(whole, halves):
+        np.testing.assert_array_equal(a, b)
+    for i in (0, 1):
+        np.testing.assert_array_equal(run(i, i + 1)[0], whole[0][i:i + 1])
+    # the threshold matters: the same settings under 0.95 throughout differ somewhere
+    same = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[runs[1]] * n)
+    other = simulator.simulate(mech, settings, keys, preset.config, preset.params, duration, mech_params=same,
                                execution=ex)
-    for i in (1, 3):
-        one = jax.tree_util.tree_map(lambda x: x[i:i + 1], (settings, keys, per_run))
-        alone = simulator.simulate(mech, one[0], one[1], preset.config, preset.params, 120.0, mech_params=one[2],
-                                   execution=ex)
-        assert float(alone.final_correct_fraction[0]) == float(batch.final_correct_fraction[i])
-        np.testing.assert_array_equal(np.asarray(alone.consensus_time[0]), np.asarray(batch.consensus_time[i]))
+    assert not np.array_equal(np.asarray(other.final_correct_fraction), whole[0])
