@@ -3,6 +3,8 @@ and experiments.gpu_check print. One robot-step is one robot advanced by one ste
 
 from __future__ import annotations
 
+import re
+
 import resource
 
 import time
@@ -180,8 +182,20 @@ def step_cost(batch: int, mechanism: str = "hc2", preset: str = "paper", policy:
     p, mech = get_preset(preset), mechanisms.get(mechanism)
     states, settings, mp = jax.eval_shape(lambda: step_inputs(batch, mechanism, preset))  # shapes only
     fn = jax.jit(lambda s, t, st, m: simulator.step(s, t, st, m, mech, p.config, p.params, policy=policy))
-    cost = fn.lower(states, jnp.int32(0), settings, mp).compile().cost_analysis()
+    compiled = fn.lower(states, jnp.int32(0), settings, mp).compile()
+    cost = compiled.cost_analysis()
     cost = cost[0] if isinstance(cost, (list, tuple)) else cost
     flops, bytes_ = float(cost.get("flops", 0.0)), float(cost.get("bytes accessed", 0.0))
     return dict(batch=batch, mechanism=mechanism, policy=policy, flops=flops, bytes_accessed=bytes_,
-                flops_per_run=flops / batch, bytes_per_run=bytes_ / batch)
+                flops_per_run=flops / batch, bytes_per_run=bytes_ / batch,
+                host_round_trips=host_round_trips(compiled.as_text()))
+
+
+# HLO operations that move data between the device and the host, or call back into Python
+_HOST_OPS = re.compile(r"\b(?:infeed|outfeed|send|recv|send-done|recv-done)\(|custom_call_target=\"[^\"]*callback")
+
+
+def host_round_trips(hlo_text: str) -> int:
+    """The operations of a compiled module's HLO that go to the host and back (infeed,
+    outfeed, send/recv, Python callbacks): a step should need none."""
+    return len(_HOST_OPS.findall(hlo_text))

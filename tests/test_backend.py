@@ -95,10 +95,22 @@ def test_the_plain_policy_gives_the_cpu_policys_fingerprints():
 @pytest.mark.parametrize("policy", backend.POLICIES)
 def test_a_steps_work_is_linear_in_the_batch(policy):
     """XLA's cost analysis of one unblocked step (each conditional counted as its
-    costliest branch): flops and bytes per run at 65536 runs within 5 % of those at 1024."""
+    costliest branch): flops and bytes per run at 65536 runs within 5 % of those at 1024;
+    and no trip to the host (perf.host_round_trips) in the compiled step."""
     small, large = (step_cost(b, "hc2", policy=policy) for b in (1024, 65536))
     for k in ("flops_per_run", "bytes_per_run"):
         assert small[k] > 0 and abs(large[k] / small[k] - 1) < 0.05, (k, small[k], large[k])
+    assert small["host_round_trips"] == large["host_round_trips"] == 0
+
+
+def test_host_round_trips_are_counted_in_compiled_code():
+    # what the cost test's count would see: a Python callback inside a jitted function
+    import numpy as np
+
+    from cdmjax.perf import host_round_trips
+    cb = jax.jit(lambda x: jax.pure_callback(lambda a: np.asarray(a) * 2, jax.ShapeDtypeStruct((3,), jnp.float32), x))
+    assert host_round_trips(cb.lower(jnp.ones(3)).compile().as_text()) == 1
+    assert host_round_trips(jax.jit(lambda x: x * 2).lower(jnp.ones(3)).compile().as_text()) == 0
 
 
 def _conditionals(text: str) -> int:
