@@ -135,11 +135,28 @@ def clear(queue: Queue, mask) -> Queue:
                  jnp.where(mask[:, None], 0.0, queue.quals).astype(queue.quals.dtype), jnp.where(mask, 0, queue.count))
 
 
-def view(queue: Queue):
-    """(opinions, qualities) with empty slots zeroed, and |Q|, for the decision inputs."""
-    full = filled(queue)
-    return (jnp.where(full, queue.ops, 0), jnp.where(full, queue.quals, 0.0).astype(queue.quals.dtype),
-            jnp.minimum(queue.count, queue.ids.shape[1]))
+def view(queue: Queue, keep: int | None = None):
+    """(opinions, qualities) with empty slots zeroed, and |Q|, for the decision inputs.
+
+    `keep` (static; None: every entry, the model's decision): only the `keep` most
+    recently inserted entries, oldest first, moved to slots 0..keep-1 (the others zeroed)
+    and |Q| = min(entries, keep). With refresh off and a queue wide enough for every sender
+    (Q >= N - 1), the queue is the original ARGoS code's list of the senders heard in one
+    listening window, each once, in the order first heard (a sender is never inserted
+    twice), and `keep` = 2 is what its decision rules read: the last two of that list
+    (docs/fidelity.md, "VM against the original code")."""
+    if keep is None:
+        full = filled(queue)
+        return (jnp.where(full, queue.ops, 0), jnp.where(full, queue.quals, 0.0).astype(queue.quals.dtype),
+                jnp.minimum(queue.count, queue.ids.shape[1]))
+    q, nb = queue.ids.shape[1], queue.ids.ndim - 2
+    size = jnp.minimum(jnp.minimum(queue.count, q), keep)
+    slots = trailing(jnp.arange(q, dtype=jnp.int32), nb)[None]  # (1, Q, 1...)
+    source = ((queue.count - size)[:, None] + slots) % q  # insertion k sits in slot k % Q
+    kept = slots < size[:, None]
+    ops = jnp.where(kept, jnp.take_along_axis(queue.ops, source, axis=1), 0)
+    quals = jnp.where(kept, jnp.take_along_axis(queue.quals, source, axis=1), 0.0).astype(queue.quals.dtype)
+    return ops, quals, size
 
 
 def deliver_heard(queue: Queue, opinion, heard, refresh: bool = False, quality=None) -> Queue:
