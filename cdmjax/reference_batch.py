@@ -7,8 +7,14 @@ and opinions with NumPy by the model's distributions (not the kernel's code or k
 `step` advances B swarms (equal to `reference.step` swarm by swarm, tested), and `run`
 gives each run's consensus time and exit. It covers the paper's avoidance and overlapping
 bodies (the paper, beeground and argos presets' model without `vector_avoidance` or
-`contact` bodies, which the robot-by-robot reference covers) and the rules of
-`reference.RULES`.
+`contact` bodies, which the robot-by-robot reference covers) and the rules hc1, hc2, mr,
+vm and dc.
+
+It imports nothing from `reference.py`: its sensors, motion, phase clocks, broadcast
+round and rules are written here from the model's definition, so that a slip in one
+reference is not repeated in the other and the step-by-step test between the two can
+see it (the motion codes below are the kernel's encoding, restated so that states
+compare).
 """
 
 from __future__ import annotations
@@ -18,7 +24,10 @@ import math
 import numpy as np
 
 from cdmjax.config import ModelParams, SimConfig
-from cdmjax.reference import AVOID, MODULATED, ROTATE, STRAIGHT, UNSTUCK, timers
+
+STRAIGHT, ROTATE, AVOID, UNSTUCK = 0, 1, 2, 3  # motion states, the kernel's codes
+UNMODULATED = frozenset({"dc"})  # rules that disseminate Exp(send_mean) + receive_time s, whatever the quality
+ABSORBING = frozenset({"vm", "mr", "hc2", "dc"})  # rules that keep o when o and every queued opinion agree
 
 FLOATS = ("position", "heading", "straight_left", "rotate_left", "turn_dir", "target", "zeta", "phase_left",
           "samples", "matches", "quality", "queue_quals")
@@ -140,6 +149,30 @@ def ground(pos, pattern, p: ModelParams):
     return pattern[np.arange(pos.shape[0])[:, None], idx[..., 0], idx[..., 1]].astype(int)
 
 
+# --- phase clocks ----------------------------------------------------------------------------
+
+def phase_clocks(s: dict, t: int, g, c: SimConfig, p: ModelParams) -> tuple[dict, np.ndarray, np.ndarray]:
+    """This step's ground samples and phase countdown, by the model's definition.
+
+    A robot explores until its phase clock runs out and then disseminates until it runs
+    out again. While it explores it reads the ground once every ground period (on the
+    global clock), and a reading matches when the tile has the colour of its opinion.
+    Every clock runs down by one step. The last receive_time seconds of a dissemination
+    phase are its receive window; a robot listens in its receive windows, and with
+    listen_during_exploration on from its first one. Returns the updated fields and the
+    (receiving, listening) masks; the robots exploring are those not disseminating."""
+    disseminating = np.asarray(s["disseminating"], bool)
+    read_now = t % c.every(c.ground_period) == 0
+    reading = read_now & ~disseminating
+    clock = s["phase_left"] - c.dt
+    in_window = disseminating & (clock <= p.receive_time)
+    entered = np.asarray(s["heard_once"], bool) | in_window
+    new = dict(samples=s["samples"] + reading.astype(float),
+               matches=s["matches"] + (reading & (g == s["opinion"])).astype(float),
+               phase_left=clock, heard_once=entered)
+    return new, in_window, (entered if c.listen_during_exploration else in_window)
+
+
 # --- one step of B swarms --------------------------------------------------------------------
 
 def step(s: dict, t: int, pattern, rule: str, u_motion, u_decision, u_rule, c: SimConfig, p: ModelParams) -> dict:
@@ -181,7 +214,9 @@ def step(s: dict, t: int, pattern, rule: str, u_motion, u_decision, u_rule, c: S
     s["position"] = np.where((straight & inside)[..., None], new, s["position"])
 
     g = ground(s["position"], pattern, p)
-    exploring, receiving, listening = timers(s, t, g, c, p)  # the same arithmetic as robot by robot
+    exploring = ~np.asarray(s["disseminating"], bool)
+    clocks, receiving, listening = phase_clocks(s, t, g, c, p)
+    s.update(clocks)
 
     # broadcast round: senders in index order into each listener's ring buffer
     sending = s["disseminating"].astype(bool)
@@ -216,7 +251,7 @@ def step(s: dict, t: int, pattern, rule: str, u_motion, u_decision, u_rule, c: S
     denom = s["samples"] + p.quality_offset
     with np.errstate(divide="ignore", invalid="ignore"):
         rho_hat = np.where(denom > 0, s["matches"] / denom, 0.0)
-    mean = p.send_mean * rho_hat if MODULATED.get(rule, True) else np.full_like(rho_hat, p.send_mean)
+    mean = np.full_like(rho_hat, p.send_mean) if rule in UNMODULATED else p.send_mean * rho_hat
     s["phase_left"] = np.where(deciding, -p.explore_mean * np.log1p(-u_decision),
                                np.where(starting, -mean * np.log1p(-u_decision) + p.receive_time, s["phase_left"]))
     s["quality"] = np.where(starting, rho_hat, s["quality"])
@@ -231,25 +266,49 @@ def step(s: dict, t: int, pattern, rule: str, u_motion, u_decision, u_rule, c: S
     return s
 
 
+def absorbed(s: dict) -> np.ndarray:
+    """Runs (B,) whose robots all hold one opinion and whose filled queue entries all carry
+    it: every message held or still to come (senders send their current opinion) is that
+    opinion, so a rule of ABSORBING never leaves it."""
+    op = s["opinion"]
+    held = np.arange(s["queue_ops"].shape[-1]) < np.minimum(s["queue_count"], s["queue_ops"].shape[-1])[..., None]
+    queues = np.all(~held | (s["queue_ops"] == op[:, :1, None]), axis=(1, 2))
+    return np.all(op == op[:, :1], axis=1) & queues
+
+
 def run(rule: str, rho: float, n_runs: int, duration: float, c: SimConfig, p: ModelParams, seed: int = 0,
-        dominant: int = 1) -> dict:
+        dominant: int = 1, drop_finished: bool = True) -> dict:
     """n_runs whole runs from this module's own draws (settings, initial timers and every
     step's uniforms from NumPy's generator at `seed`): per run the first consensus time
-    (s, NaN if none within `duration`) and the exit (the first consensus on the dominant
-    colour happened); the runs stop once every one has its exit."""
+    (s, NaN if none within `duration`) and the exit (a consensus on the dominant colour
+    happened within `duration`).
+
+    Every step draws the uniforms of all n_runs runs, so that a run's draws do not depend
+    on the others. With `drop_finished` a run leaves the batch once both its outcomes are
+    final: it has reached the correct consensus, or (a rule of ABSORBING) it sits in an
+    absorbed consensus (`absorbed`); the outcomes are those of every run simulated to
+    `duration` (tested), at the cost of the runs still going."""
     check(c)
     rng = np.random.default_rng(seed)
     setting = draw_settings(rng, n_runs, rho, c, p, dominant)
     s = initial_state(setting, rng, c, p)
     shape = s["opinion"].shape
     consensus, correct = np.full(n_runs, np.nan), np.full(n_runs, np.nan)
+    going = np.arange(n_runs)  # the runs still simulated, rows of `s`
     for t in range(c.n_steps(duration)):
-        s = step(s, t, setting["pattern"], rule, rng.random(shape), rng.random(shape), rng.random(shape), c, p)
+        u = [rng.random(shape)[going] for _ in range(3)]
+        s = step(s, t, setting["pattern"][going], rule, *u, c, p)
         op = s["opinion"]
         agreed = np.all(op == op[:, :1], axis=1)
         now = (t + 1) * c.dt
-        consensus = np.where(agreed & np.isnan(consensus), now, consensus)
-        correct = np.where(agreed & (op[:, 0] == dominant) & np.isnan(correct), now, correct)
-        if not np.isnan(correct).any():
+        consensus[going] = np.where(agreed & np.isnan(consensus[going]), now, consensus[going])
+        correct[going] = np.where(agreed & (op[:, 0] == dominant) & np.isnan(correct[going]), now, correct[going])
+        if drop_finished:
+            finished = ~np.isnan(correct[going])
+            if rule in ABSORBING:
+                finished |= absorbed(s)
+            if finished.any():
+                going, s = going[~finished], {k: v[~finished] for k, v in s.items()}
+        if going.size == 0:
             break
     return dict(consensus_time=consensus, exit=~np.isnan(correct), setting=setting)

@@ -129,10 +129,15 @@ def _check_the_front_benchmark(bench, rows):
     assert json.loads((bench / "protocol.json").read_text())["seed"] == 1
     paired = io.read_csv(bench / "paired.csv")
     assert {p["reference"] for p in paired} == {"hc2"} and len(paired) == 4 * min(3, len(rows))
-    for p in paired:  # Holm never lowers a p-value
-        for raw, adj in (("p_exit_mcnemar", "p_exit_holm"), ("p_time_wilcoxon", "p_time_holm")):
-            if p[raw] not in ("", "nan"):
-                assert float(p[adj]) >= float(p[raw])
+    # the adjusted p-values are Holm's over HC2's one family (both tests of every cell), recomputed
+    # here from the stored raw ones (7 digits); some are numbers, so that the comparison compares
+    # something (the Holm arithmetic itself: test_paired_rows_holm_family_on_a_case_worked_by_hand)
+    number = lambda x: float("nan") if x in ("", "nan") else float(x)  # noqa: E731
+    raw = np.array([number(p[k]) for p in paired for k in ("p_exit_mcnemar", "p_time_wilcoxon")])
+    adj = np.array([number(p[k]) for p in paired for k in ("p_exit_holm", "p_time_holm")])
+    assert np.isfinite(raw).sum() >= 2, raw
+    np.testing.assert_allclose(adj, front.holm(raw), rtol=2e-6)  # NaN where the raw p-value is NaN
+    assert np.all(adj[np.isfinite(raw)] >= raw[np.isfinite(raw)])  # Holm never lowers a p-value
     plotted = json.loads((bench / "front.json").read_text())
     hc2 = summary["hc2"]
     e82 = 100 * np.mean([float(hc2["E_N_0.82_White"]), float(hc2["E_N_0.82_Black"])])
@@ -178,3 +183,154 @@ def test_evolved_networks_open_the_first_population_of_networks(tmp_path):
         with pytest.raises(ValueError, match=msg):
             front_cli.FrontSetup(start_from=(str(evolved),), **bad).validate()
     assert front_cli.main(["--representation", "table", "--start-from", str(evolved), "--out", str(tmp_path)]) == 2
+
+
+# --- the full-protocol statistics on cases worked out by hand ---------------------------
+
+def _cell(exit_, times):
+    return {"exit": np.asarray(exit_, bool), "consensus_time": np.asarray(times, float)}
+
+
+def _runs(n, first):
+    """n runs of which the first `first` exit."""
+    return np.arange(n) < first
+
+
+def test_paired_rows_holm_family_on_a_case_worked_by_hand():
+    """Two rules against HC2 and one against MR at one difficulty, 12 paired runs a cell.
+
+    Raw p-values (scipy): exact McNemar is binomtest(k, k, 1/2) = 2^(1-k) with k
+    discordant pairs all one way (1.0 for one each way, NaN for none); Wilcoxon
+    signed-rank on n pairs all of one sign, distinct sizes: exact p = 2 / 2^n (NaN when
+    every difference is 0).
+      vs HC2  a White: McNemar k=6 -> 0.03125, Wilcoxon n=5 -> 0.0625
+              a Black: identical exits -> NaN, Wilcoxon n=6 -> 0.03125
+              b White: one discordant pair each way -> 1.0, identical times -> NaN
+              b Black: k=10 -> 0.001953125, Wilcoxon n=8 -> 0.0078125
+    HC2's family: the 6 finite p-values of both its rules (NaN neither adjusted nor
+    counted), m = 6. Holm, ascending, running maximum:
+      0.001953125 x 6 = 0.01171875   (b Black, exit)
+      0.0078125   x 5 = 0.0390625    (b Black, time)
+      0.03125     x 4 = 0.125        (a White exit or a Black time: a tie)
+      0.03125     x 3 = 0.09375 -> running max 0.125
+      0.0625      x 2 = 0.125        (a White, time)
+      1.0         x 1 = 1.0          (b White, exit)
+    Bonferroni would give b Black's time 0.046875; counting the NaNs (m = 8) b Black's
+    exit 0.015625; one family per rule, or one for both references, other values; no
+    running maximum leaves one of the tied pair at 0.09375.
+    MR's family, a against MR's cells (HC2's arrays): 0.03125, 0.0625, 0.03125, m = 3:
+      0.03125 x 3 = 0.09375, 0.03125 x 2 = 0.0625 -> 0.09375, 0.0625 x 1 -> 0.09375."""
+    n = 12
+    j = np.arange(n)
+    t_ref = 50.0 + j
+
+    def faster_by(pairs):  # the rule's time above HC2's by 0.5 (j + 1) s in the first `pairs` runs, NaN after
+        return np.where(j < pairs, t_ref + 0.5 * (j + 1), np.nan)
+
+    ref = _cell(_runs(n, 2), t_ref)
+    b_white_exit = _runs(n, 3)
+    b_white_exit[0] = False  # run 0: HC2 only; run 2: b only
+    cells = {}
+    for name in ("hc2", "mr"):
+        cells[(name, "White", 0.25)] = cells[(name, "Black", 0.25)] = ref
+    cells[("a", "White", 0.25)] = _cell(_runs(n, 8), faster_by(5))
+    cells[("a", "Black", 0.25)] = _cell(_runs(n, 2), faster_by(6))
+    cells[("b", "White", 0.25)] = _cell(b_white_exit, t_ref)
+    cells[("b", "Black", 0.25)] = _cell(_runs(n, 12), faster_by(8))
+    rows = front.paired_rows(cells, [("hc2", "a"), ("hc2", "b"), ("mr", "a")], (0.25,))
+    got = [(r["reference"], r["rule"], r["dominant"], r["p_exit_mcnemar"], r["p_time_wilcoxon"], r["time_pairs"],
+            r["p_exit_holm"], r["p_time_holm"]) for r in rows]
+    nan = float("nan")
+    want = [("hc2", "a", "White", 0.03125, 0.0625, 5, 0.125, 0.125),
+            ("hc2", "a", "Black", nan, 0.03125, 6, nan, 0.125),
+            ("hc2", "b", "White", 1.0, nan, 12, 1.0, nan),
+            ("hc2", "b", "Black", 0.001953125, 0.0078125, 8, 0.01171875, 0.0390625),
+            ("mr", "a", "White", 0.03125, 0.0625, 5, 0.09375, 0.09375),
+            ("mr", "a", "Black", nan, 0.03125, 6, nan, 0.09375)]
+    assert len(got) == len(want)
+    for g, w in zip(got, want):
+        assert g[:3] == w[:3]
+        np.testing.assert_allclose(np.array(g[3:], float), np.array(w[3:], float), rtol=1e-12, err_msg=str(w[:3]))
+    a_white = rows[0]  # E_N 8/12 against 2/12; mean T 52 + 1.5 s (5 runs) against 55.5 s (12)
+    assert a_white["E_N_diff"] == pytest.approx(0.5) and a_white["T_N_ratio"] == pytest.approx(53.5 / 55.5)
+
+
+def _target_cells(rules: dict, n: int = 100) -> dict:
+    """HC2: the first 50 of n runs exit, every T_N 100 s. A rule: {(rho, colour): (extra,
+    lost, time)}: HC2's exits plus runs 50 .. 50 + extra - 1, less runs 0 .. lost - 1, every
+    T_N `time`."""
+    cells = {}
+    for rho in (0.25, 0.67, 0.82):
+        for dom in ("White", "Black"):
+            cells[("hc2", dom, rho)] = _cell(_runs(n, 50), np.full(n, 100.0))
+            for name, spec in rules.items():
+                extra, lost, time = spec[(rho, dom)]
+                e = _runs(n, 50 + extra)
+                e[:lost] = False
+                cells[(name, dom, rho)] = _cell(e, np.full(n, time))
+    return cells
+
+
+def test_target_rows_on_cases_worked_out_by_hand():
+    """Six rules against HC2 at rho* 0.25, 0.67 and 0.82, 100 paired runs a cell, HC2's
+    E_N 0.50 and T_N 100 s everywhere.
+
+    "good": at 0.25 one run gained and one lost (E_N diff 0, McNemar p 1.0); at the hard
+    cells k = 10, 8 (0.67 White, Black) and 8, 6 (0.82) runs gained, none lost: McNemar
+    p = 2^(1-k) = 2^-9, 2^-7, 2^-7, 2^-5 = 0.001953125, 0.0078125, 0.0078125, 0.03125.
+    Holm over the four hard cells: 4 x 2^-9 = 0.0078125, 3 x 2^-7 = 0.0234375,
+    2 x 2^-7 = 0.015625 -> 0.0234375, 1 x 2^-5 = 0.03125: all below 0.05, so significantly
+    above. Bonferroni (4 x 0.03125 = 0.125) or a family with the 0.25 cells too (m = 6:
+    6 x 2^-9, 5 x 2^-7 = 0.039, 4 x 2^-7, 3 x 2^-5 = 0.094) would say no. T_N 109 s
+    (<= 1.10 x 100), colour bias max(0, 2, 2) / 100 = 0.02 <= 0.03: the target is met.
+    "unadjusted": k = 6 in every hard cell: raw p 0.03125 < 0.05 each, Holm 4 x 0.03125 =
+    0.125: not significant (a check without Holm passes it).
+    "slow": "good" with T_N 111 s at 0.25 Black (1.11 x HC2's): not fast enough.
+    "short": "good" with two runs lost and none gained at 0.25 White (E_N diff -0.02,
+    below HC2's minus 1 point): not accurate enough (bias |0.48 - 0.50| = 0.02).
+    "biased": "good" with 4 runs gained at 0.25 White (E_N 0.54 against 0.50 Black):
+    bias 0.04 > 0.03.
+    "losing": "good" but at 0.82 both colours lose 10 runs (McNemar 2^-9, significant after
+    Holm, but below HC2; bias 0 there): not above on the hard cells, not accurate enough."""
+    good = {(0.25, "White"): (1, 1, 109.0), (0.25, "Black"): (1, 1, 109.0),
+            (0.67, "White"): (10, 0, 109.0), (0.67, "Black"): (8, 0, 109.0),
+            (0.82, "White"): (8, 0, 109.0), (0.82, "Black"): (6, 0, 109.0)}
+    rules = {"good": good,
+             "unadjusted": {**good, **{(rho, dom): (6, 0, 109.0) for rho in (0.67, 0.82) for dom in ("White", "Black")}},
+             "slow": {**good, (0.25, "Black"): (1, 1, 111.0)},
+             "short": {**good, (0.25, "White"): (0, 2, 109.0)},
+             "biased": {**good, (0.25, "White"): (4, 0, 109.0)},
+             "losing": {**good, (0.82, "White"): (0, 10, 109.0), (0.82, "Black"): (0, 10, 109.0)}}
+    rows = {r["rule"]: r for r in front.target_rows(_target_cells(rules), list(rules), (0.25, 0.67, 0.82))}
+    keys = ("accurate_enough", "significantly_above_on_hard", "fast_enough", "unbiased_enough", "meets_target")
+    want = {"good": (True, True, True, True, True),
+            "unadjusted": (True, False, True, True, False),
+            "slow": (True, True, False, True, False),
+            "short": (False, True, True, True, False),
+            "biased": (True, True, True, False, False),
+            "losing": (False, False, True, True, False)}
+    assert {name: tuple(rows[name][k] for k in keys) for name in rules} == want
+    assert rows["good"]["colour_bias"] == pytest.approx(0.02) and rows["biased"]["colour_bias"] == pytest.approx(0.04)
+    assert rows["short"]["colour_bias"] == pytest.approx(0.02) and rows["losing"]["colour_bias"] == pytest.approx(0.02)
+
+
+def test_nearest_on_a_case_worked_out_by_hand():
+    """Euclidean distance in (error, relative time) from HC2 at (0.25, 1.0), ties by name,
+    the rule itself and non-candidates left out. Exact binary fractions:
+      c  (0.75, 1.0)    0.5
+      e  (0.85, 1.0)    0.6
+      br (0.625, 1.5)   hypot(0.375, 0.5) = 0.625
+      ar (0.25, 0.375)  0.625 (a tie with br: by name, ar first)
+      d  (0.25, 1.75)   0.75
+      x  (0.25, 1.0)    0, not a candidate
+    Manhattan distance would put br (0.875) after d; the largest coordinate would tie br
+    with c (0.5); the candidates' order would put br before ar."""
+    pts = {"hc2": (0.25, 1.0), "br": (0.625, 1.5), "d": (0.25, 1.75), "ar": (0.25, 0.375), "c": (0.75, 1.0),
+           "e": (0.85, 1.0), "x": (0.25, 1.0)}
+    rows = [dict(rule=k, error=v[0], relative_time=v[1]) for k, v in pts.items()]
+    candidates = ["br", "d", "hc2", "ar", "c", "e"]
+    assert front.nearest(rows, "hc2", candidates) == ["c", "e", "ar"]
+    assert front.nearest(rows, "hc2", candidates, k=4) == ["c", "e", "ar", "br"]
+    assert front.nearest(rows, "hc2", candidates, k=10) == ["c", "e", "ar", "br", "d"]
+    # from d (0.25, 1.75): br hypot(0.375, 0.25) = 0.45, hc2 0.75, c hypot(0.5, 0.75) = 0.90
+    assert front.nearest(rows, "d", ["hc2", "c", "br"], k=2) == ["br", "hc2"]

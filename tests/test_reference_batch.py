@@ -3,6 +3,7 @@ reference step by step, its own initial draws distributed as the kernel's, and w
 from its own draws against the kernel's."""
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 from scipy import stats
@@ -74,42 +75,127 @@ def test_the_references_own_draws_are_distributed_as_the_kernels():
     assert np.all(black["pattern"].reshape(2, -1).sum(1) == minority) and np.all(black["dominant"] == 0)
 
 
-REFERENCE_RUNS, KERNEL_RUNS = 200, 2000
+def test_dropping_finished_runs_changes_no_outcome():
+    """rb.run drops a run once both its outcomes are final (the correct consensus, or an
+    absorbed wrong one): the same consensus times and exits as every run simulated to the
+    end (MR at rho* = 0.82, Black dominant: some runs end in each kind of consensus)."""
+    p = get_preset("paper")
+    c, prm = p.config, p.params
+    kept = rb.run("mr", 0.82, 6, 76.0, c, prm, seed=7, dominant=0, drop_finished=False)
+    dropped = rb.run("mr", 0.82, 6, 76.0, c, prm, seed=7, dominant=0)
+    np.testing.assert_array_equal(dropped["consensus_time"], kept["consensus_time"])
+    np.testing.assert_array_equal(dropped["exit"], kept["exit"])
+    reached = ~np.isnan(kept["consensus_time"])
+    assert np.any(reached & kept["exit"]) and np.any(reached & ~kept["exit"]) and not reached.all()
+
+
+# Whole runs of the reference (its own draws: settings, initial timers and every step's
+# uniforms from NumPy's generator) against the kernel's (arena.make_settings, the kernel's
+# keys), cell by cell: the consensus and exit fractions within Z binomial standard errors
+# of their difference (pooled), the mean consensus time of the runs that reached one within
+# Z standard errors (Welch), and its distribution by a Mann-Whitney test (p > P_MIN); and the
+# cells' standardised differences of the mean time and of the exit fraction pooled (their
+# sum over the square root of the number of cells within Z), which sees a shift common to
+# the cells (the way a slip in shared code shows) below what one cell sees. Each kernel
+# cell on its own settings key, the runs in batches of KERNEL_BATCH.
+RULES, DIFFICULTIES, COLOURS, DURATION = ("vm", "mr", "hc2"), (0.25, 0.82), ("White", "Black"), 200.0
+KERNEL_BATCH = 1000  # benchmark.run_cell's batch: the compiled kernel is the one the paper's tests run
 
 
 def test_whole_runs_from_independent_draws_agree_with_the_kernel():
-    """HC2 at rho* = 0.25 for 200 s: 200 runs of the NumPy reference from its own draws
-    (settings, initial timers, every step's uniforms: NumPy's generator) against 2000 kernel
-    runs (arena.make_settings, the kernel's keys). Mean consensus times within 3 standard
-    errors of their difference (1.1 s at a spread of 15 s: a correct model fails once in
-    370 seeds; a 10 % shift of the mean, 5 s, is 4.4 standard errors and fails with
-    probability 0.92), the consensus and exit fractions within 3 binomial standard errors,
-    and the distributions by a Mann-Whitney test (p > 0.001). Measured: 49.49 s against
-    49.52 s. `-m slow` runs the same to see a 5 % shift."""
-    _compare_whole_runs(REFERENCE_RUNS, KERNEL_RUNS, seed=1)
+    """HC2 at rho* = 0.25 White (where T_N is tight) and at 0.82 Black (the Black world and
+    the hard difficulty, where E_N is about 0.75 and the consensus fraction 0.95, so both
+    say something), 200 s: 150 reference runs a cell against 500 kernel runs, Z = 3,
+    P_MIN = 1e-3 (a correct model fails at most 1.8 % of seeds, Bonferroni over the 8 tests
+    that can fail).
+
+    Standard errors of the difference (measured): mean T_N 1.5 s at 0.25 (T_N 50 s) and
+    3.2 s at 0.82 (98 s); E_N 0.039 at 0.82. A 10 % shift of the mean consensus time is 3.3
+    and 3.1 standard errors, 4.5 pooled: it fails with probability 0.94; a shift of E_N by
+    0.15 at 0.82 is 3.8 standard errors (power 0.80). Checked against perturbed references:
+    exploration Exp(12 s) instead of Exp(10 s) fails (pooled T_N 6.3 standard errors), so
+    does listening in the receive windows only (T_N at 0.82 4.8) and ground samples that
+    match the other colour (E_N 0.19 against 1.00); a receive window of 2 s instead of 3 s
+    (T_N +4 % at 0.82) passes here and fails the step-by-step test above. `-m slow`
+    runs the whole matrix."""
+    bad = _compare_cells("hc2", [(0.25, "White"), (0.82, "Black")], n_ref=150, n_kernel=500, seed=1, z=3.0,
+                         p_min=1e-3)
+    assert not bad, "\n".join(bad)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("rule", RULES)
+def test_whole_runs_agree_with_the_kernel_for_every_rule_difficulty_and_colour(rule):
+    """VM, MR and HC2 at rho* 0.25 and 0.82 in both colours, 300 reference runs a cell
+    against 1000 kernel runs, Z = 3.5, P_MIN = 1e-4: a correct model fails at most 0.7 % of
+    seeds per rule, 2.1 % for the three (Bonferroni over each rule's 14 tests).
+
+    Standard errors of the mean T_N's difference (from the kernel's spreads), 10 % of T_N in
+    them and the power at Z = 3.5, at 0.25 and 0.82: VM 2.4 s (3.8, 0.61) and 4.3 s (3.0,
+    0.31), MR 1.6 s (4.2, 0.76) and 2.0 s (4.3, 0.80), HC2 1.1 s (4.6, 0.87) and 2.5 s (3.9,
+    0.67); pooled over a rule's four cells a 10 % shift is 6.8 (VM) to 8.6 standard errors
+    (power 1.0) and a 5 % shift 3.4 (VM, power 0.46) and 4.3 (MR, HC2, 0.78). Exit
+    fractions at 0.82: standard errors 0.030 (VM), 0.033 (MR), 0.030 (HC2); a shift of 0.15
+    in one cell is 4.9, 4.6 and 5.1 of them (power 0.92, 0.87, 0.94)."""
+    cells = [(rho, dom) for rho in DIFFICULTIES for dom in COLOURS]
+    bad = _compare_cells(rule, cells, n_ref=300, n_kernel=1000, seed=2, z=3.5, p_min=1e-4)
+    assert not bad, "\n".join(bad)
 
 
 @pytest.mark.slow
 def test_whole_runs_agree_closely_enough_to_see_a_5_percent_shift():
-    """1200 reference runs against 4000 kernel runs: a standard error of about 0.50 s, so
-    a 5 % shift (2.5 s) is 5.0 standard errors (power 0.98 at the same 3-error bound)."""
-    _compare_whole_runs(1200, 4000, seed=2)
+    """HC2 at rho* = 0.25 White, 1200 reference runs against 4000 kernel runs, Z = 3: a
+    standard error of about 0.54 s, so a 5 % shift of T_N (2.5 s) is 4.6 standard errors
+    (power 0.95)."""
+    bad = _compare_cells("hc2", [(0.25, "White")], n_ref=1200, n_kernel=4000, seed=3, z=3.0, p_min=1e-3)
+    assert not bad, "\n".join(bad)
 
 
-def _compare_whole_runs(n_ref: int, n_kernel: int, seed: int) -> None:
+def _compare_cells(rule, cells, n_ref, n_kernel, seed, z, p_min) -> list[str]:
+    """What disagrees between the reference's and the kernel's runs of `rule` in `cells`;
+    each cell's figures printed (`pytest -s`)."""
     p = get_preset("paper")
     c, prm = p.config, p.params
-    ref = rb.run("hc2", 0.25, n_ref, 200.0, c, prm, seed=seed)
-    s = arena.make_settings(jax.random.PRNGKey(seed), n_kernel, 0.25, c, prm)
-    res = simulator.simulate(mechanisms.get("hc2"), s, jax.random.split(jax.random.PRNGKey(100 + seed), n_kernel),
-                             c, prm, 200.0, early_stop=True)
-    t_ref, t_jax = ref["consensus_time"], np.asarray(res.consensus_time)
-    a, b = t_ref[~np.isnan(t_ref)], t_jax[~np.isnan(t_jax)]
-    se = np.sqrt(a.var(ddof=1) / a.size + b.var(ddof=1) / b.size)
-    assert abs(a.mean() - b.mean()) <= 3 * se, f"mean T {a.mean():.2f} s (reference) against {b.mean():.2f} s (SE {se:.2f})"
-    for name, x, y in (("consensus", ~np.isnan(t_ref), ~np.isnan(t_jax)), ("exit", ref["exit"], np.asarray(res.exit))):
-        px, py = x.mean(), y.mean()
-        pooled = (x.sum() + y.sum()) / (x.size + y.size)
-        se_p = np.sqrt(max(pooled * (1 - pooled), 1.0 / x.size) * (1 / x.size + 1 / y.size))
-        assert abs(px - py) <= 3 * se_p, f"{name} fraction {px:.3f} (reference) against {py:.3f}"
-    assert stats.mannwhitneyu(a, b).pvalue > 1e-3
+    parts = [arena.make_settings(jax.random.PRNGKey(1000 * seed + i), n_kernel, rho, c, prm, dominant=dom)
+             for i, (rho, dom) in enumerate(cells)]
+    settings = jax.tree_util.tree_map(lambda *x: jnp.concatenate(x), *parts)
+    keys = jax.random.split(jax.random.PRNGKey(100 + seed), n_kernel * len(cells))
+    t_kernel, e_kernel = [], []
+    for start in range(0, n_kernel * len(cells), KERNEL_BATCH):  # batches of benchmark.run_cell's size
+        part = slice(start, start + KERNEL_BATCH)
+        res = simulator.simulate(mechanisms.get(rule), jax.tree_util.tree_map(lambda x: x[part], settings),
+                                 keys[part], c, prm, DURATION, early_stop=True)
+        t_kernel.append(np.asarray(res.consensus_time, float))
+        e_kernel.append(np.asarray(res.exit, bool))
+    t_kernel = np.concatenate(t_kernel).reshape(len(cells), n_kernel)
+    e_kernel = np.concatenate(e_kernel).reshape(len(cells), n_kernel)
+    bad, z_times, z_exits = [], [], []
+    for i, (rho, dom) in enumerate(cells):
+        ref = rb.run(rule, rho, n_ref, DURATION, c, prm, seed=10 * seed + i, dominant=int(dom == "White"))
+        name = f"{rule} rho*={rho:g} {dom}"
+        t_ref = ref["consensus_time"]
+        a, b = t_ref[~np.isnan(t_ref)], t_kernel[i][~np.isnan(t_kernel[i])]
+        se = np.sqrt(a.var(ddof=1) / a.size + b.var(ddof=1) / b.size)
+        z_time = (a.mean() - b.mean()) / se
+        if abs(z_time) > z:
+            bad.append(f"{name}: mean T_N {a.mean():.2f} s (reference) against {b.mean():.2f} s (SE {se:.2f})")
+        for what, x, y in (("consensus", ~np.isnan(t_ref), ~np.isnan(t_kernel[i])), ("exit", ref["exit"], e_kernel[i])):
+            pooled_p = (x.sum() + y.sum()) / (x.size + y.size)
+            se_p = np.sqrt(max(pooled_p * (1 - pooled_p), 1.0 / x.size) * (1 / x.size + 1 / y.size))
+            z_p = (x.mean() - y.mean()) / se_p
+            if abs(z_p) > z:
+                bad.append(f"{name}: {what} fraction {x.mean():.3f} (reference) against {y.mean():.3f} (SE {se_p:.3f})")
+            if what == "exit":
+                z_exits.append(z_p)
+        z_times.append(z_time)
+        p_mw = stats.mannwhitneyu(a, b).pvalue
+        print(f"{name}: T_N {a.mean():.1f} / {b.mean():.1f} s (SE {se:.2f}, z {z_time:+.2f}), consensus "
+              f"{np.mean(~np.isnan(t_ref)):.3f} / {np.mean(~np.isnan(t_kernel[i])):.3f}, E_N {ref['exit'].mean():.3f} / "
+              f"{e_kernel[i].mean():.3f} (SE {se_p:.3f}, z {z_p:+.2f}), Mann-Whitney p {p_mw:.2g}")
+        if p_mw <= p_min:
+            bad.append(f"{name}: consensus times' distributions differ (Mann-Whitney p = {p_mw:.2g})")
+    for what, zs in (("mean T_N", np.asarray(z_times)), ("exit fraction", np.asarray(z_exits))):
+        if abs(zs.sum()) / np.sqrt(zs.size) > z:
+            bad.append(f"{rule} pooled over {zs.size} cells: the {what} differences sum to {zs.sum():.2f} "
+                       f"standard errors ({zs.round(2).tolist()})")
+    return bad
