@@ -52,7 +52,7 @@ def test_bayesian_rule_undecided_cases():
     empty = bayesian.init(None)
     # no evidence: Beta(1, 1), P = 0.5 exactly: keeps its opinion, either one
     assert [int(decide(empty, (), o, None)[0]) for o in (0, 1)] == [0, 1]
-    # Black evidence: Beta(1, 3), P(f < 0.5) = 1 - P(Bin(3) >= 1) ... = 1 - 1/8 = 0.875: favours Black
+    # Black evidence: Beta(1, 3), P(f < 0.5) = I_0.5(1, 3) = P(Bin(3) >= 1) = 1 - 1/8 = 0.875: favours Black
     opinion, belief = decide(empty, (0, 0), o=1, params=None)
     assert (int(opinion), bool(belief.committed)) == (0, False)
     assert float(bayesian.black_probability(belief)) == pytest.approx(0.875, abs=1e-6)
@@ -73,6 +73,21 @@ def test_the_credible_counts_are_the_binomial_tails():
         bayesian.make_params(threshold=0.4)
     with pytest.raises(ValueError, match="whole number"):
         bayesian.make_params(prior_white=0.5)
+
+
+def test_the_normal_approximation_beyond_the_table_is_the_binomial_tail():
+    # a table of 64 totals, so that totals 64..2000 take the approximation: it decides as the
+    # exact tail except within a count of the boundary, at a few totals
+    from scipy import stats
+    params = bayesian.make_params(threshold=0.95)
+    small = params.replace(needed=bayesian.needed_counts(0.95, 64))
+    exact = bayesian.needed_counts(0.95, 2001)
+    totals = np.arange(64, 2001)
+    counts = exact[totals]
+    for offset, want in ((0, True), (-1, False)):
+        got = np.asarray(bayesian.credible(jnp.asarray(counts + offset), jnp.asarray(totals), small))
+        assert np.mean(got == want) > 0.97, offset
+    assert stats.binom.sf(counts[0] - 1, totals[0] - 1, 0.5) < 0.05  # (the exact table's own definition)
 
 
 def test_a_memory_rule_has_no_decision_table_and_is_called_with_its_memory():

@@ -64,18 +64,24 @@ def test_a_registered_module_decides_by_its_table_as_robot_by_robot():
     np.testing.assert_array_equal(np.asarray(out), np.asarray(x.g >= 0.5).astype(np.int32))
 
 
-def test_a_registered_module_evolves_and_benchmarks_end_to_end(tmp_path):
+def test_a_registered_module_evolves_and_benchmarks_end_to_end(tmp_path, monkeypatch):
+    # the network registered by a module that only --import imports
+    (tmp_path / "my_nets_e2e.py").write_text(
+        "from cdmjax import mechanisms\nfrom custom_network import Perceptron\n"
+        "mechanisms.register_network('test_perceptron_e2e', Perceptron(), overwrite=True)\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    assert "test_perceptron_e2e" not in mechanisms.names()
     out = tmp_path / "evo"
-    assert evolve.main(TINY + ["--import", "custom_network", "--network", "test_perceptron", "--out", str(out)]) == 0
+    assert evolve.main(TINY + ["--import", "my_nets_e2e", "--network", "test_perceptron_e2e", "--out", str(out)]) == 0
     setup = json.loads((out / "setup.json").read_text())
     best = json.loads((out / "best_individuals.json").read_text())
-    assert setup["network"] == "test_perceptron" and best["n_genes"] == 5
+    assert setup["network"] == "test_perceptron_e2e" and best["n_genes"] == 5
     assert all(len(i["genome"]) == 5 for i in best["individuals"])
     # resumes under the same network, two generations more
-    assert evolve.main(TINY[:-1] + ["4", "--import", "custom_network", "--network", "test_perceptron", "--out",
+    assert evolve.main(TINY[:-1] + ["4", "--import", "my_nets_e2e", "--network", "test_perceptron_e2e", "--out",
                                     str(out), "--resume"]) == 0
     bench = tmp_path / "bench"
-    assert benchmark_cmd.main(["--import", "custom_network", "--mechanisms", "hc2", "--evolved", str(out),
+    assert benchmark_cmd.main(["--import", "my_nets_e2e", "--mechanisms", "hc2", "--evolved", str(out),
                                "--settings", "8", "--duration", "20", "--difficulties", "0.52",
                                "--dominants", "White", "--out", str(bench)]) == 0
     assert "evo0" in (bench / "summary.csv").read_text()

@@ -76,13 +76,13 @@ def parser() -> argparse.ArgumentParser:
                    help="seconds per evaluation at each of --difficulties (default: --duration scaled with "
                         "HC2's mean consensus time, 200, 280, 350, 430 s at the paper's four: as many "
                         "consensus times at every difficulty as the paper's 200 s at 0.25)")
-    p.add_argument("--network", default=d.network,
+    p.add_argument("--network", default=None,
                    help="ann (the paper's), ann_half_empty (w = 0.5 instead of 0 when the queue "
                         "is empty: a colour-symmetric input), ann_table (the ANN looked up in its decision "
                         "table, built once per run: faster, and equal to ann except where an output lies "
                         "within float32 rounding of 0.5), ann_no_bias (its bias genes read as 0), "
                         "ann_hidden<H> (H hidden units, as --hidden) or a network registered with "
-                        "mechanisms.register_network in a module given to --import")
+                        f"mechanisms.register_network in a module given to --import (default {d.network})")
     p.add_argument("--hidden", type=int, default=None,
                    help="the paper's network with this many hidden units (--network ann_hidden<H>; the "
                         "paper's has 3)")
@@ -134,7 +134,7 @@ def setup_from_args(args) -> EvolutionSetup:
     return EvolutionSetup(runs=args.runs, generations=args.generations, population=args.population,
                           strategy=args.strategy, seed=args.seed, preset=args.preset, patterns=args.patterns,
                           rho=args.difficulty, duration=args.duration, fresh_environments=not args.fixed_environments,
-                          fitness=args.fitness, network=args.network,
+                          fitness=args.fitness, network=args.network or EvolutionSetup.network,
                           difficulties=_floats(args.difficulties, "--difficulties"),
                           durations=_floats(args.durations, "--durations"), late_window=args.late_window,
                           init_from=_checkpoint_path(args.start_from), init_range=args.init_range,
@@ -157,10 +157,12 @@ def main(argv=None) -> int:
     try:
         import_modules(args.imports)
         if args.hidden is not None:
-            if args.network != EvolutionSetup.network:
+            if args.network is not None:
                 raise ValueError("--hidden and --network name the network twice: give one")
             from cdmjax.mechanisms.networks import hidden_network
             args.network = hidden_network(args.hidden)
+        if args.network is None:
+            args.network = EvolutionSetup.network
         setup = setup_from_args(args)
         if args.strategy not in strategy_names():
             raise ValueError(f"unknown strategy {args.strategy!r}; known: {', '.join(strategy_names())}")

@@ -48,7 +48,8 @@ VARIANTS = {
     "walk-timers-twice": {"walk_timers_twice": True},
     "mr-tie-to-dominant": {},  # the model unchanged; MR's ties go to the dominant colour (MR_TIES)
     "vector-avoidance": {"vector_avoidance": True},
-    # the three together: the `argos-code` preset, MR's ties to the dominant colour
+    # the two model options together (one contact pass, where the `argos-code` preset has 4),
+    # with MR's ties to the dominant colour
     "argos-code": {"vector_avoidance": True, "walk_timers_twice": True},
 }
 # Variants that change a mechanism's parameters instead of the model: MR's tie colour is

@@ -54,7 +54,7 @@ class BayesParams:
         prior_white, prior_black: the Beta prior's alpha and beta (whole numbers).
         stride: every stride-th ground sample of the robot counts as an observation.
         needed: (TABLE_SIZE,) int32, for a total s = a + b the least count of one colour
-            at which the posterior is credible for it (s + 1 where none is).
+            at which the posterior is credible for it.
         z: the standard normal's p_c quantile, for totals beyond the table.
     """
 
@@ -145,7 +145,7 @@ def credible(count, total, params: BayesParams) -> jnp.ndarray:
     size = params.needed.shape[-1]
     tabled = jnp.take(params.needed, jnp.minimum(total, size - 1), mode="clip")
     s = total.astype(jnp.float32)
-    approx = 0.5 * s + 0.5 * params.z * jnp.sqrt(jnp.maximum(s - 1.0, 0.0)) + 0.5
+    approx = 0.5 * s + 0.5 * params.z * jnp.sqrt(jnp.maximum(s - 1.0, 0.0))  # continuity-corrected tail
     return jnp.where(total < size, count >= tabled, count.astype(jnp.float32) > approx)
 
 

@@ -7,9 +7,9 @@ White where the output is at least the network's threshold. Its genome is its fl
 parameters raveled (jax.flatten_util), so its size is the module's parameter count.
 `register_network(name, module)` registers two mechanisms: `name`, deciding by the
 network's decision table (built from the genome once per run: every rule of this model
-decides on one of 60 inputs, so the table is the network), and `name + "_direct"`, the
-network evaluated robot by robot. The two decide alike except where an output lies
-within float32 rounding of the threshold (the table's evaluation and the kernel's may
+decides on one of a few inputs, 60 with a 4-entry queue, so the table is the network),
+and `name + "_direct"`, the network evaluated robot by robot. The two decide alike
+except where an output lies within float32 rounding of the threshold (the table's evaluation and the kernel's may
 sum in other orders); the paper's "ann" guards that case with a fallback of its own
 (cdmjax/mechanisms/network.py), a registered module does not.
 """

@@ -231,6 +231,9 @@ def _step(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: M
     phase, roles = phases.advance(state.phase, state.opinion, g, _due(t, config, config.ground_period), params,
                                   config)
     queue, overflows = _broadcast(state, t, body, roles, mechanism, config, params, overflows, forms)
+    if mechanism.memory is not None and state.memory is None:
+        raise ValueError(f"mechanism {mechanism.name!r} keeps a memory: give the state one "
+                         "(state.replace(memory=simulator.initial_memory(mechanism, mech_params, n_robots, batch)))")
     if mechanism.memory is None:
         decided, memory = _decisions(mechanism, roles.deciding, words, queue, g, state.opinion, state.phase.quality,
                                      mech_params, config.queue_size, forms), None
