@@ -17,6 +17,7 @@ exclude_docs: |
   results/**/*.pdf
   results/**/*.tex
   results/**/*.html
+  results/**/*.py
 not_in_nav: |
   results/**
 validation:

@@ -56,6 +56,9 @@ FOLDERS = {
     "performance": "the current speed figures, the step's cost analysis and the test suite's time "
                    "(`cdmjax throughput`, `.ci/run`); [Performance](../performance.md)",
     "replay": "an example replay page (`cdmjax replay`)",
+    "rules_benchmark": "every hand-coded rule and the Bayesian rule with a per-robot memory on the paper's "
+                       "protocol (`cdmjax benchmark --mechanisms vm,mr,hc1,hc2,hc3,dc,bayes --settings 1000 --out "
+                       "docs/results/rules_benchmark`); [Results](../results.md)",
     "replicates": "the thirty networks of the paper's evolution and its two replicates benchmarked together "
                   "with VM and MR (`benchmark/`, each finished cell in `benchmark/raw/`) and explained by SHAP "
                   "(`analysis/`); [Evolution](../evolution.md)",
