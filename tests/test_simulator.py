@@ -439,10 +439,11 @@ def _decision_case(name, n=20, b=64, deciders=30, q=4, seed=0):
 def test_decisions_of_the_deciding_robots_alone_are_the_dense_decisions():
     """The CPU's step runs the mechanism only on its deciding robots (30 fit the 52 slots
     of 1280 robots; with 200, every robot decides densely): each of them decides as when
-    the mechanism runs on every robot (the plain form), for every registered mechanism."""
+    the mechanism runs on every robot (the plain form), for every registered mechanism
+    without a memory (one with a memory decides in the plain form on every backend)."""
     n, b, t = 20, 64, 17
     assert cpu.decision_capacity(n * b) == 52
-    for name in mechanisms.names():
+    for name in (m for m in mechanisms.names() if mechanisms.get(m).memory is None):
         mech, few, keys, queue, g, o, own, params = _decision_case(name, n, b, 30)
         many = _decision_case(name, n, b, 200, seed=1)[1]
         words = simulator._Words(lambda: rng.step_mechanism_words(keys, t, n),
