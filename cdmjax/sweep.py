@@ -27,7 +27,6 @@ import numpy as np
 from cdmjax import benchmark, mechanisms, metrics
 from cdmjax.analysis import scaling
 from cdmjax.config import Preset, model_digest, override, resized, validate_difficulty
-from cdmjax.evolution.individuals import network_name
 from cdmjax.swarm import arena, devices
 from cdmjax.swarm.arena import COLOURS, WHITE
 from cdmjax.swarm.simulator import simulate
@@ -134,13 +133,9 @@ class Entry:
     genome: Any = None
 
 
-def entries(rule_names: list[str], individuals: list[dict] | None = None, network: str = "ann") -> list[Entry]:
-    """The sweep's rows: registered rules by name, then each evolved network (evo<run>)."""
-    out = [Entry(n, mechanisms.get(n)) for n in rule_names]
-    for ind in individuals or []:
-        out.append(Entry(network_name(ind["run"]), mechanisms.get(network),
-                         np.asarray(ind["genome"], np.float32)))
-    return out
+def entries(rule_names: list[str]) -> list[Entry]:
+    """The sweep's rows of registered rules, by name (the command adds the evolved networks)."""
+    return [Entry(n, mechanisms.get(n)) for n in rule_names]
 
 
 def cache_for(out: Path, protocol: benchmark.Protocol, fixed_arena: bool) -> benchmark.CellCache:

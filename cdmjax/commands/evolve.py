@@ -161,8 +161,6 @@ def main(argv=None) -> int:
                 raise ValueError("--hidden and --network name the network twice: give one")
             from cdmjax.mechanisms.networks import hidden_network
             args.network = hidden_network(args.hidden)
-        if args.network is None:
-            args.network = EvolutionSetup.network
         setup = setup_from_args(args)
         if args.strategy not in strategy_names():
             raise ValueError(f"unknown strategy {args.strategy!r}; known: {', '.join(strategy_names())}")

@@ -310,19 +310,15 @@ def main(argv=None) -> int:
 
 def named_and_evolved(rules: str, evolved: list[str]) -> list[front.Rule]:
     """The named rules (HC2 always) and the evolved networks, checked before any compute."""
-    from cdmjax.evolution.individuals import load_individuals, network_name, network_of, replicate_tags
+    from cdmjax.commands._flags import evolved_networks
+    from cdmjax.mechanisms import networks
     names = list(dict.fromkeys([r.strip() for r in rules.split(",") if r.strip()] + ["hc2"]))
     out = []
     for name in names:
-        if mechanisms.get(name).name.startswith("ann"):
+        if networks.evolvable(mechanisms.get(name).name):
             raise ValueError("--mechanisms takes rules without genomes; pass networks with --evolved PATH")
         out.append(front.Rule(name, name))
-    for path, tag in zip(evolved, replicate_tags(evolved)):
-        net = network_of(path)
-        for ind in load_individuals(path):
-            out.append(front.Rule(network_name(int(ind["run"]), tag), net,
-                                  np.asarray(ind["genome"], np.float32), kind="network"))
-    return out
+    return out + [front.Rule(n.name, n.network, n.genome, kind="network") for n in evolved_networks(evolved)]
 
 
 def benchmark_front(out: Path, setup: FrontSetup, rows: list[dict], protocol: Protocol,

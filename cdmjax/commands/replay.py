@@ -32,6 +32,7 @@ from cdmjax.commands._flags import HelpFormatter, add_evolved, evolved_networks,
 from cdmjax import benchmark, io, mechanisms
 from cdmjax.config import PRESET_HELP, preset_flag, validate_difficulty
 from cdmjax.evolution.individuals import is_network
+from cdmjax.mechanisms import networks
 from cdmjax.swarm import simulator
 from cdmjax.swarm.arena import COLOURS
 
@@ -187,7 +188,7 @@ def main(argv=None) -> int:
             mech, mech_params = evolved_network(args.mechanism, args.evolved)
         else:
             mech = mechanisms.get(args.mechanism)
-            if mech.name.startswith("ann"):
+            if networks.evolvable(mech.name):
                 raise ValueError("a network needs its genome: use --evolved PATH --mechanism evo<k>")
         out = Path(args.out)
         if out.is_dir():

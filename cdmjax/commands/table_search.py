@@ -33,7 +33,7 @@ from cdmjax.commands._flags import HelpFormatter, renamed
 from cdmjax import io, mechanisms
 from cdmjax.benchmark import DOMINANTS, PAPER_DIFFICULTIES, Protocol, cell_settings
 from cdmjax.config import PRESET_HELP, preset_flag, validate_difficulty
-from cdmjax.evolution.loop import NETWORKS
+from cdmjax.mechanisms import networks
 from cdmjax.mechanisms import table
 from cdmjax.metrics import mcnemar_exact, summarize, wilcoxon_paired
 from cdmjax.swarm.simulator import simulate
@@ -132,7 +132,7 @@ def main(argv=None) -> int:
     args = parser().parse_args(argv)
     try:
         base = mechanisms.get(args.mechanism)
-        if base.name in (*NETWORKS, "table"):
+        if networks.evolvable(base.name) or base.name == "table":
             raise ValueError(f"--mechanism {base.name}: a rule without parameters is needed")
         rhos = [validate_difficulty(float(x)) for x in args.difficulties.split(",") if x.strip()]
         protocol = Protocol(settings=args.settings, duration=args.duration, seed=args.seed, preset=args.preset)

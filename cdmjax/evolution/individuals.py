@@ -100,13 +100,13 @@ def load_individuals(path) -> list[dict]:
         raise ValueError(f"{path} is not JSON ({e})") from None
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
         raise ValueError(f"{path} is not a {FORMAT} file")
+    n_genes = _genome_size(doc)
     for ind in doc.get("individuals", []):
         genome = ind.get("genome")
         try:
             arr = np.asarray(genome, dtype=float)
         except (TypeError, ValueError):
             raise ValueError(f"{path}: run {ind.get('run')} has a genome that is not a list of numbers") from None
-        n_genes = _genome_size(doc)
         if arr.ndim != 1 or arr.size != n_genes:
             raise ValueError(f"{path}: run {ind.get('run')} has a genome of shape {arr.shape}, expected ({n_genes},)")
         if not np.all(np.isfinite(arr)):

@@ -11,10 +11,10 @@ import dataclasses
 
 from cdmjax.config import get_preset, validate_difficulty, validate_duration
 from cdmjax.evolution.fitness import VARIANTS, FitnessTask
+from cdmjax.mechanisms.networks import PAPER_NETWORKS
 
 # the paper network's mechanisms (cdmjax.mechanisms.networks has every evolvable network)
-NETWORKS = ("ann", "ann_half_empty", "ann_table", "ann_direct", "ann_half_empty_direct", "ann_no_bias",
-            "ann_no_bias_direct")
+NETWORKS = PAPER_NETWORKS
 
 
 @dataclasses.dataclass(frozen=True)

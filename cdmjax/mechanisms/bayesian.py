@@ -67,13 +67,11 @@ class BayesParams:
 
 def needed_counts(threshold: float, size: int = TABLE_SIZE) -> np.ndarray:
     """For every total s < size, the least a with P(Binomial(s - 1, 1/2) >= a) < 1 -
-    threshold (so that P(f < 0.5 | Beta(a, s - a)) < 1 - threshold), s + 1 where none."""
+    threshold (so that P(f < 0.5 | Beta(a, s - a)) < 1 - threshold)."""
     q = 1.0 - threshold
     n = np.maximum(np.arange(size) - 1, 0)
-    a = np.minimum(stats.binom.isf(q, n, 0.5).astype(np.int64) + 1, n + 1)  # sf(a - 1) <= q
-    for _ in range(3):  # isf's answer is the least k with sf(k) <= q; make it the least with sf < q
-        a = np.where((a >= 1) & (stats.binom.sf(a - 2, n, 0.5) < q), a - 1, a)
-        a = np.where((a <= n) & ~(stats.binom.sf(a - 1, n, 0.5) < q), a + 1, a)
+    k = stats.binom.isf(q, n, 0.5).astype(np.int64)  # the least k with sf(k) <= q
+    a = np.where(stats.binom.sf(k, n, 0.5) < q, k, k + 1) + 1  # sf(a - 1) < q, strictly
     ok = stats.binom.sf(a - 1, n, 0.5) < q
     prev_ok = stats.binom.sf(a - 2, n, 0.5) < q
     if not (ok[1:].all() and not prev_ok[1:].any()):
@@ -106,6 +104,11 @@ def default_params() -> BayesParams:
     return make_params()
 
 
+def _or_default(params: BayesParams | None) -> BayesParams:
+    """`params`, or the defaults where a run has none (the registered rule's)."""
+    return default_params() if params is None else params
+
+
 @struct.dataclass
 class Belief:
     """One robot's memory: the observations it counted and whether it has decided.
@@ -131,7 +134,7 @@ def init(params: BayesParams | None) -> Belief:
 
 def observe(belief: Belief, g: jnp.ndarray, params: BayesParams | None) -> Belief:
     """One ground sample `g` (1 White, 0 Black): counted when it is a stride-th one."""
-    p = default_params() if params is None else params
+    p = _or_default(params)
     samples = belief.samples + 1
     counted = (samples % p.stride) == 0
     white = g.astype(jnp.int32)
@@ -143,7 +146,7 @@ def credible(count, total, params: BayesParams) -> jnp.ndarray:
     """Whether `count` observations of one colour in `total` (priors included) make the
     posterior credible for that colour (the table, or the normal approximation beyond)."""
     size = params.needed.shape[-1]
-    tabled = jnp.take(params.needed, jnp.minimum(total, size - 1), mode="clip")
+    tabled = jnp.take(params.needed, total, mode="clip")  # beyond the table: its last entry, unused
     s = total.astype(jnp.float32)
     approx = 0.5 * s + 0.5 * params.z * jnp.sqrt(jnp.maximum(s - 1.0, 0.0))  # continuity-corrected tail
     return jnp.where(total < size, count >= tabled, count.astype(jnp.float32) > approx)
@@ -152,7 +155,7 @@ def credible(count, total, params: BayesParams) -> jnp.ndarray:
 def bayes(key: jax.Array, x: DecisionInputs, params: BayesParams | None, belief: Belief):
     """The queue's opinions counted, then: a committed robot keeps its opinion; a
     posterior credible for a colour commits to it; otherwise the favoured colour."""
-    p = default_params() if params is None else params
+    p = _or_default(params)
     white = jnp.round(x.w * x.size).astype(jnp.int32)
     belief = belief.replace(white=belief.white + white, black=belief.black + (x.size - white))
     a, b = p.prior_white + belief.white, p.prior_black + belief.black
@@ -166,7 +169,7 @@ def bayes(key: jax.Array, x: DecisionInputs, params: BayesParams | None, belief:
 def black_probability(belief: Belief, params: BayesParams | None = None) -> float:
     """P(f < 0.5) under the robot's posterior, f the White share, in float64 on the host
     (for reports and tests; the kernel compares counts)."""
-    p = default_params() if params is None else params
+    p = _or_default(params)
     a = int(p.prior_white) + int(belief.white)
     b = int(p.prior_black) + int(belief.black)
     return float(stats.beta.cdf(0.5, a, b))

@@ -224,6 +224,9 @@ def _step(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: M
           params: ModelParams, u_motion, u_decision, words: _Words, forms: backend.Forms, with_inputs: bool = False):
     """One step of the model, in its order: sense, walk, move, ground, phase, broadcast,
     decide, restart (`step_with_noise` with the decisions' keys as `_Words`)."""
+    if mechanism.memory is not None and state.memory is None:
+        raise ValueError(f"mechanism {mechanism.name!r} keeps a memory: give the state one "
+                         "(state.replace(memory=simulator.initial_memory(mechanism, mech_params, n_robots, batch)))")
     walk, near, overflows = _sense(state, t, config, params, forms)
     walk = motion.transition(walk, u_motion, state.body.heading, params, config, forms)
     walk, body = motion.act(walk, state.body, params, config, near, forms)
@@ -231,14 +234,12 @@ def _step(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: M
     phase, roles = phases.advance(state.phase, state.opinion, g, _due(t, config, config.ground_period), params,
                                   config)
     queue, overflows = _broadcast(state, t, body, roles, mechanism, config, params, overflows, forms)
-    if mechanism.memory is not None and state.memory is None:
-        raise ValueError(f"mechanism {mechanism.name!r} keeps a memory: give the state one "
-                         "(state.replace(memory=simulator.initial_memory(mechanism, mech_params, n_robots, batch)))")
     if mechanism.memory is None:
         decided, memory = _decisions(mechanism, roles.deciding, words, queue, g, state.opinion, state.phase.quality,
                                      mech_params, config.queue_size, forms), None
     else:
-        memory = _observe(mechanism.memory, state.memory, g, roles.sampling, mech_params)
+        memory = _on_schedule(t, config, config.ground_period,
+                              lambda m: _observe(mechanism.memory, m, g, roles.sampling, mech_params), state.memory)
         decided, memory = _decide_with_memory(mechanism, roles.deciding, words.every(), messaging.view(queue), g,
                                               state.opinion, state.phase.quality, mech_params, config.queue_size,
                                               memory)
@@ -348,11 +349,9 @@ def _decide(mechanism: Mechanism, keys, queue_view, g, o, own_quality, mech_para
     decisions (N, *batch) and the batched DecisionInputs they were made on.
     """
     inputs = _inputs(queue_view, g, o, own_quality, queue_max)
-    per_robot = jax.vmap(mechanism.fn, in_axes=(1, 0, None))
-    if batch_ndim == 0:
-        return per_robot(keys, inputs, mech_params), inputs
-    in_mp = None if mech_params is None else 0
-    return jax.vmap(per_robot, in_axes=(2, 1, in_mp), out_axes=1)(keys, inputs, mech_params), inputs
+    decided = _robotwise(lambda p, key, x: mechanism.fn(key, x, p), mech_params, batch_ndim, keys, inputs,
+                         robot_axes=_KEY_INPUT_AXES[0], swarm_axes=_KEY_INPUT_AXES[1], out_axes=1)
+    return decided, inputs
 
 
 def _robotwise(fn, mech_params, batch_ndim: int, *arrays, robot_axes=None, swarm_axes=None, out_axes=-1):
@@ -366,6 +365,11 @@ def _robotwise(fn, mech_params, batch_ndim: int, *arrays, robot_axes=None, swarm
     swarm_axes = (-1,) * len(arrays) if swarm_axes is None else tuple(swarm_axes)
     return jax.vmap(per_robot, in_axes=(None if mech_params is None else 0,) + swarm_axes,
                     out_axes=out_axes)(mech_params, *arrays)
+
+
+# the robot and swarm axes of the decision keys (2, N, *batch) and of the inputs as _inputs
+# builds them (N, *batch, ...)
+_KEY_INPUT_AXES = ((1, 0), (2, 1))
 
 
 def _select(mask, new, old):
@@ -393,9 +397,9 @@ def _decide_with_memory(mechanism: Mechanism, deciding, keys, queue_view, g, o, 
         opinion, new = mechanism.fn(key, x, p, m)
         return jnp.asarray(opinion, jnp.int32), _select(d, new, m)
 
-    # keys (2, N, *batch); the inputs (N, *batch, ...) as _inputs builds them
-    return _robotwise(one, mech_params, o.ndim - 1, keys, inputs, memory, deciding, robot_axes=(1, 0, 0, 0),
-                      swarm_axes=(2, 1, -1, -1), out_axes=(1, -1))
+    robot_axes, swarm_axes = _KEY_INPUT_AXES
+    return _robotwise(one, mech_params, o.ndim - 1, keys, inputs, memory, deciding, robot_axes=robot_axes + (0, 0),
+                      swarm_axes=swarm_axes + (-1, -1), out_axes=(1, -1))
 
 
 def initial_memory(mechanism: Mechanism, mech_params, n_robots: int, batch: int | None):
