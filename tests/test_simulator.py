@@ -413,8 +413,9 @@ def test_step_draws_the_hashed_uniforms_and_keys(preset, rule):
 
 def _decision_case(name, n=20, b=64, deciders=30, q=4, seed=0):
     """Random queues, sensors and keys of b swarms, `deciders` of their robots deciding,
-    and params for mechanism `name` (random genomes, or HC2's table)."""
-    from cdmjax.mechanisms.network import N_GENES
+    and params for mechanism `name` (random genomes for any network, registered ones
+    included, or HC2's table)."""
+    from cdmjax.mechanisms import networks
     from cdmjax.mechanisms.table import rule_table
     r = np.random.default_rng(seed)
     count = r.integers(0, 7, (n, b)).astype(np.int32)
@@ -426,8 +427,9 @@ def _decision_case(name, n=20, b=64, deciders=30, q=4, seed=0):
     deciding = np.zeros(n * b, bool)
     deciding[r.choice(n * b, deciders, replace=False)] = True
     mech = mechanisms.get(name)
-    if name.startswith("ann"):
-        params = mech.prepared(jnp.asarray(r.normal(size=(b, N_GENES)), jnp.float32), q)
+    if networks.evolvable(name.removesuffix("_direct")):
+        size = networks.genome_size(name.removesuffix("_direct"))
+        params = mech.prepared(jnp.asarray(r.normal(size=(b, size)), jnp.float32), q)
     elif name == "table":
         params = jnp.tile(rule_table(mechanisms.get("hc2"), q)[None], (b, 1))
     else:
