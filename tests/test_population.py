@@ -75,6 +75,22 @@ def test_converged_runs_are_deduplicated_by_decision_table():
         population.converged_runs(folder / "missing", 1.0, 4)
 
 
+def test_converged_runs_decide_by_their_evolutions_network():
+    """The stored no-bias variant (network ann_no_bias): its runs' tables are those of its
+    network, the genomes read without their bias genes, not the paper network's."""
+    from pathlib import Path
+
+    from cdmjax.mechanisms.network import sure_table, without_biases
+    folder = Path(__file__).resolve().parents[1] / "docs" / "results" / "variants" / "no-bias"
+    _, runs, _ = population.converged_runs(folder, 1.0, 4)
+    assert runs and {r.network for r in runs} == {"ann_no_bias"}
+    genome = runs[0].genomes[0]
+    np.testing.assert_array_equal(runs[0].tables[0], np.asarray(sure_table(without_biases(genome), 4).table))
+    with_biases = [np.array_equal(r.tables[j], np.asarray(sure_table(r.genomes[j], 4).table))
+                   for r in runs for j in range(len(r.copies))]
+    assert not all(with_biases)  # the bias genes would have changed some tables
+
+
 def test_cluster_bootstrap_difference_on_separated_groups():
     v = np.array([1.0, 1.0, 0.0, 0.0, 1.0, 0.0])
     hits = np.array([1, 1, 0, 0, 1, 0], bool)

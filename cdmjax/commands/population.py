@@ -50,7 +50,6 @@ from cdmjax.config import PRESET_HELP, model_digest, preset_flag
 from cdmjax.swarm.arena import COLOURS
 
 NETWORKS_PER_CALL = 8  # networks batched into one kernel call (one compiled shape)
-NETWORK = "ann"
 HARD = (0.52, 0.67, 0.82)
 
 
@@ -60,6 +59,7 @@ class ConvergedRun:
 
     replicate: str
     run: int
+    network: str  # the mechanism the evolution's genomes decide by (its setup's network)
     genomes: np.ndarray  # (K, D) one genome per distinct table (its first in the population)
     tables: np.ndarray  # (K, 2) uint32 packed decision tables
     copies: np.ndarray  # (K,) genomes of the last population with that table
@@ -73,7 +73,7 @@ class ConvergedRun:
 def converged_runs(folder: Path, min_fitness: float, queue_max: int) -> tuple[str, list[ConvergedRun], list[int]]:
     """(replicate tag, the runs' converged networks, the runs with none) of an evolution folder."""
     from cdmjax.evolution.loop import Evolution, EvolutionSetup, load_checkpoint, saved_setup
-    from cdmjax.mechanisms.network import sure_table
+    from cdmjax.mechanisms import networks
 
     path = folder / "checkpoint.npz"
     if not path.exists():
@@ -82,12 +82,15 @@ def converged_runs(folder: Path, min_fitness: float, queue_max: int) -> tuple[st
         saved = saved_setup(json.loads(str(z["setup"])))
     known = {f.name for f in dataclasses.fields(EvolutionSetup)}
     setup = EvolutionSetup(**{k: v for k, v in saved.items() if k in known})
-    if setup.network != NETWORK:
-        raise ValueError(f"--evolved {folder}: network {setup.network!r}; this command benchmarks {NETWORK!r}")
+    if not networks.evolvable(setup.network):
+        raise ValueError(f"--evolved {folder}: network {setup.network!r} is not an evolvable network")
+    mech = mechanisms.get(setup.network)
     state, _ = load_checkpoint(path, Evolution(setup))
     fitness, population = np.asarray(state.fitness), np.asarray(state.population)
-    prepared = jax.vmap(jax.vmap(lambda g: sure_table(g, queue_max)))(jnp.asarray(population))
-    tables, unsure = np.asarray(prepared.table), np.asarray(prepared.unsure)
+    # the table the network decides by; the paper's networks also say where it is unsure
+    prepared = jax.vmap(jax.vmap(lambda g: mech.prepare(g, queue_max)))(jnp.asarray(population))
+    tables = np.asarray(getattr(prepared, "table", prepared))
+    unsure = np.asarray(getattr(prepared, "unsure", np.zeros(tables.shape[:2], bool)))
     runs, empty = [], []
     for r in range(fitness.shape[0]):
         idx = np.flatnonzero(fitness[r] >= min_fitness)
@@ -104,12 +107,13 @@ def converged_runs(folder: Path, min_fitness: float, queue_max: int) -> tuple[st
                 order.append(i)
                 keys.append(key)
             seen[key] += 1
-        runs.append(ConvergedRun(f"s{setup.seed}", r, population[r, order], tables[r, order],
+        runs.append(ConvergedRun(f"s{setup.seed}", r, setup.network, population[r, order], tables[r, order],
                                  np.array([seen[k] for k in keys]), unsure[r, order]))
     return f"s{setup.seed}", runs, empty
 
 
-def network_cells(genomes: np.ndarray, rho: float, dominant: str, protocol: benchmark.Protocol) -> dict:
+def network_cells(genomes: np.ndarray, rho: float, dominant: str, protocol: benchmark.Protocol,
+                  network: str = "ann") -> dict:
     """Every network's runs in one cell: {"consensus_time", "exit"} of shape (K, settings),
     in the cell's settings and keys (benchmark.cell_settings), as benchmark.run_cell gives
     them one network at a time; NETWORKS_PER_CALL networks per kernel call."""
@@ -119,7 +123,7 @@ def network_cells(genomes: np.ndarray, rho: float, dominant: str, protocol: benc
     s = protocol.settings
     tile = lambda x: jnp.concatenate([x] * NETWORKS_PER_CALL)
     batch, bkeys = jax.tree_util.tree_map(tile, settings), tile(keys)
-    mech = mechanisms.get(NETWORK)
+    mech = mechanisms.get(network)
     out = {"consensus_time": [], "exit": []}
     k = genomes.shape[0]
     for start in range(0, k, NETWORKS_PER_CALL):
@@ -210,7 +214,7 @@ def main(argv=None) -> int:
         t0 = time.time()
         arrays = {"tables": run.tables, "copies": run.copies}
         for rho, dom in cells:
-            res = network_cells(run.genomes, rho, dom, protocol)
+            res = network_cells(run.genomes, rho, dom, protocol, run.network)
             arrays[f"{cell_name(rho, dom)}_consensus_time"] = res["consensus_time"]
             arrays[f"{cell_name(rho, dom)}_exit"] = res["exit"]
         io.atomic_write_npz(path, **arrays)
