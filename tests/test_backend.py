@@ -29,7 +29,9 @@ CHECKED_IN = {
     "log1p": "test_backend.py::test_log1p_of_either_form_is_jnp_log1p",
     "wrap_angle": "test_motion.py::test_wrap_angle_is_the_float_remainder_bit_for_bit",
     "threefry": "test_rng.py::test_threefry_of_either_form_equals_the_primitive_bit_for_bit",
+    "tiles": "test_motion.py::test_ground_sensor_bit_masks_and_gather_agree_with_direct_lookup",
     "nearest_hits": "test_motion.py::test_rays_traced_within_reach_read_what_all_pairs_read",
+    "deliver_round": "test_messaging.py::test_a_round_with_the_cpu_forms_is_the_plain_round",
     "decisions": "test_simulator.py::test_decisions_of_the_deciding_robots_alone_are_the_dense_decisions",
 }
 
@@ -50,6 +52,36 @@ def test_the_policy_is_resolved_once_and_checked():
     with pytest.raises(ValueError, match="unknown backend policy"):
         devices.Execution(policy="tpu-magic")
     assert backend.forms("plain", 3) is backend.PLAIN_FORMS
+
+
+def test_the_forms_are_active_inside_use_alone():
+    assert backend.active() is backend.PLAIN_FORMS  # outside any step
+    with backend.use("cpu", 0) as outer:
+        assert backend.active() is outer and outer.cpu
+        with backend.use("plain"):
+            assert backend.active() is backend.PLAIN_FORMS
+        assert backend.active() is outer
+    assert backend.active() is backend.PLAIN_FORMS
+    with pytest.raises(RuntimeError), backend.use("cpu", 0):
+        raise RuntimeError  # an error inside leaves the plain forms active
+    assert backend.active() is backend.PLAIN_FORMS
+    with pytest.raises(ValueError, match="unknown backend policy"), backend.use("tpu-magic"):
+        pass
+
+
+def test_no_function_of_the_model_takes_the_backend_as_an_argument():
+    import ast
+
+    from test_imports import ROOT
+    offenders = []
+    for path in (ROOT / "swarm").glob("*.py"):
+        if path.stem in ("backend", "cpu"):
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, (ast.FunctionDef, ast.Lambda)):
+                args = node.args.args + node.args.kwonlyargs + node.args.posonlyargs
+                offenders += [f"{path.name}:{node.lineno} {a.arg}" for a in args if a.arg in ("forms", "live")]
+    assert offenders == []
 
 
 def test_once_and_once_pair_are_their_function():
@@ -127,6 +159,28 @@ def test_the_plain_step_lowers_for_cuda_with_its_named_conditionals():
     cpu_text = jax.jit(lambda s, t, st, m: simulator.step(s, t, st, m, mech, P.config, P.params, policy=backend.CPU)
                        ).lower(args[0], jnp.int32(0), *args[1:]).as_text()
     assert _conditionals(cpu_text) > 2  # the CPU's forms add theirs
+
+
+def test_the_cpu_step_keeps_every_once_after_xla_optimises_it(monkeypatch):
+    """Each `once` of the CPU's forms is a conditional on the predicate t >= 0, which
+    XLA must not fold (folded, its value is fused into every consumer again: the CPU's
+    speed gone, the values the same). The optimised step holds exactly one conditional
+    more per `once` traced than the same step with every `once` inline."""
+    from cdmjax.swarm import cpu
+
+    traced, once = [], cpu.once
+    mech = mechanisms.get("hc2")
+    args = step_inputs(8, "hc2")
+
+    def conditionals():
+        fn = jax.jit(lambda s, t, st, m: simulator.step(s, t, st, m, mech, P.config, P.params, policy=backend.CPU))
+        return len(re.findall(r"\bconditional\(", fn.lower(args[0], jnp.int32(0), *args[1:]).compile().as_text()))
+
+    monkeypatch.setattr(cpu, "once", lambda live, fn, *a: traced.append(fn) or once(live, fn, *a))
+    kept = conditionals()
+    monkeypatch.setattr(cpu, "once", lambda live, fn, *a: fn(*a))
+    inline = conditionals()
+    assert len(traced) >= 8 and kept - inline == len(traced), (kept, inline, len(traced))
 
 
 def test_the_grid_adds_its_named_conditionals_to_the_plain_step():

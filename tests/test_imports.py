@@ -1,5 +1,5 @@
 """The package's import graph: modules that import each other, at the top or inside a
-function, form a cycle; the evolution modules hold none."""
+function, form a cycle; the package holds none, and the model's leaves import nothing."""
 
 import ast
 from pathlib import Path
@@ -69,3 +69,15 @@ def test_the_evolution_modules_import_each_other_in_no_cycle():
     graph = import_graph()
     assert "cdmjax.evolution.loop" in graph and "cdmjax.evolution.algorithms" in graph["cdmjax.evolution.setup"]
     assert cycles_among(graph, "cdmjax.evolution") == []
+
+
+def test_no_import_cycle_anywhere_in_the_package():
+    graph = import_graph()
+    assert "cdmjax.swarm.cpu" in graph["cdmjax.swarm.backend"]  # the graph is read
+    assert cycles_among(graph, "cdmjax") == []
+    # the leaf numerics import nothing of the package, the CPU's forms only the leaves
+    assert graph["cdmjax.swarm.numerics"] == set()
+    assert graph["cdmjax.swarm.cpu"] <= {"cdmjax.swarm.layout", "cdmjax.swarm.numerics"}
+    # the swarm package loads its modules on first use: importing one of them (as the
+    # mechanisms import numerics) pulls in nothing else through the package
+    assert graph["cdmjax.swarm"] == set()

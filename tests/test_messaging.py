@@ -2,6 +2,7 @@ import functools
 
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from cdmjax.swarm import messaging
 
@@ -101,31 +102,38 @@ def test_qualities_travel_with_the_opinions():
     assert float(jnp.abs(cleared.quals).sum()) == 0.0
 
 
-def test_a_round_with_the_cpu_forms_is_the_plain_round():
-    """deliver with the CPU's forms (the new senders' target slots stored once), as the
-    simulator calls it: the same queues as the plain form, batched, with refreshes and
-    qualities."""
+@pytest.mark.parametrize("batch", [(), (16,)])
+def test_a_round_with_the_cpu_forms_is_the_plain_round(batch):
+    """deliver in the CPU's form (slot by slot, senders unrolled, targets stored once)
+    and in the plain form (reductions over senders, opinions gathered), as the simulator
+    calls it: the same queues, round after round, with and without refreshes and
+    qualities, a swarm alone or batched, the ring buffers wrapping."""
     from cdmjax.swarm import backend
     import jax
 
     r = np.random.default_rng(5)
-    n, q, b = 12, 4, 16
-    queue = messaging.empty(n, q)
-    queue = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x[..., None], x.shape + (b,)), queue)
+    n, q = 12, 4
+    queue = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x.reshape(x.shape + (1,) * len(batch)),
+                                                              x.shape + batch), messaging.empty(n, q))
     for refresh in (False, True):
-        inline = jax.jit(lambda *x: messaging.deliver(*x[:5], refresh=refresh, quality=x[5]))
-        once = jax.jit(lambda *x: messaging.deliver(*x[:5], refresh=refresh, quality=x[5], forms=backend.forms("cpu", x[6])))
-        a = c = queue
-        for _ in range(6):
-            op = jnp.asarray(r.integers(0, 2, (n, b)), jnp.int32)
-            snd, lis = (jnp.asarray(r.random((n, b)) < 0.5) for _ in range(2))
-            in_range = jnp.asarray(r.random((n, n, b)) < 0.6)
-            qual = jnp.asarray(r.random((n, b)), jnp.float32)
-            a = inline(a, op, snd, lis, in_range, qual)
-            c = once(c, op, snd, lis, in_range, qual, jnp.int32(3))
-        for f in ("ids", "ops", "quals", "count"):
-            np.testing.assert_array_equal(np.asarray(getattr(c, f)), np.asarray(getattr(a, f)), err_msg=f)
-        assert int(np.asarray(a.count).sum()) > 0
+        for with_quality in (False, True):
+            def round_in(policy, *x, refresh=refresh, with_quality=with_quality):
+                with backend.use(policy, x[6]):
+                    return messaging.deliver(*x[:5], refresh=refresh, quality=x[5] if with_quality else None)
+
+            plain, cpu = (jax.jit(functools.partial(round_in, p)) for p in ("plain", "cpu"))
+            a = c = queue
+            for _ in range(8):
+                op = jnp.asarray(r.integers(0, 2, (n,) + batch), jnp.int32)
+                snd, lis = (jnp.asarray(r.random((n,) + batch) < 0.5) for _ in range(2))
+                in_range = jnp.asarray(r.random((n, n) + batch) < 0.6)
+                qual = jnp.asarray(r.random((n,) + batch), jnp.float32)
+                a = plain(a, op, snd, lis, in_range, qual, jnp.int32(3))
+                c = cpu(c, op, snd, lis, in_range, qual, jnp.int32(3))
+                for f in ("ids", "ops", "quals", "count"):
+                    np.testing.assert_array_equal(np.asarray(getattr(c, f)), np.asarray(getattr(a, f)), err_msg=f)
+            assert int(np.asarray(a.count).max()) > 2 * q  # the rings wrapped
+            assert (np.asarray(a.quals) > 0).any() == with_quality
 
 
 def test_a_round_over_neighbour_lists_is_the_all_pairs_round():

@@ -22,8 +22,8 @@ def state(n, **kw):
 
 
 def body(pos, head):
-    from cdmjax.swarm import trig
-    s, c = trig.sincos(head)
+    from cdmjax.swarm import numerics
+    s, c = numerics.sincos(head)
     return motion.Body(pos, head, s, c)
 
 
@@ -109,16 +109,24 @@ def test_ground_sensor_reads_the_tile_under_the_centre():
     assert sensors.ground(pos, pattern, P).tolist() == [1, 0, 0]
 
 
-def test_ground_sensor_bit_masks_and_gather_agree_with_direct_lookup():
+@pytest.mark.parametrize("policy", backend.POLICIES)
+def test_ground_sensor_bit_masks_and_gather_agree_with_direct_lookup(policy):
+    # the plain form gathers; the CPU's reads bit masks up to 31 tiles a row, gathers beyond
     rng = np.random.default_rng(0)
-    for g in (20, 31, 40):  # bit masks up to 31 tiles a row, a gather beyond
+
+    def ground(pos, pattern):
+        with backend.use(policy, 0):
+            return sensors.ground(pos, pattern, P)
+
+    for g in (20, 31, 40):
         pattern = rng.random((g, g, 3)) < 0.5  # three swarms, batch axis last
         pos = rng.uniform(0, P.arena_size, (50, 2, 3)).astype(np.float32)
         pos[0, :, 0] = [0.0, P.arena_size]  # the edges clip into the grid
-        got = np.asarray(sensors.ground(jnp.asarray(pos), jnp.asarray(pattern), P))
+        got = np.asarray(jax.jit(ground)(jnp.asarray(pos), jnp.asarray(pattern)))
         idx = np.clip(np.floor(pos / (P.arena_size / g)).astype(int), 0, g - 1)
         want = pattern[idx[:, 0], idx[:, 1], np.arange(3)[None, :]]
         np.testing.assert_array_equal(got, want.astype(int))
+        assert got.dtype == np.int32
 
 
 def test_walk_timers_counted_down_twice_halve_the_segments():
@@ -198,7 +206,11 @@ def test_wrap_angle_is_the_float_remainder_bit_for_bit(policy):
                 edges.append(w)
     x = np.concatenate([rng_.uniform(-3 * np.pi, 3 * np.pi, 100_000), edges, [0.0, -0.0]]).astype(np.float32)
     ref = jax.jit(lambda a: (a + jnp.pi) % (2 * jnp.pi) - jnp.pi)
-    wrap = jax.jit(lambda a, t: motion.wrap_angle(a, backend.forms(policy, t)))
+    def wrap_in(a, t):
+        with backend.use(policy, t):
+            return motion.wrap_angle(a)
+
+    wrap = jax.jit(wrap_in)
     np.testing.assert_array_equal(np.asarray(wrap(x, 0)).view(np.uint32), np.asarray(ref(x)).view(np.uint32))
     far = np.asarray([40.0, -100.0, np.nan], np.float32)  # beyond the CPU's elementwise range: the % path
     np.testing.assert_array_equal(np.asarray(wrap(far, 0)), np.asarray(ref(far)))
@@ -218,7 +230,7 @@ def test_rays_of_the_cpu_forms_are_the_plain_rays():
     pos = jnp.asarray(r.uniform(0.05, P.arena_size - 0.05, (n, 2, b)), jnp.float32)
     head = jnp.asarray(r.uniform(-np.pi, np.pi, (n, b)), jnp.float32)
     inline = jax.jit(lambda p, h: sensors.proximity(p, h, P))(pos, head)
-    cpu = jax.jit(lambda p, h, t: sensors.proximity(p, h, P, forms=backend.forms("cpu", t)))(pos, head, jnp.int32(5))
+    cpu = jax.jit(_proximity_in("cpu", P))(pos, head, jnp.int32(5))
     (d, det, near), (d_c, det_c, near_c) = ([np.asarray(x) for x in r] for r in (inline, cpu))
     np.testing.assert_array_equal(det_c, det)
     np.testing.assert_array_equal(near_c[det], near[det])
@@ -226,15 +238,21 @@ def test_rays_of_the_cpu_forms_are_the_plain_rays():
     assert np.asarray(inline[1]).any()
 
 
+def _proximity_in(policy, params):
+    """sensors.proximity traced with the forms of `policy` active, at step index t."""
+    def run(p, h, t):
+        with backend.use(policy, t):
+            return sensors.proximity(p, h, params)
+    return run
+
+
 def _reach_only_agrees(pos, head, params=P):
     """proximity with the CPU's forms (rays within reach) against the plain form (all
     pairs), jitted as the simulator calls it: the same detections, the same distances
     within ray_range, the same nearest ray where detected, and beyond ray_range where
     all pairs read beyond it."""
-    run = jax.jit(lambda p, h, t, pol: sensors.proximity(p, h, params, forms=backend.forms(pol, t)),
-                  static_argnums=3)
-    (d_all, det_all, near_all), (d, det, near) = ((np.asarray(x) for x in run(pos, head, jnp.int32(0), pol))
-                                                    for pol in ("plain", "cpu"))
+    (d_all, det_all, near_all), (d, det, near) = ((np.asarray(x) for x in jax.jit(_proximity_in(pol, params))(
+        pos, head, jnp.int32(0))) for pol in ("plain", "cpu"))
     np.testing.assert_array_equal(det, det_all)
     np.testing.assert_array_equal(near[det], near_all[det])
     inside = d_all <= params.ray_range

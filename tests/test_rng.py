@@ -5,12 +5,21 @@ import pytest
 from jax.extend.random import threefry_2x32
 from scipy import stats
 
-from cdmjax.swarm import backend, rng
+from cdmjax.swarm import backend, numerics, rng
+
+
+def under(policy, fn):
+    """`fn` traced with the forms of `policy` active (as the step traces the model)."""
+    def traced(*args):
+        with backend.use(policy, 0):
+            return fn(*args)
+    return traced
 
 
 def test_bits_are_threefry_of_step_and_robot():
     key = jax.random.PRNGKey(3)
-    b1, b2 = rng._hash(key, 7, 0, 5, backend.forms("cpu", 0))
+    with backend.use("cpu", 0):
+        b1, b2 = rng._hash(key, 7, 0, 5)
     counts = jnp.concatenate([jnp.full(5, 7, jnp.uint32), jnp.arange(5, dtype=jnp.uint32)])
     np.testing.assert_array_equal(np.concatenate([b1, b2]), np.asarray(threefry_2x32((key[0], key[1]), counts)))
 
@@ -44,7 +53,7 @@ def test_threefry_of_either_form_equals_the_primitive_bit_for_bit(policy):
     words = np.random.default_rng(0).integers(0, 2**32, (4, 50_000), dtype=np.uint32)
     words[:, :4] = [[0, 2**32 - 1, 0, 1]] * 4  # edge words
     want = threefry2x32_p.bind(*map(jnp.asarray, words))
-    got = jax.jit(lambda *w: rng.threefry2x32(*w, forms=backend.forms(policy, 0)))(*words)
+    got = jax.jit(under(policy, rng.threefry2x32))(*words)
     for w, g in zip(want, got):
         np.testing.assert_array_equal(np.asarray(w), np.asarray(g))
 
@@ -52,17 +61,16 @@ def test_threefry_of_either_form_equals_the_primitive_bit_for_bit(policy):
 def test_uniform_of_a_key_is_jax_random_uniform_bit_for_bit():
     keys = jnp.asarray(np.random.default_rng(1).integers(0, 2**32, (50_000, 2), dtype=np.uint32))
     want = np.asarray(jax.vmap(jax.random.uniform)(keys)).view(np.uint32)
-    np.testing.assert_array_equal(np.asarray(jax.vmap(rng.uniform)(keys)).view(np.uint32), want)
+    np.testing.assert_array_equal(np.asarray(jax.vmap(numerics.uniform)(keys)).view(np.uint32), want)
 
 
 @pytest.mark.parametrize("policy", backend.POLICIES)
 def test_exponential_uses_log1p_exactly_and_keeps_its_nans(policy):
     u = np.concatenate([np.random.default_rng(2).random(20_000, dtype=np.float32), [0.0, np.nextafter(1, 0)]])
-    got = np.asarray(jax.jit(lambda u, m: rng.exponential(u, m, backend.forms(policy, 0)))(
-        jnp.asarray(u, jnp.float32), 10.0))
+    got = np.asarray(jax.jit(under(policy, rng.exponential))(jnp.asarray(u, jnp.float32), 10.0))
     want = np.asarray(jax.jit(lambda u: -10.0 * jnp.log1p(-u))(jnp.asarray(u, jnp.float32)))
     np.testing.assert_array_equal(got.view(np.uint32), want.view(np.uint32))
-    nan = jax.jit(lambda u: rng.exponential(u, 1.0, backend.forms(policy, 0)))(jnp.asarray([2.0, 0.5], jnp.float32))
+    nan = jax.jit(under(policy, lambda u: rng.exponential(u, 1.0)))(jnp.asarray([2.0, 0.5], jnp.float32))
     assert np.isnan(np.asarray(nan)[0])
 
 

@@ -450,8 +450,11 @@ def test_decisions_of_the_deciding_robots_alone_are_the_dense_decisions():
         many = _decision_case(name, n, b, 200, seed=1)[1]
         words = simulator._Words(lambda: rng.step_mechanism_words(keys, t, n),
                                  lambda robot, swarm: rng.mechanism_words_at(keys, t, robot, swarm))
-        decide = jax.jit(lambda d: simulator._decisions(mech, d, words, queue, g, o, own, params, 4,
-                                                        backend.forms("cpu", t)))
+        def cpu_decisions(d, mech=mech, words=words, queue=queue, g=g, o=o, own=own, params=params):
+            with backend.use("cpu", t):
+                return simulator._decisions(mech, d, words, queue, g, o, own, params, 4)
+
+        decide = jax.jit(cpu_decisions)
         dense, _ = jax.jit(lambda: simulator._decide(mech, words.every(), messaging.view(queue), g, o, own, params,
                                                      4, 1))()
         for deciding in (few, many):

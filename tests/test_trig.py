@@ -1,7 +1,7 @@
 import jax
 import numpy as np
 
-from cdmjax.swarm.trig import sincos
+from cdmjax.swarm.numerics import sincos
 
 
 def test_sincos_matches_float64_to_float32_accuracy():

@@ -10,37 +10,13 @@ from __future__ import annotations
 from cdmjax.mechanisms.network import (N_GENES, ann, ann_half_empty, ann_no_bias, decision_table, lookup_sure, sure_table,
                                        table_unsure, without_biases)
 from cdmjax.mechanisms.table import lookup as table_lookup
-from cdmjax.mechanisms.base import DecisionInputs, Mechanism, MechanismFn, Memory, make_inputs, pick
-from cdmjax.mechanisms import bayesian, networks
+from cdmjax.mechanisms.base import DecisionInputs, Mechanism, MechanismFn, Memory, make_inputs
+from cdmjax.swarm.numerics import pick
+from cdmjax.mechanisms import bayesian
+from cdmjax.mechanisms.registry import get, names, register
 from cdmjax.mechanisms.networks import register_network
 from cdmjax.mechanisms.hand_coded import (direct_comparison, hc1, hc2, hc2_ground_empty, hc2_ground_short, hc3, hc3_evo2,
                                           majority_rule, voter_model)
-
-_REGISTRY: dict[str, Mechanism] = {}
-
-
-def register(mechanism: Mechanism, overwrite: bool = False) -> Mechanism:
-    """Add a mechanism to the registry under its name; return it."""
-    if mechanism.name in _REGISTRY and not overwrite:
-        raise ValueError(f"mechanism {mechanism.name!r} is already registered")
-    _REGISTRY[mechanism.name] = mechanism
-    return mechanism
-
-
-def get(name: str) -> Mechanism:
-    """Look up a mechanism by name (a network known by its name alone, ann_hidden<H>,
-    registered on first use); ValueError naming the known ones otherwise."""
-    if name not in _REGISTRY:
-        networks.ensure(name)
-    if name not in _REGISTRY:
-        raise ValueError(f"unknown mechanism {name!r}; known: {', '.join(sorted(_REGISTRY))}")
-    return _REGISTRY[name]
-
-
-def names() -> list[str]:
-    """Registered mechanism names."""
-    return list(_REGISTRY)
-
 
 # VM, MR and HC2 return o when every queue entry equals o (VM picks such an entry, MR
 # counts a unanimous majority, HC2 has w = 1 or 0) and keep o on an empty queue, so a

@@ -153,16 +153,6 @@ class Mechanism:
         return jax.vmap(lambda p: self.prepare(p, queue_max))(params)
 
 
-def pick(values: jnp.ndarray, idx) -> jnp.ndarray:
-    """values[idx] for a (Q,) array and an index in [0, Q) (clamped), by Q selects: in
-    the kernel a gather is one scalar load per robot, selects stay vectorised over
-    swarms (a rule that picks a queue entry should use this)."""
-    out = jnp.broadcast_to(values[-1], jnp.shape(idx))
-    for q in range(values.shape[-1] - 2, -1, -1):
-        out = jnp.where(idx <= q, values[q], out)
-    return out
-
-
 def make_inputs(queue: jnp.ndarray, size: jnp.ndarray, g, o, queue_max: int | None = None, quality=None,
                 own_quality=None) -> DecisionInputs:
     """Build DecisionInputs from a queue and the robot's own sensors (virtual sensors w, l);

@@ -7,13 +7,13 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from cdmjax.mechanisms.base import DecisionInputs, pick
-from cdmjax.swarm import rng
+from cdmjax.mechanisms.base import DecisionInputs
+from cdmjax.swarm.numerics import pick, uniform
 
 
 def voter_model(key: jax.Array, x: DecisionInputs, params=None) -> jnp.ndarray:
     """VM: adopt the opinion of a uniformly random queue entry; keep o(t-1) if Q is empty."""
-    idx = jnp.floor(rng.uniform(key) * x.size).astype(jnp.int32)
+    idx = jnp.floor(uniform(key) * x.size).astype(jnp.int32)
     return jnp.where(x.size > 0, pick(x.queue, idx), x.o.astype(jnp.int32))
 
 
@@ -88,6 +88,6 @@ def direct_comparison(key: jax.Array, x: DecisionInputs, params=None) -> jnp.nda
     """DC (Valentini et al. 2016): pick a uniformly random queue entry (as VM does) and
     adopt its opinion if the quality its sender sent is higher than the robot's own;
     keep o(t-1) otherwise or if Q is empty."""
-    idx = jnp.floor(rng.uniform(key) * x.size).astype(jnp.int32)
+    idx = jnp.floor(uniform(key) * x.size).astype(jnp.int32)
     better = (x.size > 0) & (pick(x.quality, idx) > x.own_quality)
     return jnp.where(better, pick(x.queue, idx), x.o.astype(jnp.int32))

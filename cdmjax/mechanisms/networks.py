@@ -26,6 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.flatten_util import ravel_pytree
 
+from cdmjax.mechanisms import registry
 from cdmjax.mechanisms.base import DecisionInputs, Mechanism
 from cdmjax.mechanisms.network import N_GENES, N_INPUTS, DecisionNetwork
 from cdmjax.mechanisms.table import lookup, pack, table_inputs
@@ -80,15 +81,20 @@ def parameter_count(module: nn.Module) -> int:
 def register_network(name: str, module: nn.Module, threshold: float = 0.5, overwrite: bool = False) -> Mechanism:
     """Register `module` as the mechanisms `name` (by its decision table) and `name +
     "_direct"` (robot by robot), evolvable by `evolve --network name`; return `name`'s."""
-    from cdmjax import mechanisms
-
     if not re.fullmatch(r"[A-Za-z0-9_.-]+", name) or name.endswith("_direct"):
         raise ValueError(f"network name {name!r}: letters, digits and _.- only, not ending in _direct")
     net = Network(name, module, parameter_count(module), float(threshold))
-    direct = mechanisms.register(Mechanism(f"{name}_direct", net.decide), overwrite=overwrite)
-    table = mechanisms.register(Mechanism(name, lookup, prepare=net.table), overwrite=overwrite)
+    direct = registry.register(Mechanism(f"{name}_direct", net.decide), overwrite=overwrite)
+    table = registry.register(Mechanism(name, lookup, prepare=net.table), overwrite=overwrite)
     _NETWORKS[name] = _NETWORKS[direct.name] = net
     return table
+
+
+def network(name: str) -> Network:
+    """The registered network `name` (or its `_direct` twin); ValueError for another name."""
+    if name in _NETWORKS or ensure(name):
+        return _NETWORKS[name]
+    raise ValueError(f"{name!r} is not a registered network (mechanisms.register_network, or ann_hidden<H>)")
 
 
 def hidden_network(hidden: int) -> str:
@@ -102,6 +108,7 @@ def hidden_network(hidden: int) -> str:
     return name
 
 
+@registry.known_by_name
 def ensure(name: str) -> bool:
     """Register `name` if it is a network known by its name alone (ann_hidden<H>, and its
     _direct); whether it is one."""

@@ -13,7 +13,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cdmjax.mechanisms.base import DecisionInputs, make_inputs, pick
+from cdmjax.mechanisms.base import DecisionInputs, make_inputs
+from cdmjax.swarm.numerics import pick
 
 
 def input_rows(queue_max: int) -> list[tuple[int, int, int, int]]:

@@ -8,8 +8,9 @@ Public surface:
     trajectory                          one run with its per-step Trace
     absorbed                            runs in a consensus no absorbing rule can leave
 
-Modules, bottom up: trig, rng, layout (array layout, batch axis last); arena (patterns,
-poses, opinions); sensors (proximity rays, ground); motion (bodies, random walk);
+Modules, bottom up: numerics (the hash, uniforms, sin and cos, pick: a leaf), layout
+(array layout, batch axis last); cpu and backend (the operations whose form differs by
+backend); rng; arena (patterns, poses, opinions); sensors (proximity rays, ground); motion (bodies, random walk);
 messaging (broadcast, the unique-sender FIFO queue); phases (exploration and
 dissemination); simulator (state, step, rollouts); devices (the batch over CPU cores or
 GPUs, the execution config).

@@ -2,7 +2,8 @@
 plain forms, bit for bit, in the shapes XLA's CPU backend runs fastest.
 
 Each function here is reached through `backend.Forms` when the policy is "cpu"; its
-plain form is named in its docstring. Why each pays on a CPU is said where it is
+plain form is named in its docstring. It imports nothing of the model but its leaf
+numerics: what a form needs of the model comes in as arguments. Why each pays on a CPU is said where it is
 defined; the measurements behind them are in the performance notes.
 """
 
@@ -13,10 +14,8 @@ import functools
 import jax
 import jax.numpy as jnp
 
-from cdmjax.config import ModelParams
-from cdmjax.swarm import messaging, neighbours
-from cdmjax.swarm.backend import _TWO_PI
 from cdmjax.swarm.layout import trailing
+from cdmjax.swarm.numerics import TWO_PI as _TWO_PI
 
 
 def once(live, fn, *args):
@@ -70,29 +69,95 @@ def wrap_shifted(x: jnp.ndarray) -> jnp.ndarray:
     return jax.lax.cond(jnp.all(jnp.abs(x) < 2 * _TWO_PI), elementwise, lambda x: x % _TWO_PI - jnp.pi, x)
 
 
-_ROTATIONS = ((13, 15, 26, 6), (17, 29, 16, 24))
+def tiles(pattern: jnp.ndarray, ix: jnp.ndarray, iy: jnp.ndarray, gather) -> jnp.ndarray:
+    """The CPU form of `Forms.tiles` (plain form: `gather()`, pattern[ix, iy] as int32).
 
-
-def threefry2x32(k1, k2, x1, x2):
-    """Threefry-2x32 (20 rounds, Salmon et al. 2011), elementwise over broadcastable
-    uint32 arrays: the hash of jax.random's default generator, bit for bit (tested
-    against its primitive).
-
-    Written out here because XLA's CPU lowering of that primitive is a rolled loop of
-    five iterations (a while loop, each iteration a separate kernel), which took 14 %
-    of a simulation step; unrolled, the hash is one elementwise fusion with its users.
+    Each row of the pattern as a bit mask, the robot's row picked by G selects, its tile
+    by a shift: elementwise over the batch, where a gather is one scalar load per robot.
+    The masks depend on the pattern only; XLA hoists them out of a rollout's loop. Rows
+    of more than 31 tiles do not fit an int32 mask: those patterns take the gather.
     """
-    k1, k2, x1, x2 = (jnp.asarray(v, jnp.uint32) for v in (k1, k2, x1, x2))
-    ks = (k1, k2, k1 ^ k2 ^ jnp.uint32(0x1BD11BDA))
-    x1, x2 = x1 + ks[0], x2 + ks[1]
-    for i in range(5):
-        for r in _ROTATIONS[i % 2]:
-            x1 = x1 + x2
-            x2 = ((x2 << jnp.uint32(r)) | (x2 >> jnp.uint32(32 - r))) ^ x1
-        x1 = x1 + ks[(i + 1) % 3]
-        x2 = x2 + ks[(i + 2) % 3] + jnp.uint32(i + 1)
-    return x1, x2
+    g, nb = pattern.shape[0], pattern.ndim - 2
+    if g > 31:
+        return gather()
+    rows = jnp.sum(pattern.astype(jnp.int32) << trailing(jnp.arange(g, dtype=jnp.int32), nb)[None], axis=1)
+    row = jnp.zeros_like(ix)
+    for r in range(g):
+        row = jnp.where(ix == r, rows[r][None], row)
+    return (row >> iy) & 1
 
+
+def deliver_round(queue_ids, queue_ops, queue_quals, queue_count, opinion, heard, refresh: bool, quality, live):
+    """The CPU form of `Forms.deliver_round` (its plain form is written there): the queues'
+    (ids, ops, quals, count) after a broadcast round in which robot i hears robot j where
+    `heard[i, j]`.
+
+    Every (robot, slot, sender) test is done slot by slot on (N, N, *b) arrays: as one
+    reduction over (N, Q, N, *b), XLA fused the pair distances and the insertion order
+    into it and recomputed them for every slot (a broadcast round 4 x slower). The new
+    senders' target slots and the entries each slot takes are computed `once` (XLA
+    recomputed them, and the prefix sum behind them, in each of their consumers), the
+    prefix sum unrolled over senders and each new entry's id and opinion packed into one
+    int, so that everything stays elementwise over the batch axis.
+    """
+    n, q = queue_ids.shape[:2]
+    nb = queue_ids.ndim - 2
+    ids = trailing(jnp.arange(n, dtype=jnp.int32), nb)  # (N, 1...)
+    full = _filled(queue_ids, queue_count)
+    holds = [(queue_ids[:, s][:, None] == ids[None]) & full[:, s][:, None] for s in range(q)]  # j in slot s
+    known = functools.reduce(jnp.logical_or, holds)  # (N, N, *b): j holds a slot of i's queue
+    if refresh:  # a known sender's slot takes what it sends now (its slot and the insertion order stay)
+        def refreshed(heard, queue_ids, full):  # (N, Q, *b): the opinion + 1 (0: none) and quality it sent
+            return _picks(lambda j: heard[:, j][:, None] & (queue_ids == j) & full, opinion + 1, quality, n)
+
+        sent, sent_quality = once(live, refreshed, heard, queue_ids, full)
+        queue_ops = jnp.where(sent > 0, sent - 1, queue_ops)
+        if quality is not None:
+            queue_quals = jnp.where(sent > 0, sent_quality, queue_quals).astype(queue_quals.dtype)
+    new = heard & ~known
+    # Order of insertion among this round's new senders: a prefix sum over senders,
+    # unrolled (N is static) so that it stays elementwise over the batch axis.
+    def targets(new):  # (N, N, *b): the slot of i's queue that new sender j goes to (q: none), and n_new
+        counts, n_new = [], jnp.zeros(new.shape[:1] + new.shape[2:], jnp.int32)
+        for j in range(n):
+            n_new = n_new + new[:, j]
+            counts.append(n_new)
+        rank = jnp.stack(counts, axis=1) - 1
+        keep = new & (rank >= (n_new - q)[:, None])  # only the last Q new ones survive
+        return jnp.where(keep, (queue_count[:, None] + rank) % q, q), n_new
+
+    target, n_new = once(live, targets, new)
+    entry = ids * 2 + opinion + 1  # a new sender's id and opinion in one int (> 0)
+    slots = trailing(jnp.arange(q, dtype=jnp.int32), nb)[None]  # (1, Q, 1...)
+    got, got_quality = once(live, lambda target: _picks(lambda j: target[:, j][:, None] == slots, entry, quality, n),
+                            target)  # (N, Q, *b): the new sender's entry (0: none) and quality each slot takes
+    any_hit = got > 0
+    queue_quals = (jnp.where(any_hit, got_quality, queue_quals).astype(queue_quals.dtype) if quality is not None
+                   else queue_quals)
+    return (jnp.where(any_hit, (got - 1) >> 1, queue_ids), jnp.where(any_hit, (got - 1) & 1, queue_ops),
+            queue_quals, queue_count + n_new.astype(jnp.int32))
+
+
+def _picks(onehot, values, quality, n: int):
+    """(picked, picked_quality), each (N, Q, *b): values[j] (0 where none) and quality[j]
+    (None without qualities) of the one sender j per (robot, slot) with onehot(j), an
+    (N, Q, *b) bool mask for sender j, true for at most one j per entry. Sender by sender,
+    elementwise: as a masked sum over senders per slot, XLA's CPU reduction over the
+    middle axis ran lane by lane."""
+    picked = jnp.zeros(onehot(0).shape, values.dtype)
+    picked_q = None if quality is None else jnp.zeros(picked.shape, quality.dtype)
+    for j in range(n):
+        hit = onehot(j)
+        picked = jnp.where(hit, values[j][None], picked)
+        if quality is not None:
+            picked_q = jnp.where(hit, quality[j][None], picked_q)
+    return picked, picked_q
+
+
+def _filled(queue_ids, queue_count):
+    """(N, Q, *batch) bool: the slot holds an entry."""
+    q = queue_ids.shape[1]
+    return trailing(jnp.arange(q), queue_count.ndim - 1)[None] < jnp.minimum(queue_count, q)[:, None]
 
 
 REACH_SLOTS = 3  # robots within reach that `within_reach` traces a robot's rays against
@@ -101,14 +166,15 @@ REACH_SLOTS = 3  # robots within reach that `within_reach` traces a robot's rays
 _REACH_MARGIN = 1e-3
 
 
-def within_reach(position, params: ModelParams, trace, all_pairs, d_wall, forms):
-    """The CPU form of `Forms.nearest_hits` (plain form: `all_pairs()`). Every ray's distance to the nearest wall (`d_wall`) or robot, (R, N, *batch),
-    traced only against the robots within reach of each robot, or `all_pairs()` for a
-    batch where one has more than REACH_SLOTS of them.
+def within_reach(position, reach, robot_radius, trace, all_pairs, d_wall, live):
+    """The CPU form of `Forms.nearest_hits` (plain form: `all_pairs()`). Every ray's
+    distance to the nearest wall (`d_wall`) or robot, (R, N, *batch), traced only
+    against the robots within `reach` of each robot, or `all_pairs()` for a batch where
+    one has more than REACH_SLOTS of them (`live`: `once`'s predicate).
 
     A hit at distance s along a ray lies on the body of a robot whose centre is within
-    s + robot_radius, so robots beyond ray_range + robot_radius give hits beyond
-    ray_range only; they are left out (their hits read _FAR). Those within reach are
+    s + robot_radius, so robots beyond `reach` = ray_range + robot_radius give hits
+    beyond ray_range only; they are left out (their hits read _FAR). Those within reach are
     the set bits of int32 masks, one per 32 robots; the lowest, next and highest set
     bits are the slots, traced by `trace` on offsets computed as all pairs compute them,
     so a hit within ray_range is the same float. At 20 robots a robot has one within
@@ -117,7 +183,7 @@ def within_reach(position, params: ModelParams, trace, all_pairs, d_wall, forms)
     n, nb = position.shape[0], position.ndim - 2
     px, py = position[:, 0], position[:, 1]  # (N, *batch)
     ids = trailing(jnp.arange(n, dtype=jnp.int32), nb)
-    reach2 = (neighbours.ray_reach(params) + _REACH_MARGIN) ** 2
+    reach2 = (reach + _REACH_MARGIN) ** 2
 
     def within(px, py):  # one robot j at a time, elementwise over (i, *batch): no (N, N) array
         words = []
@@ -130,7 +196,7 @@ def within_reach(position, params: ModelParams, trace, all_pairs, d_wall, forms)
         return words
 
     # only the masks: with the slots as outputs too, XLA copied the loop into each
-    words = forms.once(within, px, py)
+    words = once(live, within, px, py)
     count = functools.reduce(jnp.add, [jax.lax.population_count(w) for w in words])
     low = _bit_index(words)
     rest = [jnp.where(low // 32 == k, w & (w - 1), w) for k, w in enumerate(words)]  # the lowest bit cleared
@@ -146,10 +212,10 @@ def within_reach(position, params: ModelParams, trace, all_pairs, d_wall, forms)
         return out
 
     def nearby():
-        picked = forms.once(centres, slots, px, py)
+        picked = once(live, centres, slots, px, py)
         rx = jnp.stack([cx - px for cx, _ in picked], axis=1)  # (i, slot, *batch), as pair_offsets
         ry = jnp.stack([cy - py for _, cy in picked], axis=1)
-        c2 = (rx * rx + ry * ry - params.robot_radius**2)[None]
+        c2 = (rx * rx + ry * ry - robot_radius**2)[None]
         others = trailing(jnp.arange(REACH_SLOTS), nb)[None] < count[:, None]
         return jnp.minimum(d_wall, jnp.min(trace(rx, ry, c2, others), axis=2))
 
@@ -214,36 +280,27 @@ def few(mask: jnp.ndarray, capacity: int, per_word: int = 4):
 
 
 
-def decide_few(dense, mechanism, deciding, words, queue, g, o, own_quality, mech_params, queue_max: int):
+def decide_few(dense, deciding, decide_at, base):
     """The CPU form of `Forms.decisions` (plain form: `dense()`, the mechanism on every
-    robot): the deciding robots' new opinions, (N, *batch) int32 (the other entries are
-    not decisions).
+    robot): the deciding robots' new opinions, (N, *batch) int32, `base` in the other
+    entries (which are not decisions).
 
     Robots decide rarely, so with one batch axis the mechanism runs only on the deciding
-    robots, gathered into `decision_capacity` slots (their keys hashed, their inputs
-    built there); a step with more of them, a batch of another rank, or one where they
-    do not fit `few`'s slots runs `dense`. Each decision is the same either way: the
-    mechanism is a function of one robot's key, inputs and params.
+    robots, gathered into `decision_capacity` slots (`decide_at(robot, swarm)` hashes
+    their keys and builds their inputs there); a step with more of them, a batch of
+    another rank, or one where they do not fit `few`'s slots runs `dense`. Each decision
+    is the same either way: the mechanism is a function of one robot's key, inputs and
+    params.
     """
-    from cdmjax.mechanisms import make_inputs  # (cdmjax.mechanisms imports the swarm's rng, which imports this)
-
-    capacity = decision_capacity(o.size)
-    if o.ndim != 2 or capacity >= o.size:
+    capacity = decision_capacity(base.size)
+    if base.ndim != 2 or capacity >= base.size:
         return dense()
-    b = o.shape[1]
+    b = base.shape[1]
     flat, fits = few(deciding, capacity)
 
     def sparse():
-        at = jnp.minimum(flat, o.size - 1)  # unused slots read the last robot; their results are dropped
-        robot, swarm = at // b, at % b
-        picked = messaging.Queue(queue.ids[robot, :, swarm], queue.ops[robot, :, swarm],
-                                 queue.quals[robot, :, swarm], queue.count[robot, swarm])
-        ops, quals, size = messaging.view(picked)
-        inputs = make_inputs(ops, size, g[robot, swarm], o[robot, swarm], queue_max, quality=quals,
-                             own_quality=own_quality[robot, swarm])
-        mp = None if mech_params is None else jax.tree_util.tree_map(lambda x: x[swarm], mech_params)
-        decided = jax.vmap(mechanism.fn, in_axes=(1, 0, None if mp is None else 0))(
-            words.at(robot, swarm), inputs, mp)
-        return o.reshape(-1).at[flat].set(decided.astype(jnp.int32), mode="drop").reshape(o.shape)
+        at = jnp.minimum(flat, base.size - 1)  # unused slots read the last robot; their results are dropped
+        decided = decide_at(at // b, at % b)
+        return base.reshape(-1).at[flat].set(decided, mode="drop").reshape(base.shape)
 
     return jax.lax.cond(fits, sparse, dense)

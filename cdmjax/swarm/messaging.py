@@ -8,8 +8,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from cdmjax.swarm import neighbours
-from cdmjax.swarm.backend import PLAIN_FORMS, Forms
+from cdmjax.swarm import backend, neighbours
 from cdmjax.swarm.layout import off_diagonal, trailing
 
 
@@ -44,8 +43,7 @@ def filled(queue: Queue) -> jnp.ndarray:
     return slots[None] < jnp.minimum(queue.count, q)[:, None]
 
 
-def deliver(queue: Queue, opinion, sender, listener, in_range, refresh: bool = False, quality=None,
-            forms: Forms = PLAIN_FORMS) -> Queue:
+def deliver(queue: Queue, opinion, sender, listener, in_range, refresh: bool = False, quality=None) -> Queue:
     """Deliver one broadcast round of a swarm into every listener's queue.
 
     `queue.count` counts insertions since the last clear, and a new sender beyond Q
@@ -54,7 +52,8 @@ def deliver(queue: Queue, opinion, sender, listener, in_range, refresh: bool = F
 
     Args:
         queue: the queues before the round.
-        opinion: (N, *batch) int32 current opinions (what a sender broadcasts).
+        opinion: (N, *batch) int32 current opinions, 0 or 1 (what a sender broadcasts;
+            the CPU's form packs a sender's id and opinion into one int).
         sender: (N, *batch) bool, robot broadcasts this round.
         listener: (N, *batch) bool, robot stores what it receives this round.
         in_range: (N, N, *batch) bool, in_range[i, j]: j is within communication range of i.
@@ -63,70 +62,14 @@ def deliver(queue: Queue, opinion, sender, listener, in_range, refresh: bool = F
             first-heard entry.
         quality: (N, *batch) float32 quality estimates sent with the opinions; None sends
             none (the queues' qualities stay as they are, and no work is spent on them).
-        forms: the backend's forms (cdmjax/swarm/backend.py). The CPU's compute the new
-            senders' target slots and the entries each slot takes once and store them,
-            where XLA recomputed them, and the prefix sum behind them, in each of their
-            consumers. Same queues either way.
     Returns:
-        the queues after the round.
+        the queues after the round (`backend.deliver_round`: who hears whom is the
+        model's, the round's delivery into the ring buffers takes the backend's form).
     """
-    queue_ids, queue_ops, queue_quals, queue_count = queue.ids, queue.ops, queue.quals, queue.count
-    n, q = queue_ids.shape[:2]
-    nb = queue_ids.ndim - 2
-    ids = trailing(jnp.arange(n, dtype=jnp.int32), nb)  # (N, 1...)
-    full = filled(queue)
-    heard = listener[:, None] & sender[None, :] & in_range & off_diagonal(n, nb)  # (N, N, *b)
-    # Every (robot, slot, sender) test is done slot by slot on (N, N, *b) arrays: as one
-    # reduction over (N, Q, N, *b), XLA fused the pair distances and the insertion order
-    # below into it and recomputed them for every slot (a broadcast round 4 x slower).
-    holds = [(queue_ids[:, s][:, None] == ids[None]) & full[:, s][:, None] for s in range(q)]  # j in slot s
-    known = functools.reduce(jnp.logical_or, holds)  # (N, N, *b): j holds a slot of i's queue
-    if refresh:  # a known sender's slot takes what it sends now (its slot and the insertion order stay)
-        def refreshed(heard, queue_ids, full):  # (N, Q, *b): the opinion + 1 (0: none) and quality it sent
-            return _picks(lambda j: heard[:, j][:, None] & (queue_ids == j) & full, opinion + 1, quality, n)
-
-        sent, sent_quality = forms.once(refreshed, heard, queue_ids, full)
-        queue_ops = jnp.where(sent > 0, sent - 1, queue_ops)
-        if quality is not None:
-            queue_quals = jnp.where(sent > 0, sent_quality, queue_quals).astype(queue_quals.dtype)
-    new = heard & ~known
-    # Order of insertion among this round's new senders: a prefix sum over senders,
-    # unrolled (N is static) so that it stays elementwise over the batch axis.
-    def targets(new):  # (N, N, *b): the slot of i's queue that new sender j goes to (q: none), and n_new
-        counts, n_new = [], jnp.zeros(new.shape[:1] + new.shape[2:], jnp.int32)
-        for j in range(n):
-            n_new = n_new + new[:, j]
-            counts.append(n_new)
-        rank = jnp.stack(counts, axis=1) - 1
-        keep = new & (rank >= (n_new - q)[:, None])  # only the last Q new ones survive
-        return jnp.where(keep, (queue_count[:, None] + rank) % q, q), n_new
-
-    target, n_new = forms.once(targets, new)
-    entry = ids * 2 + opinion + 1  # a new sender's id and opinion in one int (> 0)
-    slots = trailing(jnp.arange(q, dtype=jnp.int32), nb)[None]  # (1, Q, 1...)
-    got, got_quality = forms.once(lambda target: _picks(lambda j: target[:, j][:, None] == slots, entry, quality, n),
-                            target)  # (N, Q, *b): the new sender's entry (0: none) and quality each slot takes
-    any_hit = got > 0
-    queue_quals = (jnp.where(any_hit, got_quality, queue_quals).astype(queue_quals.dtype) if quality is not None
-                   else queue_quals)
-    return Queue(jnp.where(any_hit, (got - 1) >> 1, queue_ids), jnp.where(any_hit, (got - 1) & 1, queue_ops),
-                 queue_quals, queue_count + n_new.astype(jnp.int32))
-
-
-def _picks(onehot, values, quality, n: int):
-    """(picked, picked_quality), each (N, Q, *b): values[j] (0 where none) and quality[j]
-    (None without qualities) of the one sender j per (robot, slot) with onehot(j), an
-    (N, Q, *b) bool mask for sender j, true for at most one j per entry. Sender by sender,
-    elementwise: as a masked sum over senders per slot, XLA's CPU reduction over the
-    middle axis ran lane by lane."""
-    picked = jnp.zeros(onehot(0).shape, values.dtype)
-    picked_q = None if quality is None else jnp.zeros(picked.shape, quality.dtype)
-    for j in range(n):
-        hit = onehot(j)
-        picked = jnp.where(hit, values[j][None], picked)
-        if quality is not None:
-            picked_q = jnp.where(hit, quality[j][None], picked_q)
-    return picked, picked_q
+    n, nb = opinion.shape[0], opinion.ndim - 1
+    heard = listener[:, None] & sender[None, :] & in_range & off_diagonal(n, nb)  # (N, N, *b): i hears j
+    return Queue(*backend.deliver_round(queue.ids, queue.ops, queue.quals, queue.count, opinion, heard, refresh,
+                                        quality))
 
 
 def clear(queue: Queue, mask) -> Queue:

@@ -7,10 +7,9 @@ import jax.numpy as jnp
 from flax import struct
 
 from cdmjax.config import ModelParams, SimConfig
-from cdmjax.mechanisms.base import pick
-from cdmjax.swarm import neighbours, trig
-from cdmjax.swarm.backend import PLAIN_FORMS, Forms
-from cdmjax.swarm.rng import split_uniform, exponential
+from cdmjax.swarm import backend, neighbours
+from cdmjax.swarm.numerics import pick, sincos, split_uniform
+from cdmjax.swarm.rng import exponential
 from cdmjax.swarm.layout import off_diagonal, trailing
 
 STRAIGHT, ROTATE, AVOID, UNSTUCK = 0, 1, 2, 3
@@ -51,9 +50,9 @@ class Walk:
     nearest: jnp.ndarray
 
 
-def wrap_angle(a: jnp.ndarray, forms: Forms = PLAIN_FORMS) -> jnp.ndarray:
-    """Wrap angles to [-pi, pi): `(a + pi) % (2 pi) - pi` in float32 (in the backend's form)."""
-    return forms.wrap_angle(a)
+def wrap_angle(a: jnp.ndarray) -> jnp.ndarray:
+    """Wrap angles to [-pi, pi): `(a + pi) % (2 pi) - pi` in float32 (in the active backend's form)."""
+    return backend.wrap_angle(a)
 
 
 def ray_angle(params: ModelParams, ray: jnp.ndarray) -> jnp.ndarray:
@@ -62,8 +61,7 @@ def ray_angle(params: ModelParams, ray: jnp.ndarray) -> jnp.ndarray:
     return pick(params.ray_angles, ray)
 
 
-def transition(walk: Walk, u, heading, params: ModelParams, config: SimConfig,
-               forms: Forms = PLAIN_FORMS) -> Walk:
+def transition(walk: Walk, u, heading, params: ModelParams, config: SimConfig) -> Walk:
     """The walk's transitions for one step.
 
     `u` (N, *batch) is the one uniform each robot may spend on a transition this step
@@ -71,7 +69,7 @@ def transition(walk: Walk, u, heading, params: ModelParams, config: SimConfig,
     motion, detected = walk.mode, walk.detected
     coin, u2 = split_uniform(u)
     if config.vector_avoidance:
-        return _walk_transition(walk, u, coin, u2, params, forms)
+        return _walk_transition(walk, u, coin, u2, params)
 
     # STRAIGHT: obstacle -> AVOID, away from the nearest hit (or, with avoid_from_heading,
     # from the heading), offset U[-a, a].
@@ -79,7 +77,7 @@ def transition(walk: Walk, u, heading, params: ModelParams, config: SimConfig,
     ray = ray_angle(params, walk.nearest)
     offset = (2 * u - 1) * params.avoid_offset
     away = heading + jnp.pi + offset if config.avoid_from_heading else heading + ray + jnp.pi + offset
-    target = jnp.where(to_avoid, wrap_angle(away, forms), walk.target)
+    target = jnp.where(to_avoid, wrap_angle(away), walk.target)
     # STRAIGHT: time up -> ROTATE for U[0, rotation_max) in a random direction.
     to_rotate = (motion == STRAIGHT) & ~detected & (walk.straight_left <= 0)
     # ROTATE: time up -> STRAIGHT with a fresh Exp(straight_mean) time.
@@ -87,7 +85,7 @@ def transition(walk: Walk, u, heading, params: ModelParams, config: SimConfig,
     # AVOID: zeta < 0 -> UNSTUCK; turned to within tolerance -> STRAIGHT (time kept).
     in_avoid = motion == AVOID
     to_unstuck = in_avoid & (walk.zeta < 0)
-    diff = wrap_angle(walk.target - heading, forms)
+    diff = wrap_angle(walk.target - heading)
     avoid_done = in_avoid & ~to_unstuck & (jnp.abs(diff) < params.avoid_tolerance)
     # UNSTUCK: nothing detected -> STRAIGHT.
     unstuck_done = (motion == UNSTUCK) & ~detected
@@ -96,27 +94,26 @@ def transition(walk: Walk, u, heading, params: ModelParams, config: SimConfig,
         [to_avoid, to_rotate, rot_done | avoid_done | unstuck_done, to_unstuck],
         [AVOID, ROTATE, STRAIGHT, UNSTUCK], motion,
     )
-    straight_left = jnp.where(rot_done, exponential(u, params.straight_mean, forms), walk.straight_left)
+    straight_left = jnp.where(rot_done, exponential(u, params.straight_mean), walk.straight_left)
     rotate_left = jnp.where(to_rotate, params.rotation_max * u2, walk.rotate_left)
     turn_dir = jnp.where(to_rotate | to_unstuck, coin, walk.turn_dir)
     return walk.replace(mode=motion, straight_left=straight_left, rotate_left=rotate_left,
                         turn_dir=turn_dir, target=target)
 
 
-def _walk_transition(walk: Walk, u, coin, u2, params: ModelParams, forms: Forms) -> Walk:
+def _walk_transition(walk: Walk, u, coin, u2, params: ModelParams) -> Walk:
     """`transition` under vector avoidance: straight and rotation only, on their timers
     (the pivot, in `act`, overrides their motion without a state of its own)."""
     to_rotate = (walk.mode == STRAIGHT) & (walk.straight_left <= 0)
     rot_done = (walk.mode == ROTATE) & (walk.rotate_left <= 0)
     mode = jnp.where(to_rotate, ROTATE, jnp.where(rot_done, STRAIGHT, walk.mode))
     return walk.replace(mode=mode,
-                        straight_left=jnp.where(rot_done, exponential(u, params.straight_mean, forms), walk.straight_left),
+                        straight_left=jnp.where(rot_done, exponential(u, params.straight_mean), walk.straight_left),
                         rotate_left=jnp.where(to_rotate, params.rotation_max * u2, walk.rotate_left),
                         turn_dir=jnp.where(to_rotate, coin, walk.turn_dir))
 
 
-def act(walk: Walk, body: Body, params: ModelParams, config: SimConfig, near=None,
-        forms: Forms = PLAIN_FORMS) -> tuple[Walk, Body]:
+def act(walk: Walk, body: Body, params: ModelParams, config: SimConfig, near=None) -> tuple[Walk, Body]:
     """Apply one step of the current walk state to the bodies (`near`: the rays'
     neighbour lists, which the contact solver uses while they hold every robot within
     contact distance; the same positions as without them)."""
@@ -124,16 +121,16 @@ def act(walk: Walk, body: Body, params: ModelParams, config: SimConfig, near=Non
     motion, heading = walk.mode, body.heading
     straight = motion == STRAIGHT
     max_turn = params.turn_rate * dt
-    diff = wrap_angle(walk.target - heading, forms)
+    diff = wrap_angle(walk.target - heading)
     turn = jnp.where(motion == AVOID, jnp.clip(diff, -max_turn, max_turn),
                      jnp.where(straight, 0.0, walk.turn_dir * max_turn))
     if config.vector_avoidance:  # pivot on one wheel: the other wheel at speed
         turn = jnp.where(walk.detected, walk.nearest * (params.speed / params.wheel_base * dt), turn)
-    heading = wrap_angle(heading + turn, forms)
+    heading = wrap_angle(heading + turn)
     rotating = (motion == ROTATE) | (motion == AVOID)
     zeta = jnp.where(straight, jnp.minimum(walk.zeta + dt, params.zeta_max),
                      jnp.where(rotating, walk.zeta - dt, walk.zeta))
-    sin_h, cos_h = trig.sincos(heading)
+    sin_h, cos_h = sincos(heading)
     tick = 2 * dt if config.walk_timers_twice else dt  # the ARGoS code counts them down twice
     walk = walk.replace(zeta=zeta,
                         straight_left=jnp.where(straight, walk.straight_left - tick, walk.straight_left),

@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from cdmjax.swarm.backend import PLAIN_FORMS, Forms
+from cdmjax.swarm import backend
 from cdmjax.swarm.layout import trailing
 
 # robots whose rows of an all-pairs fallback are computed together (`by_rows`)
@@ -86,8 +86,7 @@ def grid_cells(n_robots: int) -> int:
     return max(3, math.ceil(2 * math.sqrt(n_robots)))
 
 
-def within(position: jnp.ndarray, radius, arena_size, max_cells: int, capacity: int, member=None,
-           forms: Forms = PLAIN_FORMS):
+def within(position: jnp.ndarray, radius, arena_size, max_cells: int, capacity: int, member=None):
     """Each robot's robots within `radius`, from a cell list: (found, overflow).
 
     found: (N, 3 capacity, *batch) int32, the indices of the robots j != i within
@@ -101,8 +100,8 @@ def within(position: jnp.ndarray, radius, arena_size, max_cells: int, capacity: 
     members are sorted by cell, and each robot's candidates are the members of the three
     rows of three cells around its own (consecutive in that order), at most `capacity`
     per row. `max_cells` and `capacity` are static; `radius` and `arena_size` may be
-    traced. `forms`: the backend's (the CPU's store the candidates once, where XLA
-    recomputed their gathers in each of their consumers)."""
+    traced. The candidates are computed `once` (on a CPU stored, where XLA recomputed
+    their gathers in each of their consumers)."""
     n, batch = position.shape[0], position.shape[2:]
     flat = position.reshape(n, 2, -1)  # (N, 2, B)
     b = flat.shape[2]
@@ -135,20 +134,19 @@ def within(position: jnp.ndarray, radius, arena_size, max_cells: int, capacity: 
         dx, dy = px[:, None] - sx[at, col[:, None]], py[:, None] - sy[at, col[:, None]]
         return jnp.where(present & (dx * dx + dy * dy <= radius * radius) & (cand != own[:, None]), cand, n)
 
-    found = forms.once(candidates, at, present)
+    found = backend.once(candidates, at, present)
     overflow = jnp.any(held > capacity, axis=(0, 1)) | (side < radius)
     return found.reshape((n, 3 * capacity) + batch), overflow.reshape(batch)
 
 
-def build_grid(position: jnp.ndarray, radius, slots: int, arena_size, max_cells: int, capacity: int,
-               forms: Forms = PLAIN_FORMS) -> Near:
+def build_grid(position: jnp.ndarray, radius, slots: int, arena_size, max_cells: int, capacity: int) -> Near:
     """The lists of `build` from a cell list (`within`): the same lists, O(N) work per
     swarm. The robots within `radius` are inserted into the list in ascending index, the
     first `slots` kept, as `build` has them; where that could miss a robot (`within`'s
     overflow, or more than `slots` robots within `radius`), `overflow` is set, so that
     the caller uses all pairs for that swarm's batch. `slots`: static."""
     n, batch = position.shape[0], position.shape[2:]
-    found, crowded = within(position, radius, arena_size, max_cells, capacity, None, forms)
+    found, crowded = within(position, radius, arena_size, max_cells, capacity)
     found = found.reshape(n, 3 * capacity, -1)
     own = jnp.arange(n, dtype=jnp.int32)[:, None]
     # Insertion into an ascending list, slot by slot (n: an empty slot): a candidate goes where it
@@ -166,10 +164,10 @@ def build_grid(position: jnp.ndarray, radius, slots: int, arena_size, max_cells:
                 valid=(m < n_close[:, None]).reshape((n, slots) + batch), anchor=position, overflow=overflow)
 
 
-def lists(position: jnp.ndarray, params, config, forms: Forms = PLAIN_FORMS) -> Near:
+def lists(position: jnp.ndarray, params, config) -> Near:
     """The rays' and the contact solver's lists a SimConfig asks for, from a cell list."""
     return build_grid(position, radius(params, config.neighbour_skin), config.neighbour_slots, params.arena_size,
-                      grid_cells(config.n_robots), config.neighbour_capacity, forms)
+                      grid_cells(config.n_robots), config.neighbour_capacity)
 
 
 def by_rows(row, n: int, rows: int = ROWS):

@@ -13,7 +13,6 @@ import jax.numpy as jnp
 from flax import struct
 
 from cdmjax.config import ModelParams, SimConfig
-from cdmjax.swarm.backend import PLAIN_FORMS, Forms
 from cdmjax.swarm.rng import exponential
 
 
@@ -82,8 +81,7 @@ def advance(phase: Phase, opinion, ground, sample_now, params: ModelParams, conf
     return phase.replace(phase_left=phase_left, samples=samples, matches=matches, heard_once=heard_once), roles
 
 
-def restart(phase: Phase, roles: Roles, u, params: ModelParams, modulated: bool = True,
-            forms: Forms = PLAIN_FORMS) -> Phase:
+def restart(phase: Phase, roles: Roles, u, params: ModelParams, modulated: bool = True) -> Phase:
     """New phases where one ended: a dissemination of Exp(send_mean * rho_hat) +
     receive_time after an exploration (rho_hat from its samples; Exp(send_mean) when not
     `modulated`, static), an exploration of Exp(explore_mean) after a decision. `u`
@@ -91,8 +89,8 @@ def restart(phase: Phase, roles: Roles, u, params: ModelParams, modulated: bool 
     ending, deciding = roles.ending, roles.deciding
     denominator = phase.samples + params.quality_offset
     rho_hat = jnp.where(denominator > 0, phase.matches / jnp.maximum(denominator, 1e-9), 0.0)
-    send = exponential(u, params.send_mean * rho_hat if modulated else params.send_mean, forms)
-    explore = exponential(u, params.explore_mean, forms)
+    send = exponential(u, params.send_mean * rho_hat if modulated else params.send_mean)
+    explore = exponential(u, params.explore_mean)
     phase_left = jnp.where(ending, send + params.receive_time, jnp.where(deciding, explore, phase.phase_left))
     restarted = ending | deciding
     return phase.replace(

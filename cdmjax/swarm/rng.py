@@ -13,86 +13,56 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from cdmjax.swarm import cpu
-from cdmjax.swarm.backend import PLAIN_FORMS, Forms
+from cdmjax.swarm import backend
+from cdmjax.swarm.numerics import key_words, to_uniform
 
 _MECH_STREAM = 0x80000000  # counter bit that separates the mechanisms' keys from the uniforms
 
 
-def _key_words(key: jax.Array):
-    """The two uint32 words of a key or a batch of keys (typed or raw (..., 2)), each (*batch)."""
-    data = jax.random.key_data(key) if jnp.issubdtype(key.dtype, jax.dtypes.prng_key) else key
-    data = jnp.asarray(data, jnp.uint32)
-    return data[..., 0], data[..., 1]
-
-
-def threefry2x32(k1, k2, x1, x2, forms: Forms = PLAIN_FORMS):
+def threefry2x32(k1, k2, x1, x2):
     """Threefry-2x32 (20 rounds, Salmon et al. 2011), elementwise over broadcastable
-    uint32 arrays: the hash of jax.random's default generator, in the backend's form."""
-    return forms.threefry(k1, k2, x1, x2)
+    uint32 arrays: the hash of jax.random's default generator, in the active backend's
+    form (`backend.threefry`)."""
+    return backend.threefry(k1, k2, x1, x2)
 
 
-def _hash(key: jax.Array, t, stream: int, n: int, forms: Forms):
-    k1, k2 = _key_words(key)
-    return _hash_robots(k1[None], k2[None], t, jnp.arange(n).reshape((n,) + (1,) * k1.ndim), stream, forms)
+def _hash(key: jax.Array, t, stream: int, n: int):
+    k1, k2 = key_words(key)
+    return _hash_robots(k1[None], k2[None], t, jnp.arange(n).reshape((n,) + (1,) * k1.ndim), stream)
 
 
-def _hash_robots(k1, k2, t, robot, stream: int, forms: Forms):
+def _hash_robots(k1, k2, t, robot, stream: int):
     """The hash of the counters (t, robot | stream) under the key words (k1, k2), broadcast together."""
     robot = jnp.asarray(robot).astype(jnp.uint32) | jnp.uint32(stream)
     shape = jnp.broadcast_shapes(k1.shape, robot.shape)
     step = jnp.asarray(t).astype(jnp.uint32)
-    return threefry2x32(*(jnp.broadcast_to(x, shape) for x in (k1, k2, step, robot)), forms=forms)
+    return threefry2x32(*(jnp.broadcast_to(x, shape) for x in (k1, k2, step, robot)))
 
 
-def to_uniform(bits: jnp.ndarray) -> jnp.ndarray:
-    """uint32 bits -> float32 uniform in [0, 1) (the 23 high bits, as jax.random.uniform)."""
-    one = jax.lax.bitcast_convert_type((bits >> 9) | jnp.uint32(0x3F800000), jnp.float32)
-    return one - 1.0
-
-
-def step_uniforms(key: jax.Array, t, n: int, forms: Forms = PLAIN_FORMS):
+def step_uniforms(key: jax.Array, t, n: int):
     """(u_motion, u_decision), each (N, *batch) uniforms, of step `t` of runs with `key` (*batch)."""
-    b1, b2 = _hash(key, t, 0, n, forms)
+    b1, b2 = _hash(key, t, 0, n)
     return to_uniform(b1), to_uniform(b2)
 
 
-def step_mechanism_keys(key: jax.Array, t, n: int, forms: Forms = PLAIN_FORMS) -> jnp.ndarray:
+def step_mechanism_keys(key: jax.Array, t, n: int) -> jnp.ndarray:
     """(N, *batch, 2) raw PRNG keys of the robots' decisions at step `t` (independent of the uniforms)."""
-    return jnp.stack(step_mechanism_words(key, t, n, forms), axis=-1)
+    return jnp.stack(step_mechanism_words(key, t, n), axis=-1)
 
 
-def step_mechanism_words(key: jax.Array, t, n: int, forms: Forms = PLAIN_FORMS) -> jnp.ndarray:
+def step_mechanism_words(key: jax.Array, t, n: int) -> jnp.ndarray:
     """The same keys as (2, N, *batch), each key word contiguous over the batch (the
     kernel's layout: stacked last, XLA interleaved the two words in memory every step)."""
-    return jnp.stack(_hash(key, t, _MECH_STREAM, n, forms), axis=0)
+    return jnp.stack(_hash(key, t, _MECH_STREAM, n), axis=0)
 
 
-def mechanism_words_at(key: jax.Array, t, robot: jnp.ndarray, swarm: jnp.ndarray,
-                       forms: Forms = PLAIN_FORMS) -> jnp.ndarray:
+def mechanism_words_at(key: jax.Array, t, robot: jnp.ndarray, swarm: jnp.ndarray) -> jnp.ndarray:
     """`step_mechanism_words(key, t, n)[:, robot, swarm]` for runs with `key` (B,) and
     index arrays `robot`, `swarm` of one shape S: (2, *S), only those robots hashed."""
-    k1, k2 = _key_words(key)
-    return jnp.stack(_hash_robots(k1[swarm], k2[swarm], t, robot, _MECH_STREAM, forms), axis=0)
+    k1, k2 = key_words(key)
+    return jnp.stack(_hash_robots(k1[swarm], k2[swarm], t, robot, _MECH_STREAM), axis=0)
 
 
-def uniform(key: jax.Array) -> jnp.ndarray:
-    """`jax.random.uniform(key)` (one float32 in [0, 1), the default threefry generator)
-    of a raw (2,) uint32 key, bit for bit (tested), through the unrolled hash: what the
-    built-in rules that draw at their decision (VM, DC) use."""
-    k1, k2 = _key_words(key)
-    # A mechanism gets no Forms: its draws take the unrolled hash on every backend (one
-    # elementwise kernel, as fast a form on a GPU as the primitive).
-    b1, b2 = cpu.threefry2x32(k1, k2, jnp.uint32(0), jnp.uint32(0))
-    return to_uniform(b1 ^ b2)
-
-
-def exponential(u: jnp.ndarray, mean, forms: Forms = PLAIN_FORMS) -> jnp.ndarray:
+def exponential(u: jnp.ndarray, mean) -> jnp.ndarray:
     """Exp(mean) sample from a uniform u in [0, 1)."""
-    return -mean * forms.log1p(-u)
-
-
-def split_uniform(u: jnp.ndarray):
-    """One uniform -> (fair coin in {-1, +1}, fresh uniform in [0, 1))."""
-    high = u >= 0.5
-    return jnp.where(high, 1.0, -1.0), jnp.where(high, 2 * u - 1, 2 * u)
+    return -mean * backend.log1p(-u)

@@ -9,16 +9,16 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from cdmjax.swarm import neighbours, trig
+from cdmjax.swarm import backend, neighbours
 from cdmjax.config import ModelParams, SimConfig
-from cdmjax.swarm.backend import PLAIN_FORMS, Forms
 from cdmjax.swarm.layout import off_diagonal, trailing
+from cdmjax.swarm.numerics import sincos
 
 _FAR = 1e6
 
 
 def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams, heading_sincos=None, near=None,
-              forms: Forms = PLAIN_FORMS, by_rows: bool = False):
+              by_rows: bool = False):
     """Nearest hit along each proximity ray of every robot of a swarm.
 
     Args:
@@ -31,12 +31,6 @@ def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams, 
             ray_range, `detected`, and `nearest` where detected are the same; a
             distance beyond ray_range may be larger (a far robot not listed), so
             `nearest` of a robot that detects nothing may differ (it is not used then).
-        forms: the backend's forms (cdmjax/swarm/backend.py). The CPU's store the rays'
-            directions and the pair offsets once (XLA recomputed them inside the
-            (R, N, N, *batch) intersection, for every pair and every ray) and trace each
-            ray against the robots within reach only: the same `detected`, the same
-            distances within ray_range and `nearest` where detected; a distance beyond
-            ray_range may be larger (as with `near`).
         by_rows: (static) every robot against every robot, a few robots' rays at a
             time (neighbours.by_rows): all pairs' values, in memory of a few rows.
     Returns:
@@ -44,16 +38,22 @@ def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams, 
             other robot body along each ray (a large number when nothing is in range).
         detected: (N, *batch) bool, any ray hits within `params.ray_range`.
         nearest: (N, *batch) int32 index of the ray with the nearest hit.
+
+    The rays' directions and the pair offsets are computed `once` (XLA:CPU recomputed
+    them inside the (R, N, N, *batch) intersection, for every pair and every ray), the
+    hits by `backend.nearest_hits` (the CPU's form traces each ray against the robots
+    within reach only: the same `detected`, the same distances within ray_range and
+    `nearest` where detected; a distance beyond ray_range may be larger, as with `near`).
     """
     n, nb = position.shape[0], heading.ndim - 1
-    sin_h, cos_h = trig.sincos(heading) if heading_sincos is None else heading_sincos
+    sin_h, cos_h = sincos(heading) if heading_sincos is None else heading_sincos
     # Ray directions (R, N, *batch): heading rotated by each ray angle.
     sin_a, cos_a = (trailing(f(params.ray_angles), 1 + nb) for f in (jnp.sin, jnp.cos))
 
     def directions(sin_h, cos_h, sin_a, cos_a):
         return cos_h[None] * cos_a - sin_h[None] * sin_a, sin_h[None] * cos_a + cos_h[None] * sin_a
 
-    dx, dy = forms.once(directions, sin_h, cos_h, sin_a, cos_a)
+    dx, dy = backend.once(directions, sin_h, cos_h, sin_a, cos_a)
     px, py = position[:, 0], position[:, 1]  # (N, *batch)
     size = params.arena_size
 
@@ -80,7 +80,7 @@ def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams, 
     def all_pairs():  # (R, N, *batch): the walls and the nearest robot hit of every ray
         if near is None:
             others = off_diagonal(n, nb)
-            rx, ry, c2 = forms.once(lambda p, r: pairs(*pair_offsets(p), r), position, params.robot_radius)
+            rx, ry, c2 = backend.once(lambda p, r: pairs(*pair_offsets(p), r), position, params.robot_radius)
         else:
             (rx, ry), others = neighbours.offsets(position, near), near.valid
             rx, ry, c2 = pairs(rx, ry, params.robot_radius)
@@ -95,7 +95,8 @@ def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams, 
     if by_rows:
         distance = jnp.moveaxis(neighbours.by_rows(row, n), 0, 1)
     elif near is None:
-        distance = forms.nearest_hits(position, params, trace, all_pairs, d_wall)
+        distance = backend.nearest_hits(position, neighbours.ray_reach(params), params.robot_radius, trace, all_pairs,
+                                        d_wall)
     else:
         distance = all_pairs()
     detected = jnp.any(distance <= params.ray_range, axis=0)
@@ -103,16 +104,15 @@ def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams, 
     return jnp.moveaxis(distance, 0, 1), detected, nearest
 
 
-def poll(position, heading, params: ModelParams, config: SimConfig, heading_sincos=None, near=None,
-         forms: Forms = PLAIN_FORMS):
+def poll(position, heading, params: ModelParams, config: SimConfig, heading_sincos=None, near=None):
     """One poll of the proximity rays: `proximity`'s (distance, detected, nearest) and the
     rays' neighbour lists (None without them: SimConfig.grid false). The lists are
     rebuilt once a robot moved too far, and the rays traced against every robot, by
     rows, while a list overflows: the same readings as without lists."""
     if near is None:
-        return (*proximity(position, heading, params, heading_sincos, forms=forms), None)
+        return (*proximity(position, heading, params, heading_sincos), None)
     near = jax.lax.cond(neighbours.fresh(near, position, 0.5 * config.neighbour_skin), lambda: near,
-                        lambda: neighbours.lists(position, params, config, forms))
+                        lambda: neighbours.lists(position, params, config))
     reading = jax.lax.cond(jnp.any(near.overflow),
                            lambda: proximity(position, heading, params, heading_sincos, by_rows=True),
                            lambda: proximity(position, heading, params, heading_sincos, near))
@@ -162,19 +162,7 @@ def ground(position: jnp.ndarray, pattern: jnp.ndarray, params: ModelParams) -> 
     g = pattern.shape[0]
     tile = params.arena_size / g
     idx = jnp.clip(jnp.floor(position / tile).astype(jnp.int32), 0, g - 1)
-    ix, iy = idx[:, 0], idx[:, 1]  # (N, *batch)
-    if g > 31:  # rows do not fit in an int32 bit mask: gather
-        table = pattern.reshape((g * g,) + pattern.shape[2:])
-        return jnp.take_along_axis(table, ix * g + iy, axis=0).astype(jnp.int32)
-    # Each row as a bit mask, the robot's row picked by G selects, its tile by a shift:
-    # elementwise over the batch, where a gather would be one scalar load per robot.
-    # The masks depend on the pattern only; XLA hoists them out of a rollout's loop.
-    nb = pattern.ndim - 2
-    rows = jnp.sum(pattern.astype(jnp.int32) << trailing(jnp.arange(g, dtype=jnp.int32), nb)[None], axis=1)
-    row = jnp.zeros_like(ix)
-    for r in range(g):
-        row = jnp.where(ix == r, rows[r][None], row)
-    return (row >> iy) & 1
+    return backend.tiles(pattern, idx[:, 0], idx[:, 1])
 
 
 def pair_offsets(position: jnp.ndarray):

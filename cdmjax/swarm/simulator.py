@@ -11,8 +11,10 @@ events (proximity polls, broadcast rounds) are real `lax.cond` branches, skipped
 steps where they do not happen.
 
 The step is written as the model: its few operations whose fast form differs between
-backends are named calls of `backend.Forms` (the plain form, what a GPU runs, or the
-CPU's in cdmjax/swarm/cpu.py, bit for bit the same), picked by the `Execution`'s policy.
+backends are named calls of `cdmjax/swarm/backend.py` (the plain form, what a GPU runs,
+or the CPU's in cdmjax/swarm/cpu.py, bit for bit the same). The step traces its body
+inside `backend.use(policy, t)`, the policy the `Execution` resolved; no function of
+the model takes the backend as an argument.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ import jax.numpy as jnp
 from flax import struct
 from jax.sharding import PartitionSpec
 
-from cdmjax.swarm import backend, devices, messaging, motion, neighbours, phases, rng, sensors, trig
+from cdmjax.swarm import backend, devices, messaging, motion, neighbours, numerics, phases, rng, sensors
 from cdmjax.swarm.arena import Setting
 from cdmjax.config import ModelParams, SimConfig, validate_duration
 from cdmjax.mechanisms import Mechanism, make_inputs
@@ -136,7 +138,7 @@ def reset(key: jax.Array, setting: Setting, config: SimConfig, params: ModelPara
     k_run, k_str, k_exp = jax.random.split(key, 3)
     zeros = jnp.zeros((n,), jnp.float32)
     heading = setting.heading.astype(jnp.float32)
-    sin_h, cos_h = trig.sincos(heading)
+    sin_h, cos_h = numerics.sincos(heading)
     return SwarmState(
         body=motion.Body(setting.position.astype(jnp.float32), heading, sin_h, cos_h),
         walk=motion.Walk(
@@ -176,12 +178,13 @@ def step(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: Me
 def _step_at(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: Mechanism,
              config: SimConfig, params: ModelParams, with_inputs: bool = False, policy: str = backend.AUTO):
     """`step` (without its vmap guard: what the rollouts call)."""
-    forms, n = backend.forms(policy, t), config.n_robots
-    u_motion, u_decision = forms.once_pair(lambda k: rng.step_uniforms(k, t, n, forms), state.key)
-    words = _Words(lambda: rng.step_mechanism_words(state.key, t, n, forms),
-                   lambda robot, swarm: rng.mechanism_words_at(state.key, t, robot, swarm, forms))
-    return _step(state, t, setting, mech_params, mechanism, config, params, u_motion, u_decision, words, forms,
-                 with_inputs)
+    n = config.n_robots
+    with backend.use(policy, t):
+        u_motion, u_decision = backend.once_pair(lambda k: rng.step_uniforms(k, t, n), state.key)
+        words = _Words(lambda: rng.step_mechanism_words(state.key, t, n),
+                       lambda robot, swarm: rng.mechanism_words_at(state.key, t, robot, swarm))
+        return _step(state, t, setting, mech_params, mechanism, config, params, u_motion, u_decision, words,
+                     with_inputs)
 
 
 @jax.custom_batching.custom_vmap
@@ -207,8 +210,9 @@ def step_with_noise(state: SwarmState, t, setting: Setting, mech_params: Any, me
     events, and (N, *batch, 2) raw PRNG keys of the robots' decisions."""
     words = _Words(lambda: jnp.moveaxis(mech_keys, -1, 0),
                    lambda robot, swarm: jnp.moveaxis(mech_keys[robot, swarm], -1, 0))
-    return _step(state, t, setting, mech_params, mechanism, config, params, u_motion, u_decision, words,
-                 backend.forms(policy, t), with_inputs)
+    with backend.use(policy, t):
+        return _step(state, t, setting, mech_params, mechanism, config, params, u_motion, u_decision, words,
+                     with_inputs)
 
 
 class _Words(NamedTuple):
@@ -221,22 +225,22 @@ class _Words(NamedTuple):
 
 
 def _step(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: Mechanism, config: SimConfig,
-          params: ModelParams, u_motion, u_decision, words: _Words, forms: backend.Forms, with_inputs: bool = False):
+          params: ModelParams, u_motion, u_decision, words: _Words, with_inputs: bool = False):
     """One step of the model, in its order: sense, walk, move, ground, phase, broadcast,
     decide, restart (`step_with_noise` with the decisions' keys as `_Words`)."""
     if mechanism.memory is not None and state.memory is None:
         raise ValueError(f"mechanism {mechanism.name!r} keeps a memory: give the state one "
                          "(state.replace(memory=simulator.initial_memory(mechanism, mech_params, n_robots, batch)))")
-    walk, near, overflows = _sense(state, t, config, params, forms)
-    walk = motion.transition(walk, u_motion, state.body.heading, params, config, forms)
-    walk, body = motion.act(walk, state.body, params, config, near, forms)
-    g = _ground(body, setting, params, forms)
+    walk, near, overflows = _sense(state, t, config, params)
+    walk = motion.transition(walk, u_motion, state.body.heading, params, config)
+    walk, body = motion.act(walk, state.body, params, config, near)
+    g = _ground(body, setting, params)
     phase, roles = phases.advance(state.phase, state.opinion, g, _due(t, config, config.ground_period), params,
                                   config)
-    queue, overflows = _broadcast(state, t, body, roles, mechanism, config, params, overflows, forms)
+    queue, overflows = _broadcast(state, t, body, roles, mechanism, config, params, overflows)
     if mechanism.memory is None:
         decided, memory = _decisions(mechanism, roles.deciding, words, queue, g, state.opinion, state.phase.quality,
-                                     mech_params, config.queue_size, forms), None
+                                     mech_params, config.queue_size), None
     else:
         memory = _on_schedule(t, config, config.ground_period,
                               lambda m: _observe(mechanism.memory, m, g, roles.sampling, mech_params), state.memory)
@@ -244,7 +248,7 @@ def _step(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: M
                                               state.opinion, state.phase.quality, mech_params, config.queue_size,
                                               memory)
     new_state = state.replace(body=body, walk=walk, near=near, overflows=overflows, opinion=jnp.where(roles.deciding, decided, state.opinion),
-                              phase=phases.restart(phase, roles, u_decision, params, mechanism.modulated, forms),
+                              phase=phases.restart(phase, roles, u_decision, params, mechanism.modulated),
                               queue=messaging.clear(queue, roles.deciding), memory=memory)
     if with_inputs:
         inputs = _inputs(messaging.view(queue), g, state.opinion, state.phase.quality, config.queue_size)
@@ -266,7 +270,7 @@ def _on_schedule(t, config: SimConfig, period: float, event, state):
     return jax.lax.cond(_due(t, config, period), event, lambda s: s, state)
 
 
-def _sense(state: SwarmState, t, config: SimConfig, params: ModelParams, forms: backend.Forms):
+def _sense(state: SwarmState, t, config: SimConfig, params: ModelParams):
     """The proximity sensors, polled every proximity_period (the reading held in between):
     the walk with the new reading, the rays' neighbour lists and the overflow counts
     (None without lists)."""
@@ -274,7 +278,7 @@ def _sense(state: SwarmState, t, config: SimConfig, params: ModelParams, forms: 
         walk, near, overflows = walk_near
         body = state.body
         distance, detected, nearest, near = sensors.poll(body.position, body.heading, params, config,
-                                                         (body.sin_heading, body.cos_heading), near, forms)
+                                                         (body.sin_heading, body.cos_heading), near)
         if config.vector_avoidance:  # the reading is the pivot decision and its direction
             detected, nearest = sensors.vector_reading(distance, params)
         if near is not None:
@@ -284,23 +288,24 @@ def _sense(state: SwarmState, t, config: SimConfig, params: ModelParams, forms: 
     return _on_schedule(t, config, config.proximity_period, poll, (state.walk, state.near, state.overflows))
 
 
-def _ground(body: motion.Body, setting: Setting, params: ModelParams, forms: backend.Forms):
+def _ground(body: motion.Body, setting: Setting, params: ModelParams):
     """The ground sensor's reading of every robot after its move (computed once for its
     three users: XLA:CPU copied the tile lookup, a select per row, into each)."""
-    return forms.once(lambda p, m: sensors.ground(p, m, params), body.position, setting.pattern)
+    return backend.once(lambda p, m: sensors.ground(p, m, params), body.position, setting.pattern)
 
 
 def _broadcast(state: SwarmState, t, body: motion.Body, roles: phases.Roles, mechanism: Mechanism,
-               config: SimConfig, params: ModelParams, overflows, forms: backend.Forms):
+               config: SimConfig, params: ModelParams, overflows):
     """The queues after this step's broadcast round (every broadcast_period, after the
     move): each sender's opinion (and, for a mechanism that uses them, its quality) to
     every listener within comm_range; and the overflow counts, with this round's."""
     quality = state.phase.quality if mechanism.uses_quality else None
 
     def round_(queue):
-        in_range = forms.once(lambda p, r: sensors.pairwise_sq_distance(p) <= r**2, body.position, params.comm_range)
+        in_range = backend.once(lambda p, r: sensors.pairwise_sq_distance(p) <= r**2, body.position,
+                                params.comm_range)
         return messaging.deliver(queue, state.opinion, roles.sender, roles.listener, in_range,
-                                 refresh=config.refresh_known_sender, quality=quality, forms=forms)
+                                 refresh=config.refresh_known_sender, quality=quality)
 
     if not config.grid:
         return _on_schedule(t, config, config.broadcast_period, round_, state.queue), overflows
@@ -309,7 +314,7 @@ def _broadcast(state: SwarmState, t, body: motion.Body, roles: phases.Roles, mec
         queue, overflows = queue_overflows
         found, overflow = neighbours.within(body.position, params.comm_range, params.arena_size,
                                             neighbours.grid_cells(config.n_robots), config.comm_capacity,
-                                            roles.sender, forms)
+                                            roles.sender)
 
         def all_pairs(queue):  # a few listeners at a time
             return messaging.deliver_by_rows(queue, state.opinion, roles.sender, roles.listener, body.position,
@@ -326,17 +331,27 @@ def _broadcast(state: SwarmState, t, body: motion.Body, roles: phases.Roles, mec
 
 
 def _decisions(mechanism: Mechanism, deciding, words: _Words, queue: messaging.Queue, g, o, own_quality,
-               mech_params, queue_max: int, forms: backend.Forms = backend.PLAIN_FORMS):
+               mech_params, queue_max: int):
     """(N, *batch) int32 holding every deciding robot's new opinion (the other robots'
     entries are not decisions: the caller keeps their opinions): the mechanism of each
     robot on its queue, sensors and key (the CPU's form runs it on the deciding robots
-    alone, `Forms.decisions`)."""
+    alone, `backend.decisions`)."""
     def dense():
         decided, _ = _decide(mechanism, words.every(), messaging.view(queue), g, o, own_quality, mech_params,
                              queue_max, o.ndim - 1)
         return decided.astype(jnp.int32)
 
-    return forms.decisions(dense, mechanism, deciding, words, queue, g, o, own_quality, mech_params, queue_max)
+    def decide_at(robot, swarm):  # the decisions of robots (robot[k], swarm[k]) of a single batch axis
+        picked = messaging.Queue(queue.ids[robot, :, swarm], queue.ops[robot, :, swarm],
+                                 queue.quals[robot, :, swarm], queue.count[robot, swarm])
+        ops, quals, size = messaging.view(picked)
+        inputs = make_inputs(ops, size, g[robot, swarm], o[robot, swarm], queue_max, quality=quals,
+                             own_quality=own_quality[robot, swarm])
+        mp = None if mech_params is None else jax.tree_util.tree_map(lambda x: x[swarm], mech_params)
+        decided = jax.vmap(mechanism.fn, in_axes=(1, 0, None if mp is None else 0))(words.at(robot, swarm), inputs, mp)
+        return decided.astype(jnp.int32)
+
+    return backend.decisions(dense, deciding, decide_at, o)
 
 
 def _decide(mechanism: Mechanism, keys, queue_view, g, o, own_quality, mech_params, queue_max: int, batch_ndim: int):
