@@ -517,3 +517,32 @@ def test_the_papers_count_probability_is_predictive():
     from scipy import stats
     expected = sum(stats.binom.pmf(k, 4, 0.5) * stats.binom.sf(6, 10, k / 4) for k in range(5))
     assert pooled["p_paper_tail"] == pytest.approx(expected, abs=0.02)
+
+
+def test_the_shap_model_of_every_kind_of_network_is_its_output(monkeypatch):
+    """network_model: the paper's network in numpy as its flax module; the no-bias network
+    without its bias genes; ann_hidden3 (the paper's architecture, registered) and a
+    registered module through the module itself."""
+    import jax.numpy as jnp
+
+    from cdmjax import mechanisms
+    from cdmjax.mechanisms import networks
+    from cdmjax.mechanisms.network import DecisionNetwork, unravel, without_biases
+    monkeypatch.syspath_prepend(str(Path(__file__).parent))
+    import custom_network
+
+    x = np.array([[w, l, g, o] for w in (0, 0.5, 1) for l in (0.25, 1) for g in (0, 1) for o in (0, 1)], np.float32)
+    genome = np.random.default_rng(3).normal(size=19).astype(np.float32) * 2
+    flax_out = lambda g: np.asarray(DecisionNetwork().apply(unravel(jnp.asarray(g)), jnp.asarray(x))).reshape(-1)  # noqa: E731
+    np.testing.assert_allclose(shap_analysis.network_model(genome)(x), flax_out(genome), atol=1e-6)
+    no_bias = shap_analysis.network_model(genome, "ann_no_bias")(x)
+    np.testing.assert_allclose(no_bias, flax_out(without_biases(jnp.asarray(genome))), atol=1e-6)
+    assert np.abs(no_bias - flax_out(genome)).max() > 1e-3  # the biases mattered
+    np.testing.assert_allclose(shap_analysis.network_model(genome, "ann_hidden3")(x), flax_out(genome), atol=1e-6)
+    mechanisms.register_network("test_perceptron_shap", custom_network.Perceptron(), overwrite=True)
+    size = networks.genome_size("test_perceptron_shap")
+    small = np.random.default_rng(4).normal(size=size).astype(np.float32)
+    want = np.asarray(networks.network("test_perceptron_shap").output(jnp.asarray(small), jnp.asarray(x))).ravel()
+    np.testing.assert_allclose(shap_analysis.network_model(small, "test_perceptron_shap_direct")(x), want, atol=1e-6)
+    with pytest.raises(ValueError, match="not a registered network"):
+        shap_analysis.network_model(small, "no_such_network")

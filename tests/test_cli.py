@@ -1,6 +1,7 @@
 """The `cdmjax` command dispatches to the commands; `python -m experiments.X` runs the same."""
 
 import argparse
+import re
 import pkgutil
 from pathlib import Path
 
@@ -97,8 +98,20 @@ def test_every_flag_has_help_and_every_command_shows_its_defaults():
         shown = [a for a in parser._actions if not isinstance(a, argparse._HelpAction) and a.help != argparse.SUPPRESS]
         problems += [f"{name} {(a.option_strings or [a.dest])[0]}: no help" for a in shown
                      if not (a.help or "").strip()]
-        if any(a.default is not None and a.option_strings for a in shown) and "default" not in parser.format_help():
-            problems.append(f"{name}: --help shows no default")
+        formatter = parser._get_formatter()
+        for a in shown:
+            if not a.option_strings or _flags._no_default(a.default):
+                continue
+            # each flag's own line: its default appended by the formatter, or stated in its help
+            text = " ".join(formatter._expand_help(a).split())
+            value = _flags._shown(a.default).replace("%%", "%")
+            stated = "default" in (a.help or "").lower()
+            if not (stated or f"(default {value})" in text):
+                problems.append(f"{name} {a.option_strings[0]}: --help does not show its default {value!r}: {text!r}")
+            # a number stated by hand as the default is the default
+            said = re.search(r"\(default:? ([-+]?[0-9][0-9.e+-]*)[),;]", a.help or "")
+            if stated and said and isinstance(a.default, (int, float)) and float(said.group(1)) != float(a.default):
+                problems.append(f"{name} {a.option_strings[0]}: --help says default {said.group(1)}, it is {a.default}")
     assert not problems, "\n".join(problems)
 
 

@@ -69,3 +69,44 @@ def test_bad_variants_are_refused_before_reading(tmp_path, capsys):
                           (["--variant", f"base={base}", "--variant", f"base={base}"], "share a name")):
         assert compare_variants.main(args + ["--out", str(tmp_path / "out")]) == 2
         assert message in capsys.readouterr().err and not (tmp_path / "out").exists()
+
+
+def _population(folder, runs, settings=200):
+    """A population benchmark's shares.csv and protocol.json: runs {name: share at every hard rho*}."""
+    import json
+
+    from cdmjax import io
+    folder.mkdir(parents=True)
+    rows = [dict(rho=rho, level="run", name=name, share=share) for rho in (0.52, 0.67, 0.82)
+            for name, share in runs.items()]
+    rows.append(dict(rho=0.52, level="pooled", name="all", share=0.99))  # not a run: left out
+    io.atomic_write_csv(folder / "shares.csv", rows)
+    (folder / "protocol.json").write_text(json.dumps(dict(settings=settings)))
+    return folder
+
+
+def test_populations_are_compared_run_by_run_with_an_exact_permutation_test(tmp_path):
+    """Worked by hand: baseline runs 0.1, 0.2, 0.3 (replicate s0; s1's run left out),
+    variant 0.5, 0.6, 0.7: difference +0.4; of the 20 splits of the six values only the
+    observed one and its mirror are as far apart, p = 2 / 20."""
+    from cdmjax import io
+    base = _population(tmp_path / "base", {"s0-0": 0.1, "s0-1": 0.2, "s0-2": 0.3, "s1-0": 0.9}, settings=300)
+    var = _population(tmp_path / "var", {"s0-0": 0.5, "s0-1": 0.6, "s0-2": 0.7})
+    out = tmp_path / "out"
+    assert compare_variants.main(["--population", f"base={base}:s0", "--population", f"var={var}",
+                                  "--out", str(out)]) == 0
+    rows = io.read_csv(out / "populations.csv")
+    got = {(r["population"], r["rho"]): r for r in rows}
+    assert set(got) == {(p, rho) for p in ("base", "var") for rho in ("0.52", "0.67", "0.82", "hard")}
+    for rho in ("0.52", "0.67", "0.82", "hard"):
+        assert int(got["base", rho]["runs"]) == 3 and float(got["base", rho]["mean_share"]) == pytest.approx(0.2)
+        assert float(got["var", rho]["diff_vs_baseline"]) == pytest.approx(0.4)
+        assert float(got["var", rho]["p_vs_baseline"]) == pytest.approx(0.1)
+    assert got["base", "0.52"]["settings"] == "300" and "| var | 200 | hard | 3 | 0.600 | +0.400 | 0.100 |" in (
+        out / "populations.md").read_text()
+    # bad input before any work
+    assert compare_variants.main(["--population", f"base={base}", "--out", str(out)]) == 2
+    assert compare_variants.main(["--population", f"base={base}:s7", "--population", f"var={var}",
+                                  "--out", str(out)]) == 2
+    assert compare_variants.main(["--population", f"base={tmp_path}", "--population", f"var={var}",
+                                  "--out", str(out)]) == 2

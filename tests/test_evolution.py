@@ -12,7 +12,7 @@ from cdmjax.config import get_preset
 from cdmjax.evolution.individuals import load_individuals
 from cdmjax.evolution import paper_ga
 from cdmjax.evolution.fitness import FitnessTask, environments, evaluate, swarm_fitness
-from cdmjax.evolution.loop import Evolution, EvolutionSetup, load_checkpoint, make_strategy, saved_setup
+from cdmjax.evolution.loop import Evolution, EvolutionSetup, load_checkpoint, make_strategy, saved_setup, source_population
 from cdmjax.mechanisms.network import N_GENES
 from cdmjax.commands import evolve
 from conftest import cheap_fitness, crafted_near_ties
@@ -366,6 +366,9 @@ def test_a_second_stage_starts_from_the_first_stages_last_population(tmp_path):
     # a source of another shape, or none, is refused before any compute
     assert evolve.main(["--runs", "3"] + TINY_ARGS[2:] + ["--start-from", str(first), "--out", str(tmp_path / "x")]) == 2
     assert evolve.main(TINY_ARGS + ["--start-from", str(tmp_path / "none"), "--out", str(tmp_path / "y")]) == 2
+    with pytest.raises(ValueError, match=r"evolved the network 'ann' \(19 genes\); this setup's 'ann_hidden4' has 25"):
+        source_population(EvolutionSetup(**{**saved_setup(json.loads((first / "setup.json").read_text())),
+                                            "network": "ann_hidden4", "init_from": str(first / "checkpoint.npz")}))
 
 
 @pytest.mark.heavy

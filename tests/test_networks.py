@@ -102,3 +102,34 @@ def test_the_hidden_size_evolves_end_to_end(tmp_path):
     assert evolve.main(TINY + ["--hidden", "5", "--out", str(out)]) == 0
     assert json.loads((out / "setup.json").read_text())["network"] == "ann_hidden5"
     assert json.loads((out / "best_individuals.json").read_text())["n_genes"] == 31
+
+
+@pytest.mark.parametrize("command", ["evolve", "benchmark", "sweep", "replay", "snapshots", "analyze", "population",
+                                     "front", "table_search", "soak", "throughput"])
+def test_every_command_that_names_a_rule_or_network_takes_import(command, tmp_path, capsys):
+    """--import is the same flag wherever a mechanism or an evolved network is named: a
+    module that registers one, imported first; one that fails is an error before compute
+    (a module that registers is imported: its registration is visible after the call)."""
+    import importlib
+
+    main = importlib.import_module(f"cdmjax.commands.{command}").main
+    evolved = ["--evolved", str(tmp_path / "none")] if command in ("snapshots", "analyze", "population") else []
+    out = [] if command in ("soak", "throughput") else ["--out", str(tmp_path / "out")]
+    # flags that fail after the import, before compute
+    late = {"table_search": ["--mechanism", "no_such_rule"], "soak": ["--mechanisms", "no_such_rule"],
+            "throughput": ["--import", "no_such_module_here"],
+            "front": ["--start-from", str(tmp_path / "none")]}.get(command, ["--evolved", str(tmp_path / "none")])
+    assert main(["--import", "no_such_module_here"] + evolved + out) == 2
+    assert "--import no_such_module_here" in capsys.readouterr().err
+    name = f"test_rule_import_{command}"
+    (tmp_path / f"rules_{command}.py").write_text(
+        "from cdmjax import mechanisms\nfrom cdmjax.mechanisms.hand_coded import hc2\n"
+        f"mechanisms.register(mechanisms.Mechanism({name!r}, hc2), overwrite=True)\n")
+    import sys
+    sys.path.insert(0, str(tmp_path))
+    try:
+        assert main(["--import", f"rules_{command}"] + late + out) == 2
+    finally:
+        sys.path.remove(str(tmp_path))
+    capsys.readouterr()
+    assert name in mechanisms.names()

@@ -53,12 +53,23 @@ def mean_abs_importance(values: np.ndarray) -> dict[str, float]:
 def network_model(genome, network: str = "ann"):
     """A numpy callable X (n, 4) -> network output (n,) for one genome.
 
-    The same forward pass as the flax module, in numpy: shap calls the model with many
-    batch shapes, and each new shape would recompile a jitted function. For the
-    "ann_half_empty" network, w = 0.5 is fed where l = 0, as its mechanism does.
+    The paper's networks: the same forward pass as the flax module, in numpy (shap calls
+    the model with many batch shapes, and each new shape would recompile a jitted
+    function); for "ann_half_empty", w = 0.5 is fed where l = 0, and "ann_no_bias" reads
+    its bias genes as 0, as their mechanisms do. A registered network: its module,
+    applied op by op (not jitted, for the same reason).
     """
-    from cdmjax.mechanisms.network import unravel
+    import jax.numpy as jnp
 
+    from cdmjax.mechanisms import networks
+    from cdmjax.mechanisms.network import unravel, without_biases
+
+    network = network.removesuffix("_direct")
+    if network not in networks.PAPER_NETWORKS:
+        net, g = networks.network(network), jnp.asarray(genome, jnp.float32)
+        return lambda x: np.asarray(net.output(g, jnp.asarray(x, jnp.float32)), float).reshape(len(x))
+    if network == "ann_no_bias":
+        genome = without_biases(jnp.asarray(genome, jnp.float32))
     p = unravel(np.asarray(genome, np.float32))["params"]
     wh, bh = np.asarray(p["hidden"]["kernel"], float), np.asarray(p["hidden"]["bias"], float)
     wo, bo = np.asarray(p["output"]["kernel"], float), np.asarray(p["output"]["bias"], float)

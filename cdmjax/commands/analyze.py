@@ -27,7 +27,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from cdmjax.commands._flags import HelpFormatter, renamed
+from cdmjax.commands._flags import HelpFormatter, add_import, import_modules, renamed
 from cdmjax import io, mechanisms
 from cdmjax.swarm import arena, simulator
 from cdmjax.analysis import figures, shap_analysis
@@ -151,12 +151,14 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--duration", type=float, default=200.0, help="seconds of the input-distribution run")
     ap.add_argument("--seed", type=int, default=0, help="seed of the input-distribution run")
     ap.add_argument("--preset", default="paper", type=preset_flag, help="model preset: " + PRESET_HELP)
+    add_import(ap)
     return ap
 
 
 def main(argv=None) -> int:
     args = parser().parse_args(argv)
     try:
+        import_modules(args.imports)
         sources = [(tag, path, load_individuals(path), network_of(path))
                    for path, tag in zip(args.evolved, replicate_tags(args.evolved))]
         io.check_out_folder(args.out)

@@ -19,6 +19,14 @@ difficulties together the test is at the network level: each network's score (at
 many of rho* 0.52, 0.67, 0.82 it is more accurate than VM and MR in both colours) counted
 once, a permutation test of the variant's mean score against the baseline's
 (`network_level_test`), since one network's difficulties are not independent trials.
+
+With --population NAME=FOLDER[:REPLICATE] (the first again the baseline) it compares
+population benchmarks (`cdmjax population`: every converged network of each run) at the
+run level instead: per hard difficulty each run's share of converged genomes more
+accurate than VM and MR in both colours (`shares.csv`; REPLICATE, say s0, keeps that
+replicate's runs), the variant's mean share against the baseline's and a permutation
+test over the runs (each run one value), then the runs' mean over the three difficulties
+the same way. Writes populations.csv and populations.md.
 """
 
 from __future__ import annotations
@@ -175,11 +183,79 @@ def markdown(rows: list[dict], pooled: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def parse_population(text: str) -> tuple[str, dict[float, dict[str, float]], int]:
+    """(name, {rho: {run: share}}, settings per cell) of NAME=FOLDER[:REPLICATE], from the
+    folder's shares.csv and protocol.json; ValueError or FileNotFoundError otherwise."""
+    import json
+
+    name, eq, rest = text.partition("=")
+    if not eq or not name or not rest:
+        raise ValueError(f"--population is NAME=FOLDER[:REPLICATE], got {text!r}")
+    folder, _, replicate = rest.partition(":")
+    folder = Path(folder)
+    for need in ("shares.csv", "protocol.json"):
+        if not (folder / need).exists():
+            raise FileNotFoundError(f"population {name}: no {need} in {folder} (run `cdmjax population` to the end)")
+    shares: dict[float, dict[str, float]] = {}
+    for r in io.read_csv(folder / "shares.csv"):
+        if r["level"] == "run" and (not replicate or r["name"].startswith(f"{replicate}-")):
+            shares.setdefault(float(r["rho"]), {})[r["name"]] = float(r["share"])
+    if not shares:
+        raise ValueError(f"population {name}: no runs{' of replicate ' + replicate if replicate else ''} in "
+                         f"{folder / 'shares.csv'}")
+    settings = int(json.loads((folder / "protocol.json").read_text())["settings"])
+    return name, shares, settings
+
+
+def population_rows(pops: list[tuple[str, dict, int]]) -> list[dict]:
+    """Per population and hard difficulty (then "hard", each run's mean over the three):
+    its runs, mean run share, the difference from the baseline's (the first) and the
+    permutation p over runs (`network_level_test`, each run one value)."""
+    def per_run(shares, rho):
+        if rho != "hard":
+            return list(shares.get(rho, {}).values())
+        runs = set.intersection(*(set(shares.get(h, {})) for h in HARD))
+        return [float(np.mean([shares[h][r] for h in HARD])) for r in sorted(runs)]
+
+    rows = []
+    base_name, base, _ = pops[0]
+    for name, shares, settings in pops:
+        for rho in (*HARD, "hard"):
+            a, b = per_run(shares, rho), per_run(base, rho)
+            if not a or not b:
+                raise ValueError(f"population {name if not a else base_name}: no runs at rho* {rho}")
+            rows.append(dict(population=name, settings=settings, rho=rho, runs=len(a), mean_share=float(np.mean(a)),
+                             diff_vs_baseline=float(np.mean(a) - np.mean(b)),
+                             p_vs_baseline=float("nan") if name == base_name else network_level_test(a, b)))
+    return rows
+
+
+def population_markdown(rows: list[dict]) -> str:
+    base = rows[0]["population"]
+    lines = ["# Evolution variants' converged networks against the baseline's", "",
+             f"Baseline: {base}. Per hard difficulty, and over the three (\"hard\": each run's mean share), the "
+             "runs' mean share of converged genomes more accurate than VM and MR in both colours, its difference "
+             "from the baseline's and a two-sided permutation test over the runs (each run one value). A run "
+             "without a converged genome is not counted. Populations benchmarked on different numbers of "
+             "settings per cell carry different noise in E_N (the settings column).", "",
+             "| population | settings | rho* | runs | mean share | minus baseline | p vs baseline |",
+             "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        p = "" if np.isnan(r["p_vs_baseline"]) else f"{r['p_vs_baseline']:.3f}"
+        rho = r["rho"] if r["rho"] == "hard" else f"{r['rho']:g}"
+        lines.append(f"| {r['population']} | {r['settings']} | {rho} | {r['runs']} | {r['mean_share']:.3f} | "
+                     f"{r['diff_vs_baseline']:+.3f} | {p} |")
+    return "\n".join(lines) + "\n"
+
+
 def parser() -> argparse.ArgumentParser:
     """The flags of `cdmjax compare_variants`."""
     ap = argparse.ArgumentParser(prog="cdmjax compare_variants", description=__doc__,
                                  formatter_class=HelpFormatter)
     ap.add_argument("--variant", action="append", default=[], help="NAME=EVOLVED[:BENCHMARK]; the first is the baseline")
+    ap.add_argument("--population", action="append", default=[],
+                    help="NAME=FOLDER[:REPLICATE], a population benchmark's folder (cdmjax population), compared at "
+                         "the run level instead; the first is the baseline")
     ap.add_argument("--out", default="results/variants", help="output folder")
     return ap
 
@@ -187,15 +263,27 @@ def parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     args = parser().parse_args(argv)
     try:
-        if len(args.variant) < 2:
-            raise ValueError("give a baseline and at least one variant (--variant twice or more)")
-        variants = [parse_variant(v) for v in args.variant]
+        if args.variant and args.population:
+            raise ValueError("--variant and --population compare different things: give one of them")
+        given = args.population or args.variant
+        if len(given) < 2:
+            raise ValueError("give a baseline and at least one variant (--variant or --population twice or more)")
+        parse = parse_population if args.population else parse_variant
+        variants = [parse(v) for v in given]
         if len({v[0] for v in variants}) != len(variants):
             raise ValueError("two variants share a name")
         io.check_out_folder(Path(args.out))
+        rows = population_rows(variants) if args.population else None
     except (ValueError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    if args.population:
+        out = Path(args.out)
+        io.atomic_write_csv(out / "populations.csv", rows)
+        text = population_markdown(rows)
+        io.atomic_write_text(out / "populations.md", text)
+        print(text)
+        return 0
     rows = variant_rows(variants)
     pooled = pooled_rows(rows, variants[0][0], {name: network_scores(bench) for name, _, bench in variants})
     out = Path(args.out)

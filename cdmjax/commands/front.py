@@ -49,7 +49,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from cdmjax import io, mechanisms
-from cdmjax.commands._flags import HelpFormatter, renamed
+from cdmjax.commands._flags import HelpFormatter, add_import, import_modules, renamed
 from cdmjax.analysis import front
 from cdmjax.benchmark import Protocol
 from cdmjax.config import PRESET_HELP, preset_flag, get_preset, validate_difficulty
@@ -244,6 +244,7 @@ def parser() -> argparse.ArgumentParser:
                          "population beside random ones; repeat it for several")
     ap.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     ap.add_argument("--out", default="results/front", help="output folder")
+    add_import(ap)
     return ap
 
 
@@ -251,6 +252,7 @@ def main(argv=None) -> int:
     args = parser().parse_args(argv)
     out = Path(args.out)
     try:
+        import_modules(args.imports)
         rhos = tuple(float(x) for x in args.difficulties.split(",") if x.strip())
         setup = FrontSetup(args.representation, args.generations, args.population, args.settings, args.duration,
                            args.seed, args.preset, rhos, args.max_bias, tuple(args.start_from)).validate()

@@ -42,7 +42,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cdmjax.commands._flags import HelpFormatter
+from cdmjax.commands._flags import HelpFormatter, add_import, import_modules
 from cdmjax import benchmark, io, mechanisms, metrics
 from cdmjax.analysis import population as pop
 from cdmjax.analysis.evolved import PAPER_MORE_ACCURATE
@@ -160,6 +160,7 @@ def parser() -> argparse.ArgumentParser:
                    help="compute at most this many runs' pieces in this call, then stop (default 0: all)")
     p.add_argument("--draws", type=int, default=10000, help="bootstrap draws (default 10000)")
     p.add_argument("--out", default="results/population", help="output folder (default results/population)")
+    add_import(p)
     return p
 
 
@@ -167,6 +168,7 @@ def main(argv=None) -> int:
     args = parser().parse_args(argv)
     out = Path(args.out)
     try:
+        import_modules(args.imports)
         protocol = benchmark.Protocol(settings=args.settings, duration=args.duration, seed=args.seed,
                                       preset=args.preset)
         rhos = [benchmark.validate_difficulty(float(x)) for x in args.difficulties.split(",") if x.strip()]
@@ -230,6 +232,10 @@ def main(argv=None) -> int:
     return 0
 
 
+def _genomes(k: int) -> str:
+    return f"{k} genome" if k == 1 else f"{k} genomes"
+
+
 def report(out: Path, raw: Path, runs, replicates, cells, protocol, args) -> None:
     """Write summary.csv, rules.csv, shares.csv and population.md from the finished pieces."""
     with np.load(raw / "rules.npz") as z:
@@ -266,7 +272,7 @@ def report(out: Path, raw: Path, runs, replicates, cells, protocol, args) -> Non
                                                      evolved=[str(f) for f in args.evolved], draws=args.draws))
     empty = {tag: e for tag, _, e in replicates if e}
     head = ["# Every converged network against VM and MR", "",
-            f"{len(rows)} distinct networks (decision tables; {sum(r['table_unsure'] for r in rows)} genomes "
+            f"{len(rows)} distinct networks (decision tables; {_genomes(sum(r['table_unsure'] for r in rows))} "
             f"whose table is unsure counted each as its own) of {len(runs)} runs, "
             f"{sum(r['copies'] for r in rows)} genomes at fitness >= {args.min_fitness:g}; "
             f"{len({r['network'] for r in rows})} distinct tables across all runs. {protocol.settings} settings per "

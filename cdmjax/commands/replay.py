@@ -28,7 +28,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from cdmjax.commands._flags import HelpFormatter, add_evolved, evolved_networks, renamed
+from cdmjax.commands._flags import HelpFormatter, add_evolved, add_import, evolved_networks, import_modules, renamed
 from cdmjax import benchmark, io, mechanisms
 from cdmjax.config import PRESET_HELP, preset_flag, validate_difficulty
 from cdmjax.evolution.individuals import is_network
@@ -162,6 +162,7 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--preset", default=d.preset, type=preset_flag, help="model preset: " + PRESET_HELP)
     ap.add_argument("--stride", type=int, default=10, help="steps per frame (default 10 = 0.5 s)")
     ap.add_argument("--out", default="run.html", help="the HTML file written")
+    add_import(ap)
     return ap
 
 
@@ -179,6 +180,7 @@ def evolved_network(name: str, evolved: list[str]):
 def main(argv=None) -> int:
     args = parser().parse_args(argv)
     try:
+        import_modules(args.imports)
         rho = validate_difficulty(args.difficulty)
         if args.setting < 0 or args.stride < 1:
             raise ValueError("--setting must be >= 0 and --stride >= 1")

@@ -26,7 +26,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from cdmjax.commands._flags import HelpFormatter, add_evolved, renamed
+from cdmjax.commands._flags import HelpFormatter, add_evolved, add_import, import_modules, renamed
 from cdmjax import benchmark as bench
 from cdmjax import io, mechanisms, metrics
 from cdmjax.config import PRESET_HELP, preset_flag, validate_difficulty
@@ -121,6 +121,7 @@ def parser() -> argparse.ArgumentParser:
                     help="model preset (default: the evolutions' own, from their snapshots' setup; else paper): "
                          + PRESET_HELP)
     ap.add_argument("--out", default="results/snapshots", help="output folder; finished cells are cached in its raw/")
+    add_import(ap)
     return ap
 
 
@@ -130,6 +131,7 @@ def main(argv=None) -> int:
     if not args.evolved:  # not required=True: the old spelling --evolution fills it too
         ap.error("the following argument is required: --evolved")
     try:
+        import_modules(args.imports)
         evolved = evolutions(args.evolved)
         rhos = [validate_difficulty(float(x)) for x in args.difficulties.split(",") if x.strip()]
         preset = args.preset or common_preset(evolved)

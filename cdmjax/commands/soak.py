@@ -27,7 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cdmjax.commands._flags import HelpFormatter
+from cdmjax.commands._flags import HelpFormatter, add_import, import_modules
 from cdmjax import invariants, mechanisms
 from cdmjax.swarm import arena
 from cdmjax.config import PRESETS, get_preset
@@ -70,12 +70,14 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--mechanisms", default=",".join(MECHANISMS),
                     help="comma-separated mechanisms; ann with random genomes U[-4, 4]")
     ap.add_argument("--seed", type=int, default=0, help="seed of the settings, difficulties and genomes")
+    add_import(ap)
     return ap
 
 
 def main(argv=None) -> int:
     args = parser().parse_args(argv)
     try:
+        import_modules(args.imports)
         presets = [get_preset(x.strip()).name for x in args.presets.split(",") if x.strip()]
         mechs = [mechanisms.get(x.strip()).name for x in args.mechanisms.split(",") if x.strip()]
         if args.runs < 1 or not args.robot_steps > 0:

@@ -34,7 +34,7 @@ import sys
 import time
 from pathlib import Path
 
-from cdmjax.commands._flags import HelpFormatter, add_evolved, evolved_networks, renamed
+from cdmjax.commands._flags import HelpFormatter, add_evolved, add_import, evolved_networks, import_modules, renamed
 from cdmjax import benchmark, io, mechanisms, sweep
 from cdmjax.analysis import figures, scaling
 from cdmjax.config import PRESET_HELP, preset_flag, validate_difficulty
@@ -62,6 +62,7 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--full", action="store_true", help="every combination instead of one axis at a time")
     ap.add_argument("--fixed-arena", action="store_true", help="keep the arena's size for every swarm size")
     ap.add_argument("--out", default="results/sweep", help="output folder; finished cells are cached in its raw/")
+    add_import(ap)
     return ap
 
 
@@ -88,6 +89,7 @@ def main(argv=None) -> int:
     args = parse(argv)
     out = Path(args.out)
     try:
+        import_modules(args.imports)
         protocol = benchmark.Protocol(settings=args.settings, duration=args.duration, seed=args.seed,
                                       preset=args.preset)
         rhos = [validate_difficulty(float(x)) for x in args.difficulties.split(",") if x.strip()]

@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cdmjax.commands._flags import HelpFormatter, renamed
+from cdmjax.commands._flags import HelpFormatter, add_import, import_modules, renamed
 from cdmjax import io, mechanisms
 from cdmjax.benchmark import DOMINANTS, PAPER_DIFFICULTIES, Protocol, cell_settings
 from cdmjax.config import PRESET_HELP, preset_flag, validate_difficulty
@@ -125,12 +125,14 @@ def parser() -> argparse.ArgumentParser:
                     help="colours of the cells (default both; a colour-symmetric rule's Black cell mirrors "
                          "its White one run for run)")
     ap.add_argument("--out", default="results/table_search", help="output folder (default results/table_search)")
+    add_import(ap)
     return ap
 
 
 def main(argv=None) -> int:
     args = parser().parse_args(argv)
     try:
+        import_modules(args.imports)
         base = mechanisms.get(args.mechanism)
         if networks.evolvable(base.name) or base.name == "table":
             raise ValueError(f"--mechanism {base.name}: a rule without parameters is needed")

@@ -27,7 +27,7 @@ import sys
 
 import jax
 
-from cdmjax.commands._flags import HelpFormatter
+from cdmjax.commands._flags import HelpFormatter, add_import, import_modules
 from cdmjax.config import PRESET_HELP, preset_flag
 from cdmjax.perf import (ALL_PAIRS_UP_TO, REPEATS, cpu_model, measure_benchmark, measure_evolution, measure_numpy, projection,
                          step_cost)
@@ -71,11 +71,17 @@ def parser() -> argparse.ArgumentParser:
                     help="also print XLA's cost analysis of one unblocked step (flops and bytes per run) at these "
                          "batch sizes, under both backend policies, e.g. 1024,65536 (compiles only, runs nothing)")
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
+    add_import(ap)
     return ap
 
 
 def main(argv=None) -> int:
     args = parser().parse_args(argv)
+    try:
+        import_modules(args.imports)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
 
     rows = []
     say = (lambda r: None) if args.json else (lambda r: print(

@@ -24,6 +24,7 @@ from evosax.algorithms.population_based.base import PopulationBasedAlgorithm
 from flax import struct
 
 from cdmjax import io, mechanisms
+from cdmjax.mechanisms import networks
 from cdmjax.config import get_preset, model_record, same_model
 from cdmjax.evolution import paper_ga
 from cdmjax.evolution.fitness import environments, evaluate, window
@@ -247,6 +248,11 @@ def source_population(setup: EvolutionSetup) -> np.ndarray:
         if saved[name] != getattr(setup, name):
             raise ValueError(f"init_from: {path} was run with {name} {saved[name]!r}, this setup has "
                              f"{getattr(setup, name)!r}")
+    source_network = saved.get("network", EvolutionSetup.network)
+    have, want = networks.genome_size(source_network), networks.genome_size(setup.network)
+    if have != want:
+        raise ValueError(f"init_from: {path} evolved the network {source_network!r} ({have} genes); this setup's "
+                         f"{setup.network!r} has {want}: a start population needs genomes of that size")
     known = {f.name for f in dataclasses.fields(EvolutionSetup)}
     source = Evolution(EvolutionSetup(**{k: v for k, v in saved.items() if k in known}))
     state, _ = load_checkpoint(path, source)
