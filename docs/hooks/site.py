@@ -77,15 +77,17 @@ FOLDERS = {
     "table_search": "HC2's one-flip neighbourhood of decision tables (`cdmjax table_search --mechanism hc2`); "
                     "[Results](../results.md)",
     "population": "every converged genome of the three replicates' last populations against VM and MR "
-                  "(`cdmjax population`), in resumable per-run pieces under `raw/` until every run is done; "
-                  "[Limitations](../limitations.md)",
+                  "(`cdmjax population`): `population.md`, one row per distinct network in `summary.csv`, the "
+                  "shares in `shares.csv`, the per-run pieces under `raw/`; [Evolution](../evolution.md)",
     "target": "single networks against the speed-accuracy target on the full protocol; [Results](../results.md)",
     "throughput": "earlier speed measurements and interleaved comparisons ([Levers measured]"
                   "(../performance-history.md)), and the swarm-size table with and without the grid "
                   "(`swarm_sizes_grid*.json`, [Devices](../devices.md))",
     "variants": "evolution variants (`--difficulty 0.52`; the model's open choices one at a time, 200 generations) "
                 "and their benchmarks, compared in `variants.md` (`cdmjax compare_variants`); [Evolution](../evolution.md); "
-                "`no-bias/` the 600-generation variant without bias terms (its population benchmark not yet run)",
+                "`no-bias/`, `keep-elite-fitness/`, `fixed-environments/` the 600-generation variants (the "
+                "last part way), their population benchmarks under `<name>/population/`, compared with the "
+                "baseline's in `populations.md` (`cdmjax compare_variants --population`)",
 }
 LINKED = (".md", ".png")  # files the site renders; the rest are listed by name
 
