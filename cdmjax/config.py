@@ -64,6 +64,12 @@ class SimConfig:
             the robot pivots on one wheel away from it, overriding the walk (whose
             timers run on) for as long as the reading says so; no avoidance turn
             target, no unstuck state. False (the default): the paper's avoidance.
+        decision_window: how many of the newest queue entries a decision reads (0, the
+            default: all of them). With refresh_known_sender off and a queue wide enough
+            for every sender (queue_size >= n_robots - 1), 2 reads what the original
+            ARGoS code's rules read: the last two senders of its list of every sender
+            heard once (docs/fidelity.md, "VM against the original code"); |Q|max of
+            the inputs stays queue_size.
         contact_passes: passes of the contact solver per step (body_model "contact"):
             each pushes every overlapping pair apart and keeps the bodies inside the
             walls. One pass suffices while robots avoid by turning on the spot; robots
@@ -100,6 +106,7 @@ class SimConfig:
     walk_timers_twice: bool = struct.field(pytree_node=False, default=False)
     vector_avoidance: bool = struct.field(pytree_node=False, default=False)
     contact_passes: int = struct.field(pytree_node=False, default=1)
+    decision_window: int = struct.field(pytree_node=False, default=0)
     neighbours: str = struct.field(pytree_node=False, default="auto")
     neighbour_slots: int = struct.field(pytree_node=False, default=8)
     neighbour_skin: float = struct.field(pytree_node=False, default=0.1)
@@ -147,6 +154,9 @@ class SimConfig:
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
             steps_of(getattr(self, name), self.dt, name)
+        if not (isinstance(self.decision_window, int) and 0 <= self.decision_window <= self.queue_size):
+            raise ValueError(f"decision_window must be an int in [0, queue_size = {self.queue_size}] (0: the whole "
+                             f"queue), got {self.decision_window!r}")
         if not (isinstance(self.contact_passes, int) and self.contact_passes >= 1):
             raise ValueError(f"contact_passes must be an int >= 1, got {self.contact_passes!r}")
         if self.neighbours not in NEIGHBOURS:
@@ -403,9 +413,16 @@ def model_record(preset: Preset) -> dict:
     return out
 
 
+# Model fields added after the digests began naming stored caches, each with the value
+# that is the model before it: a record without the field means that value, and the
+# digest leaves the field out at that value, so every cache of such a model keeps its name.
+ADDED_FIELDS = {"decision_window": 0}
+
+
 def model_digest(preset: Preset) -> str:
     """8 hex digits naming a preset's whole model (its model_record), for cache keys."""
-    rec = json.dumps(model_record(preset), sort_keys=True)
+    record = {k: v for k, v in model_record(preset).items() if not (k in ADDED_FIELDS and v == ADDED_FIELDS[k])}
+    rec = json.dumps(record, sort_keys=True)
     return hashlib.sha256(rec.encode()).hexdigest()[:8]
 
 
@@ -417,7 +434,7 @@ def same_model(saved: dict | None, preset: Preset) -> bool:
     no record at all (results from before records existed) means LEGACY_MODEL_CHANGES."""
     now = model_record(preset)
     saved = dict(LEGACY_MODEL_CHANGES) if saved is None else saved
-    saved = {k: v for k, v in saved.items() if k not in COMPUTATION_FIELDS}  # some older records hold them
+    saved = {**ADDED_FIELDS, **{k: v for k, v in saved.items() if k not in COMPUTATION_FIELDS}}  # older records hold some
     return {**now, **saved} == now
 
 

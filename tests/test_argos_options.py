@@ -9,6 +9,7 @@ known sender is never inserted again) read through `messaging.view(queue, keep=2
 
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from cdmjax.swarm import messaging
 
@@ -112,3 +113,46 @@ def test_keep_on_a_batch_of_swarms():
     ops, _, _ = messaging.view(batch, 2)
     assert np.asarray(ops)[0, :2, 0].tolist() == [OPINION[3], OPINION[4]]
     assert np.asarray(ops)[0, :2, 1].tolist() == [OPINION[5], OPINION[6]]
+
+
+@pytest.mark.slow  # three kernels to compile; the digest test below runs by default
+def test_the_decision_window_is_the_original_codes_list_as_a_preset_switch(monkeypatch):
+    """`decision_window=2` with a queue for every sender, first heard kept: the runs of
+    the decision's view replaced by `messaging.view(queue, keep=2)` (how the stored
+    comparison with the original code was computed), bit for bit."""
+    import jax
+
+    from cdmjax import benchmark, mechanisms
+    from cdmjax.config import get_preset
+    list_model = "argos-code:queue_size=19"  # the argos presets keep the first-heard entry
+    protocol = lambda p: benchmark.Protocol(settings=6, duration=60.0, preset=get_preset(p))  # noqa: E731
+    cell = lambda p: benchmark.run_cell(mechanisms.get("vm"), 0.25, "White", protocol(p), batch_size=6)  # noqa: E731
+    switched = cell(list_model + ",decision_window=2")
+    view = messaging.view
+    monkeypatch.setattr(messaging, "view", lambda queue, keep=None: view(queue, 2 if keep is None else keep))
+    jax.clear_caches()
+    patched = cell(list_model)
+    monkeypatch.setattr(messaging, "view", view)
+    jax.clear_caches()
+    whole = cell(list_model)
+    for f in ("consensus_time", "exit"):
+        np.testing.assert_array_equal(np.asarray(switched[f]), np.asarray(patched[f]), err_msg=f)
+    assert not np.array_equal(np.asarray(switched["consensus_time"]), np.asarray(whole["consensus_time"]),
+                              equal_nan=True)  # the window changes the runs
+
+
+def test_a_field_added_to_the_model_keeps_the_stored_caches_names():
+    """decision_window at its default is left out of the digest (the population's pieces
+    are stored under paper-eebf8838_...), and a record without it is the whole-queue model."""
+    from pathlib import Path
+
+    from cdmjax.config import SimConfig, get_preset, model_digest, model_record, same_model
+    assert model_digest(get_preset("paper")) == "eebf8838"
+    raw = Path(__file__).resolve().parents[1] / "docs" / "results" / "population" / "raw"
+    assert any(p.name.startswith("paper-eebf8838_") for p in raw.iterdir())
+    windowed = get_preset("paper:decision_window=2")
+    assert model_digest(windowed) != "eebf8838"
+    old_record = {k: v for k, v in model_record(get_preset("paper")).items() if k != "decision_window"}
+    assert same_model(old_record, get_preset("paper")) and not same_model(old_record, windowed)
+    with pytest.raises(ValueError, match="decision_window"):
+        SimConfig(decision_window=5)  # beyond the queue's 4 slots

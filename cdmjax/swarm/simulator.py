@@ -240,20 +240,25 @@ def _step(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: M
     queue, overflows = _broadcast(state, t, body, roles, mechanism, config, params, overflows)
     if mechanism.memory is None:
         decided, memory = _decisions(mechanism, roles.deciding, words, queue, g, state.opinion, state.phase.quality,
-                                     mech_params, config.queue_size), None
+                                     mech_params, config.queue_size, config.decision_window), None
     else:
         memory = _on_schedule(t, config, config.ground_period,
                               lambda m: _observe(mechanism.memory, m, g, roles.sampling, mech_params), state.memory)
-        decided, memory = _decide_with_memory(mechanism, roles.deciding, words.every(), messaging.view(queue), g,
+        decided, memory = _decide_with_memory(mechanism, roles.deciding, words.every(), _view(queue, config), g,
                                               state.opinion, state.phase.quality, mech_params, config.queue_size,
                                               memory)
     new_state = state.replace(body=body, walk=walk, near=near, overflows=overflows, opinion=jnp.where(roles.deciding, decided, state.opinion),
                               phase=phases.restart(phase, roles, u_decision, params, mechanism.modulated),
                               queue=messaging.clear(queue, roles.deciding), memory=memory)
     if with_inputs:
-        inputs = _inputs(messaging.view(queue), g, state.opinion, state.phase.quality, config.queue_size)
+        inputs = _inputs(_view(queue, config), g, state.opinion, state.phase.quality, config.queue_size)
         return new_state, (roles.deciding, inputs.features())
     return new_state
+
+
+def _view(queue: messaging.Queue, config: SimConfig):
+    """The queue as the decisions read it (`messaging.view` of its decision_window newest entries)."""
+    return messaging.view(queue, config.decision_window or None)
 
 
 def _due(t, config: SimConfig, period: float):
@@ -331,20 +336,21 @@ def _broadcast(state: SwarmState, t, body: motion.Body, roles: phases.Roles, mec
 
 
 def _decisions(mechanism: Mechanism, deciding, words: _Words, queue: messaging.Queue, g, o, own_quality,
-               mech_params, queue_max: int):
+               mech_params, queue_max: int, window: int = 0):
     """(N, *batch) int32 holding every deciding robot's new opinion (the other robots'
     entries are not decisions: the caller keeps their opinions): the mechanism of each
-    robot on its queue, sensors and key (the CPU's form runs it on the deciding robots
-    alone, `backend.decisions`)."""
+    robot on its queue (its `window` newest entries; 0: all), sensors and key (the CPU's
+    form runs it on the deciding robots alone, `backend.decisions`)."""
+    keep = window or None
     def dense():
-        decided, _ = _decide(mechanism, words.every(), messaging.view(queue), g, o, own_quality, mech_params,
+        decided, _ = _decide(mechanism, words.every(), messaging.view(queue, keep), g, o, own_quality, mech_params,
                              queue_max, o.ndim - 1)
         return decided.astype(jnp.int32)
 
     def decide_at(robot, swarm):  # the decisions of robots (robot[k], swarm[k]) of a single batch axis
         picked = messaging.Queue(queue.ids[robot, :, swarm], queue.ops[robot, :, swarm],
                                  queue.quals[robot, :, swarm], queue.count[robot, swarm])
-        ops, quals, size = messaging.view(picked)
+        ops, quals, size = messaging.view(picked, keep)
         inputs = make_inputs(ops, size, g[robot, swarm], o[robot, swarm], queue_max, quality=quals,
                              own_quality=own_quality[robot, swarm])
         mp = None if mech_params is None else jax.tree_util.tree_map(lambda x: x[swarm], mech_params)

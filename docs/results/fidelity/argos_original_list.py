@@ -7,8 +7,9 @@ MODE: base (the preset as it is), list (a queue with room for every sender, 19 e
 whose decision reads only its KEEP newest entries: `messaging.view(queue, keep=KEEP)`)
 or first (the same queue, the decision reading its KEEP oldest entries: a diagnostic).
 MR in an argos-code preset sends ties to the dominant colour (White), as the fidelity
-variant argos-code does. The decision's view is replaced for the whole process: the
-model has no switch for the list yet.
+variant argos-code does. The decision's view is replaced for the whole process (the
+model's switch for the list, SimConfig.decision_window, gives the same runs; the script
+keeps the replacement for its `first` diagnostic).
 """
 import functools
 import json
