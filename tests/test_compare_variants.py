@@ -93,7 +93,7 @@ def test_populations_are_compared_run_by_run_with_an_exact_permutation_test(tmp_
     base = _population(tmp_path / "base", {"s0-0": 0.1, "s0-1": 0.2, "s0-2": 0.3, "s1-0": 0.9}, settings=300)
     var = _population(tmp_path / "var", {"s0-0": 0.5, "s0-1": 0.6, "s0-2": 0.7})
     out = tmp_path / "out"
-    assert compare_variants.main(["--population", f"base={base}:s0", "--population", f"var={var}",
+    assert compare_variants.main(["--population-benchmark", f"base={base}:s0", "--population-benchmark", f"var={var}",
                                   "--out", str(out)]) == 0
     rows = io.read_csv(out / "populations.csv")
     got = {(r["population"], r["rho"]): r for r in rows}
@@ -105,8 +105,8 @@ def test_populations_are_compared_run_by_run_with_an_exact_permutation_test(tmp_
     assert got["base", "0.52"]["settings"] == "300" and "| var | 200 | hard | 3 | 0.600 | +0.400 | 0.100 |" in (
         out / "populations.md").read_text()
     # bad input before any work
-    assert compare_variants.main(["--population", f"base={base}", "--out", str(out)]) == 2
-    assert compare_variants.main(["--population", f"base={base}:s7", "--population", f"var={var}",
+    assert compare_variants.main(["--population-benchmark", f"base={base}", "--out", str(out)]) == 2
+    assert compare_variants.main(["--population-benchmark", f"base={base}:s7", "--population-benchmark", f"var={var}",
                                   "--out", str(out)]) == 2
-    assert compare_variants.main(["--population", f"base={tmp_path}", "--population", f"var={var}",
+    assert compare_variants.main(["--population-benchmark", f"base={tmp_path}", "--population-benchmark", f"var={var}",
                                   "--out", str(out)]) == 2

@@ -20,7 +20,7 @@ many of rho* 0.52, 0.67, 0.82 it is more accurate than VM and MR in both colours
 once, a permutation test of the variant's mean score against the baseline's
 (`network_level_test`), since one network's difficulties are not independent trials.
 
-With --population NAME=FOLDER[:REPLICATE] (the first again the baseline) it compares
+With --population-benchmark NAME=FOLDER[:REPLICATE] (the first again the baseline) it compares
 population benchmarks (`cdmjax population`: every converged network of each run) at the
 run level instead: per hard difficulty each run's share of converged genomes more
 accurate than VM and MR in both colours (`shares.csv`; REPLICATE, say s0, keeps that
@@ -190,7 +190,7 @@ def parse_population(text: str) -> tuple[str, dict[float, dict[str, float]], int
 
     name, eq, rest = text.partition("=")
     if not eq or not name or not rest:
-        raise ValueError(f"--population is NAME=FOLDER[:REPLICATE], got {text!r}")
+        raise ValueError(f"--population-benchmark is NAME=FOLDER[:REPLICATE], got {text!r}")
     folder, _, replicate = rest.partition(":")
     folder = Path(folder)
     for need in ("shares.csv", "protocol.json"):
@@ -253,7 +253,7 @@ def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="cdmjax compare_variants", description=__doc__,
                                  formatter_class=HelpFormatter)
     ap.add_argument("--variant", action="append", default=[], help="NAME=EVOLVED[:BENCHMARK]; the first is the baseline")
-    ap.add_argument("--population", action="append", default=[],
+    ap.add_argument("--population-benchmark", dest="population", action="append", default=[],
                     help="NAME=FOLDER[:REPLICATE], a population benchmark's folder (cdmjax population), compared at "
                          "the run level instead; the first is the baseline")
     ap.add_argument("--out", default="results/variants", help="output folder")
@@ -264,10 +264,10 @@ def main(argv=None) -> int:
     args = parser().parse_args(argv)
     try:
         if args.variant and args.population:
-            raise ValueError("--variant and --population compare different things: give one of them")
+            raise ValueError("--variant and --population-benchmark compare different things: give one of them")
         given = args.population or args.variant
         if len(given) < 2:
-            raise ValueError("give a baseline and at least one variant (--variant or --population twice or more)")
+            raise ValueError("give a baseline and at least one variant (--variant or --population-benchmark twice or more)")
         parse = parse_population if args.population else parse_variant
         variants = [parse(v) for v in given]
         if len({v[0] for v in variants}) != len(variants):

@@ -87,7 +87,7 @@ FOLDERS = {
                 "and their benchmarks, compared in `variants.md` (`cdmjax compare_variants`); [Evolution](../evolution.md); "
                 "`no-bias/`, `keep-elite-fitness/`, `fixed-environments/` the 600-generation variants (the "
                 "last part way), their population benchmarks under `<name>/population/`, compared with the "
-                "baseline's in `populations.md` (`cdmjax compare_variants --population`)",
+                "baseline's in `populations.md` (`cdmjax compare_variants --population-benchmark`)",
 }
 LINKED = (".md", ".png")  # files the site renders; the rest are listed by name
 
