@@ -35,7 +35,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
-from cdmjax.swarm import cpu, numerics
+from cdmjax.swarm import cpu, layout, numerics
 from cdmjax.swarm.numerics import TWO_PI
 
 PLAIN, CPU, AUTO = "plain", "cpu", "auto"
@@ -161,7 +161,7 @@ class Forms:
         def read(values, j):  # (N, Q, *b): values of sender j[i, s] (j >= 0) of each swarm
             return jnp.take_along_axis(jnp.broadcast_to(values[:, None], j.shape), j, axis=0)
 
-        full = slots < jnp.minimum(queue_count, q)[:, None]  # (N, Q, *b): slot s holds an entry
+        full = layout.filled_slots(q, queue_count)  # (N, Q, *b): slot s holds an entry
         holds = (queue_ids[:, :, None] == senders) & full[:, :, None]  # (N, Q, N, *b): slot s holds sender j
         if refresh:  # a heard sender that a slot holds: the slot takes what it sends now
             again = jnp.any(holds & heard[:, None], axis=2)

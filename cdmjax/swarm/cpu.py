@@ -14,7 +14,7 @@ import functools
 import jax
 import jax.numpy as jnp
 
-from cdmjax.swarm.layout import trailing
+from cdmjax.swarm.layout import filled_slots, trailing
 from cdmjax.swarm.numerics import TWO_PI as _TWO_PI
 
 
@@ -103,7 +103,7 @@ def deliver_round(queue_ids, queue_ops, queue_quals, queue_count, opinion, heard
     n, q = queue_ids.shape[:2]
     nb = queue_ids.ndim - 2
     ids = trailing(jnp.arange(n, dtype=jnp.int32), nb)  # (N, 1...)
-    full = _filled(queue_ids, queue_count)
+    full = filled_slots(q, queue_count)
     holds = [(queue_ids[:, s][:, None] == ids[None]) & full[:, s][:, None] for s in range(q)]  # j in slot s
     known = functools.reduce(jnp.logical_or, holds)  # (N, N, *b): j holds a slot of i's queue
     if refresh:  # a known sender's slot takes what it sends now (its slot and the insertion order stay)
@@ -152,12 +152,6 @@ def _picks(onehot, values, quality, n: int):
         if quality is not None:
             picked_q = jnp.where(hit, quality[j][None], picked_q)
     return picked, picked_q
-
-
-def _filled(queue_ids, queue_count):
-    """(N, Q, *batch) bool: the slot holds an entry."""
-    q = queue_ids.shape[1]
-    return trailing(jnp.arange(q), queue_count.ndim - 1)[None] < jnp.minimum(queue_count, q)[:, None]
 
 
 REACH_SLOTS = 3  # robots within reach that `within_reach` traces a robot's rays against

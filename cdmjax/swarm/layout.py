@@ -19,3 +19,9 @@ def off_diagonal(n: int, batch_ndim: int) -> jnp.ndarray:
     """(N, N, 1...) bool, True where i != j: pairs of two different robots."""
     ids = jnp.arange(n)
     return trailing(ids[:, None] != ids[None, :], batch_ndim)
+
+
+def filled_slots(q: int, count: jnp.ndarray) -> jnp.ndarray:
+    """(N, Q, *batch) bool: slot s of a ring buffer of q slots holds an entry, for the
+    insertion counts `count` (N, *batch) (slots 0..min(count, q)-1 are filled)."""
+    return trailing(jnp.arange(q), count.ndim - 1)[None] < jnp.minimum(count, q)[:, None]

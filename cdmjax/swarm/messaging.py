@@ -9,7 +9,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from cdmjax.swarm import backend, neighbours
-from cdmjax.swarm.layout import off_diagonal, trailing
+from cdmjax.swarm.layout import filled_slots, off_diagonal, trailing
 
 
 @struct.dataclass
@@ -38,9 +38,7 @@ def empty(n: int, q: int) -> Queue:
 
 def filled(queue: Queue) -> jnp.ndarray:
     """(N, Q, *batch) bool: the slot holds an entry."""
-    q = queue.ids.shape[1]
-    slots = trailing(jnp.arange(q), queue.count.ndim - 1)
-    return slots[None] < jnp.minimum(queue.count, q)[:, None]
+    return filled_slots(queue.ids.shape[1], queue.count)
 
 
 def deliver(queue: Queue, opinion, sender, listener, in_range, refresh: bool = False, quality=None) -> Queue:
