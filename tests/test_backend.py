@@ -24,8 +24,7 @@ GPU = devices.Execution(block_size=None, shard=False, policy=backend.PLAIN)
 
 # Where each operation's pair is checked bit for bit (besides the fingerprints below).
 CHECKED_IN = {
-    "once": "test_backend.py::test_once_and_once_pair_are_their_function",
-    "once_pair": "test_backend.py::test_once_and_once_pair_are_their_function",
+    "shared": "test_backend.py::test_a_shared_value_is_its_function_in_either_form",
     "log1p": "test_backend.py::test_log1p_of_either_form_is_jnp_log1p",
     "wrap_angle": "test_motion.py::test_wrap_angle_is_the_float_remainder_bit_for_bit",
     "threefry": "test_rng.py::test_threefry_of_either_form_equals_the_primitive_bit_for_bit",
@@ -84,16 +83,49 @@ def test_no_function_of_the_model_takes_the_backend_as_an_argument():
     assert offenders == []
 
 
-def test_once_and_once_pair_are_their_function():
+def test_a_shared_value_is_its_function_in_either_form():
     x = jnp.linspace(-3.0, 3.0, 64, dtype=jnp.float32).reshape(8, 8)
-    fn = lambda a: (jnp.sin(a) * 2.0, (a > 0).astype(jnp.int32))
-    pair = lambda a: (jnp.cos(a), a * a)
+    fn = lambda a: (jnp.sin(a) * 2.0, (a > 0).astype(jnp.int32))  # noqa: E731
+    pair = lambda a: (jnp.cos(a), a * a)  # noqa: E731
     for policy in backend.POLICIES:
-        got = jax.jit(lambda a, t: backend.forms(policy, t).once(fn, a))(x, 0)
-        got_pair = jax.jit(lambda a, t: backend.forms(policy, t).once_pair(pair, a))(x, 0)
+        got = jax.jit(lambda a, t: backend.forms(policy, t).shared(fn, (a,)))(x, 0)
+        got_pair = jax.jit(lambda a, t: backend.forms(policy, t).shared(pair, (a,), pair=True))(x, 0)
         for g, w in zip(got + got_pair, fn(x) + pair(x)):
             np.testing.assert_array_equal(np.asarray(g), np.asarray(w))
             assert g.dtype == w.dtype
+
+
+def test_a_declared_shared_value_takes_its_static_arguments_apart():
+    calls = []
+
+    @backend.shared(static=("n",), pair=True)
+    def tiled(a, n, scale=2.0):
+        calls.append(type(n))
+        return jnp.tile(a, n) * scale, jnp.tile(a, n) - scale
+
+    x = jnp.arange(3.0, dtype=jnp.float32)
+    want = tiled.__wrapped__(x, 2, 3.0)
+    for policy in backend.POLICIES:
+        got = jax.jit(lambda a, t: _in(policy, t, lambda: tiled(a, 2, scale=3.0)))(x, 0)
+        for g, w in zip(got, want):
+            np.testing.assert_array_equal(np.asarray(g), np.asarray(w))
+    assert set(calls) == {int}  # n reached the function as a Python int under both policies
+    del backend.SHARED[f"{tiled.__module__}.{tiled.__qualname__}"]
+
+
+def _in(policy, t, fn):
+    with backend.use(policy, t):
+        return fn()
+
+
+def test_the_steps_shared_values_are_the_documented_six():
+    assert sorted(backend.SHARED) == ["cdmjax.swarm.neighbours.cell_candidates", "cdmjax.swarm.rng.step_uniforms",
+                                      "cdmjax.swarm.sensors.ground", "cdmjax.swarm.sensors.ray_directions",
+                                      "cdmjax.swarm.sensors.robot_offsets", "cdmjax.swarm.sensors.within_range"]
+    table = backend.__doc__
+    for name in ("the step's uniforms", "the ground readings", "the robots within communication range",
+                 "the rays' directions", "the rays' offsets to every robot", "a cell list's candidates"):
+        assert name in table
 
 
 def test_log1p_of_either_form_is_jnp_log1p():
@@ -162,10 +194,11 @@ def test_the_plain_step_lowers_for_cuda_with_its_named_conditionals():
 
 
 def test_the_cpu_step_keeps_every_once_after_xla_optimises_it(monkeypatch):
-    """Each `once` of the CPU's forms is a conditional on the predicate t >= 0, which
-    XLA must not fold (folded, its value is fused into every consumer again: the CPU's
-    speed gone, the values the same). The optimised step holds exactly one conditional
-    more per `once` traced than the same step with every `once` inline."""
+    """Each `cpu.once` (a shared value, and the CPU's other forms that store a value) is
+    a conditional on the predicate t >= 0, which XLA must not fold (folded, its value is
+    fused into every consumer again: the CPU's speed gone, the values the same). The
+    optimised step holds exactly one conditional more per `once` traced than the same
+    step with every `once` inline."""
     from cdmjax.swarm import cpu
 
     traced, once = [], cpu.once

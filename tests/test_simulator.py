@@ -396,7 +396,7 @@ def test_few_finds_every_true_entry_or_says_it_cannot():
 
 @pytest.mark.parametrize("rule", ["vm", pytest.param("hc2", marks=pytest.mark.slow)])
 def test_step_draws_the_hashed_uniforms_and_keys(preset, rule):
-    """`step` (its uniforms and ground reading computed once on a CPU) is
+    """`step` (its uniforms and ground readings shared values, computed once on a CPU) is
     `step_with_noise` given the step's hashed uniforms and keys, bit for bit."""
     s, keys = settings_and_keys(preset, 3)
     c, prm, mech, n = preset.config, preset.params, mechanisms.get(rule), preset.config.n_robots

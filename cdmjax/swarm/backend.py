@@ -2,7 +2,7 @@
 another form on a CPU than on a GPU, and the policy that picks the forms.
 
 The model's code calls these operations by name, as functions of this module
-(`backend.once`, `backend.log1p`, ...); each has a plain form, written as the model
+(`backend.log1p`, `backend.tiles`, ...); each has a plain form, written as the model
 says it (what a GPU runs, and what to read first), and a CPU form in
 `cdmjax/swarm/cpu.py` that computes the same bits in a shape XLA's CPU backend runs
 faster. Every pair is bit-identical (tests/test_backend.py, and
@@ -12,7 +12,7 @@ The model's functions take no backend argument: the step traces its body inside
 
 | operation | plain form | CPU form (why) |
 |---|---|---|
-| `once(fn, *args)`, `once_pair` | `fn(*args)` | a conditional's branch, computed once and stored (XLA:CPU copies a large elementwise producer into each of its consumers) |
+| `shared(fn, args)`: the values of the step that several of its parts read, each a model function declared with `@backend.shared` (`SHARED`: the step's uniforms, the ground readings, the robots within communication range, the rays' directions, the rays' offsets to every robot, a cell list's candidates) | the function | a conditional's branch, computed once and stored (XLA:CPU copies a large elementwise producer into each of its consumers) |
 | `log1p(x)` | `jnp.log1p(x)` | in a kernel of its own (fused into large kernels, XLA:CPU evaluated it lane by lane) |
 | `wrap_angle(a)` | `(a + pi) % 2 pi - pi` | the remainder by selects for the angles the walk produces (XLA:CPU calls fmodf once per element) |
 | `threefry(k1, k2, x1, x2)` | jax.random's Threefry primitive | unrolled rounds (XLA:CPU lowers the primitive to a rolled loop) |
@@ -30,7 +30,9 @@ from __future__ import annotations
 import contextlib
 import contextvars
 import dataclasses
-from typing import Any
+import functools
+import inspect
+from typing import Any, Callable
 
 import jax
 import jax.numpy as jnp
@@ -41,7 +43,7 @@ from cdmjax.swarm.numerics import TWO_PI
 PLAIN, CPU, AUTO = "plain", "cpu", "auto"
 POLICIES = (PLAIN, CPU)
 # Every operation with a backend form (Forms' methods); tests/test_backend.py checks each pair.
-OPERATIONS = ("once", "once_pair", "log1p", "wrap_angle", "threefry", "tiles", "nearest_hits", "deliver_round",
+OPERATIONS = ("shared", "log1p", "wrap_angle", "threefry", "tiles", "nearest_hits", "deliver_round",
               "decisions")
 # The conditionals of one step under the plain policy, and why each remains: the step
 # index is shared by the batch, so an event's work is skipped at the steps between.
@@ -74,7 +76,7 @@ class Forms:
     Attributes:
         policy: "plain" or "cpu".
         live: for the CPU forms, a traced bool that is true (the step passes `t >= 0`):
-            the predicate of `once`'s conditional, which XLA cannot fold away.
+            the predicate of `shared`'s conditional, which XLA cannot fold away.
     """
 
     policy: str = PLAIN
@@ -84,19 +86,14 @@ class Forms:
     def cpu(self) -> bool:
         return self.policy == CPU
 
-    def once(self, fn, *args):
-        """`fn(*args)`, computed once for all its consumers."""
-        if not self.cpu:
-            return fn(*args)
-        return cpu.once(self.live, fn, *args)
-
-    def once_pair(self, fn, *args):
-        """`fn(*args)`, a pair of float32 arrays of one shape, computed once for all their
-        consumers (on a CPU stored as one complex64 array: as two arrays, each one's
+    def shared(self, fn, args, pair: bool = False):
+        """`fn(*args)`, a value that several parts of the step read, computed once for
+        all its consumers; `pair`: `fn` returns two float32 arrays of one shape (on a
+        CPU they leave the conditional as one complex64 array: as two arrays, each one's
         fusion computed the whole of `fn` again)."""
         if not self.cpu:
             return fn(*args)
-        return cpu.once_pair(self.live, fn, *args)
+        return (cpu.once_pair if pair else cpu.once)(self.live, fn, *args)
 
     def log1p(self, x):
         """log(1 + x), elementwise (NaN below -1, whose sign bit may differ between the
@@ -223,15 +220,34 @@ def active() -> Forms:
     return _ACTIVE.get()
 
 
+# The step's shared values: each model function declared with `shared`, by its qualified name.
+SHARED: dict[str, Callable] = {}
+
+
+def shared(*, static: tuple = (), pair: bool = False):
+    """Declare a model function one of the step's shared values (a value that several
+    parts of the step read): called, it is the seam operation `shared` of the active
+    forms, with its arguments as the computation's operands; plain, the function itself.
+    `static`: the names of its arguments that are Python values (counts, shapes), not
+    arrays; `pair`: it returns two float32 arrays of one shape."""
+    def declare(fn):
+        signature = inspect.signature(fn)
+
+        @functools.wraps(fn)
+        def value(*args, **kwargs):
+            bound = signature.bind(*args, **kwargs).arguments
+            fixed = {name: bound.pop(name) for name in static if name in bound}
+            names = tuple(bound)
+            return _ACTIVE.get().shared(lambda *operands: fn(**dict(zip(names, operands)), **fixed),
+                                        tuple(bound.values()), pair)
+
+        SHARED[f"{fn.__module__}.{fn.__qualname__}"] = fn
+        return value
+
+    return declare
+
+
 # The operations as the model calls them: each in the active forms.
-def once(fn, *args):
-    return _ACTIVE.get().once(fn, *args)
-
-
-def once_pair(fn, *args):
-    return _ACTIVE.get().once_pair(fn, *args)
-
-
 def log1p(x):
     return _ACTIVE.get().log1p(x)
 

@@ -86,6 +86,20 @@ def grid_cells(n_robots: int) -> int:
     return max(3, math.ceil(2 * math.sqrt(n_robots)))
 
 
+@backend.shared()
+def cell_candidates(at, present, by_cell, px, py, sx, sy, radius, own, col):
+    """(N, K, B) int32: each robot's candidates within `radius` (n, the swarm size, elsewhere).
+
+    at, present: (N, K, B) the candidates' places in `by_cell` and whether each is one;
+    by_cell: (N, B) the robots in cell order; px, py: (N, B) the robots' coordinates;
+    sx, sy: the same in cell order; own (N, 1), col (1, B): the robots' and the swarms'
+    indices. A robot is not its own candidate."""
+    n = by_cell.shape[0]
+    cand = by_cell[at, col[:, None]]
+    dx, dy = px[:, None] - sx[at, col[:, None]], py[:, None] - sy[at, col[:, None]]
+    return jnp.where(present & (dx * dx + dy * dy <= radius * radius) & (cand != own[:, None]), cand, n)
+
+
 def within(position: jnp.ndarray, radius, arena_size, max_cells: int, capacity: int, member=None):
     """Each robot's robots within `radius`, from a cell list: (found, overflow).
 
@@ -100,8 +114,8 @@ def within(position: jnp.ndarray, radius, arena_size, max_cells: int, capacity: 
     members are sorted by cell, and each robot's candidates are the members of the three
     rows of three cells around its own (consecutive in that order), at most `capacity`
     per row. `max_cells` and `capacity` are static; `radius` and `arena_size` may be
-    traced. The candidates are computed `once` (on a CPU stored, where XLA recomputed
-    their gathers in each of their consumers)."""
+    traced. The candidates are a shared value of the step (`backend.shared`: on a CPU
+    stored, where XLA recomputed their gathers in each of their consumers)."""
     n, batch = position.shape[0], position.shape[2:]
     flat = position.reshape(n, 2, -1)  # (N, 2, B)
     b = flat.shape[2]
@@ -129,12 +143,7 @@ def within(position: jnp.ndarray, radius, arena_size, max_cells: int, capacity: 
 
     sx, sy = px[by_cell, col], py[by_cell, col]  # in by_cell order: a candidate's coordinates read at its place
 
-    def candidates(at, present):  # (N, 3 capacity, B): each candidate within radius, else n
-        cand = by_cell[at, col[:, None]]
-        dx, dy = px[:, None] - sx[at, col[:, None]], py[:, None] - sy[at, col[:, None]]
-        return jnp.where(present & (dx * dx + dy * dy <= radius * radius) & (cand != own[:, None]), cand, n)
-
-    found = backend.once(candidates, at, present)
+    found = cell_candidates(at, present, by_cell, px, py, sx, sy, radius, own, col)
     overflow = jnp.any(held > capacity, axis=(0, 1)) | (side < radius)
     return found.reshape((n, 3 * capacity) + batch), overflow.reshape(batch)
 

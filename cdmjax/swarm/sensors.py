@@ -17,6 +17,24 @@ from cdmjax.swarm.numerics import sincos
 _FAR = 1e6
 
 
+@backend.shared()
+def ray_directions(sin_h, cos_h, sin_a, cos_a):
+    """(dx, dy), each (R, N, *batch): the rays' unit directions, the headings (sin_h,
+    cos_h (N, *batch)) turned by the ray angles (sin_a, cos_a (R, 1...))."""
+    return cos_h[None] * cos_a - sin_h[None] * sin_a, sin_h[None] * cos_a + cos_h[None] * sin_a
+
+
+def _pairs(rx, ry, radius):
+    """(rx, ry, c2): robot j's centre relative to robot i and c2 = |r|^2 - radius^2, (1, i, j, *batch)."""
+    return rx, ry, (rx * rx + ry * ry - radius**2)[None]
+
+
+@backend.shared()
+def robot_offsets(position, radius):
+    """`_pairs` of every robot j against every robot i (the rays' targets when they are traced against all robots)."""
+    return _pairs(*pair_offsets(position), radius)
+
+
 def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams, heading_sincos=None, near=None,
               by_rows: bool = False):
     """Nearest hit along each proximity ray of every robot of a swarm.
@@ -39,9 +57,9 @@ def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams, 
         detected: (N, *batch) bool, any ray hits within `params.ray_range`.
         nearest: (N, *batch) int32 index of the ray with the nearest hit.
 
-    The rays' directions and the pair offsets are computed `once` (XLA:CPU recomputed
-    them inside the (R, N, N, *batch) intersection, for every pair and every ray), the
-    hits by `backend.nearest_hits` (the CPU's form traces each ray against the robots
+    The rays' directions and the pair offsets are shared values of the step
+    (`backend.shared`: XLA:CPU recomputed them inside the (R, N, N, *batch) intersection,
+    for every pair and every ray), the hits by `backend.nearest_hits` (the CPU's form traces each ray against the robots
     within reach only: the same `detected`, the same distances within ray_range and
     `nearest` where detected; a distance beyond ray_range may be larger, as with `near`).
     """
@@ -50,10 +68,7 @@ def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams, 
     # Ray directions (R, N, *batch): heading rotated by each ray angle.
     sin_a, cos_a = (trailing(f(params.ray_angles), 1 + nb) for f in (jnp.sin, jnp.cos))
 
-    def directions(sin_h, cos_h, sin_a, cos_a):
-        return cos_h[None] * cos_a - sin_h[None] * sin_a, sin_h[None] * cos_a + cos_h[None] * sin_a
-
-    dx, dy = backend.once(directions, sin_h, cos_h, sin_a, cos_a)
+    dx, dy = ray_directions(sin_h, cos_h, sin_a, cos_a)
     px, py = position[:, 0], position[:, 1]  # (N, *batch)
     size = params.arena_size
 
@@ -66,9 +81,6 @@ def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams, 
 
     # Other robots: |p + s d - c| = r  ->  s = b - sqrt(b^2 - c2), b = d.(c - p); j runs
     # over all robots, or over the listed neighbours.
-    def pairs(rx, ry, radius):
-        return rx, ry, (rx * rx + ry * ry - radius**2)[None]  # (1, i, j, *batch)
-
     def trace(rx, ry, c2, others, dx=dx, dy=dy):  # the hits (R, i, j, *batch) of rays dx, dy (R, i, *batch) on robots j
         b = dx[:, :, None] * rx[None] + dy[:, :, None] * ry[None]
         disc = b * b - c2
@@ -80,15 +92,15 @@ def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams, 
     def all_pairs():  # (R, N, *batch): the walls and the nearest robot hit of every ray
         if near is None:
             others = off_diagonal(n, nb)
-            rx, ry, c2 = backend.once(lambda p, r: pairs(*pair_offsets(p), r), position, params.robot_radius)
+            rx, ry, c2 = robot_offsets(position, params.robot_radius)
         else:
             (rx, ry), others = neighbours.offsets(position, near), near.valid
-            rx, ry, c2 = pairs(rx, ry, params.robot_radius)
+            rx, ry, c2 = _pairs(rx, ry, params.robot_radius)
         return jnp.minimum(d_wall, jnp.min(trace(rx, ry, c2, others), axis=2))
 
     def row(i):  # robot i's rays against every robot: row i of all_pairs, (R, *batch)
         others = trailing(jnp.arange(n) != i, nb)[None]  # (1, j, 1...)
-        rx, ry, c2 = pairs(px[None] - px[i][None, None], py[None] - py[i][None, None], params.robot_radius)
+        rx, ry, c2 = _pairs(px[None] - px[i][None, None], py[None] - py[i][None, None], params.robot_radius)
         hits = trace(rx, ry, c2, others, dx[:, i][:, None], dy[:, i][:, None])  # (R, 1, j, *batch)
         return jnp.minimum(d_wall[:, i], jnp.min(hits, axis=2)[:, 0])
 
@@ -154,6 +166,7 @@ def vector_reading(distance: jnp.ndarray, params: ModelParams):
     return avoid, jnp.where(positive_angle, -1, 1).astype(jnp.int32)
 
 
+@backend.shared()
 def ground(position: jnp.ndarray, pattern: jnp.ndarray, params: ModelParams) -> jnp.ndarray:
     """Ground sensor g: colour of the tile under each robot centre (int32, 1 White, 0 Black).
 
@@ -174,3 +187,9 @@ def pairwise_sq_distance(position: jnp.ndarray) -> jnp.ndarray:
     """(N, N, *batch) squared centre distances of position (N, 2, *batch)."""
     rx, ry = pair_offsets(position)
     return rx * rx + ry * ry
+
+
+@backend.shared()
+def within_range(position: jnp.ndarray, radius) -> jnp.ndarray:
+    """(N, N, *batch) bool: robot j's centre within `radius` of robot i's."""
+    return pairwise_sq_distance(position) <= radius**2

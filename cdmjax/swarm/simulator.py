@@ -180,7 +180,7 @@ def _step_at(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism
     """`step` (without its vmap guard: what the rollouts call)."""
     n = config.n_robots
     with backend.use(policy, t):
-        u_motion, u_decision = backend.once_pair(lambda k: rng.step_uniforms(k, t, n), state.key)
+        u_motion, u_decision = rng.step_uniforms(state.key, t, n)
         words = _Words(lambda: rng.step_mechanism_words(state.key, t, n),
                        lambda robot, swarm: rng.mechanism_words_at(state.key, t, robot, swarm))
         return _step(state, t, setting, mech_params, mechanism, config, params, u_motion, u_decision, words,
@@ -234,7 +234,7 @@ def _step(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: M
     walk, near, overflows = _sense(state, t, config, params)
     walk = motion.transition(walk, u_motion, state.body.heading, params, config)
     walk, body = motion.act(walk, state.body, params, config, near)
-    g = _ground(body, setting, params)
+    g = sensors.ground(body.position, setting.pattern, params)
     phase, roles = phases.advance(state.phase, state.opinion, g, _due(t, config, config.ground_period), params,
                                   config)
     queue, overflows = _broadcast(state, t, body, roles, mechanism, config, params, overflows)
@@ -293,12 +293,6 @@ def _sense(state: SwarmState, t, config: SimConfig, params: ModelParams):
     return _on_schedule(t, config, config.proximity_period, poll, (state.walk, state.near, state.overflows))
 
 
-def _ground(body: motion.Body, setting: Setting, params: ModelParams):
-    """The ground sensor's reading of every robot after its move (computed once for its
-    three users: XLA:CPU copied the tile lookup, a select per row, into each)."""
-    return backend.once(lambda p, m: sensors.ground(p, m, params), body.position, setting.pattern)
-
-
 def _broadcast(state: SwarmState, t, body: motion.Body, roles: phases.Roles, mechanism: Mechanism,
                config: SimConfig, params: ModelParams, overflows):
     """The queues after this step's broadcast round (every broadcast_period, after the
@@ -307,8 +301,7 @@ def _broadcast(state: SwarmState, t, body: motion.Body, roles: phases.Roles, mec
     quality = state.phase.quality if mechanism.uses_quality else None
 
     def round_(queue):
-        in_range = backend.once(lambda p, r: sensors.pairwise_sq_distance(p) <= r**2, body.position,
-                                params.comm_range)
+        in_range = sensors.within_range(body.position, params.comm_range)
         return messaging.deliver(queue, state.opinion, roles.sender, roles.listener, in_range,
                                  refresh=config.refresh_known_sender, quality=quality)
 
