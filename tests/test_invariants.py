@@ -67,16 +67,18 @@ def test_bodies_apart_only_for_the_contact_model():
 
 
 @pytest.mark.heavy
-def test_a_4000_step_soak_of_every_mechanism_passes(capsys):
-    """Every mechanism for 4000 steps (200 s: each robot decides about ten times) in the
-    paper preset, every invariant at every step; the other presets soak with -m slow."""
+def test_a_4000_step_soak_of_three_kinds_of_mechanism_passes(capsys):
+    """A rule, the rule whose messages carry qualities and the evolved network, each for
+    4000 steps (200 s: each robot decides about ten times) in the paper preset, every
+    invariant at every step; every mechanism in every preset soaks with -m slow."""
     import json
 
     from cdmjax.commands import soak
+    kinds = ["vm", "dc", "ann"]
     assert soak.main(["--robot-steps", "1", "--min-per-combination", str(2 * 20 * 4000), "--runs", "2",
-                      "--presets", "paper"]) == 0
+                      "--presets", "paper", "--mechanisms", ",".join(kinds)]) == 0
     report = json.loads(capsys.readouterr().out)
-    assert [r["mechanism"] for r in report["rows"]] == list(soak.MECHANISMS)
+    assert [r["mechanism"] for r in report["rows"]] == kinds
     assert all(r["robot_steps"] == 2 * 20 * 4000 and r["violations"] == 0 for r in report["rows"])
 
 

@@ -280,7 +280,7 @@ def test_unsure_inputs_hold_every_float32_disagreement_of_the_network():
 def test_ann_decides_as_the_direct_network_in_the_kernel():
     # "ann" decides by its table where the table is sure, and runs the direct network
     # for a batch holding an unsure genome: the outcomes of either batch equal
-    # "ann_direct"'s (and, on the sure batch, the plain table's)
+    # "ann_direct"'s (one kernel each: the form is chosen per batch at run time)
     from cdmjax.config import get_preset
     from cdmjax.mechanisms.network import sure_table
     from cdmjax.swarm import arena
@@ -293,7 +293,7 @@ def test_ann_decides_as_the_direct_network_in_the_kernel():
     with_tie[5] = crafted_near_ties(genomes[5:6], [37])[0]
     unsure = lambda g: np.asarray(jax.vmap(lambda x: sure_table(x, 4).unsure)(jnp.asarray(g)))  # noqa: E731
     assert not unsure(genomes).any() and unsure(with_tie).sum() == 1
-    for batch, names in ((genomes, ("ann", "ann_direct", "ann_table")), (with_tie, ("ann", "ann_direct"))):
+    for batch, names in ((genomes, ("ann", "ann_direct")), (with_tie, ("ann", "ann_direct"))):
         results = [simulate(mechanisms.get(m), settings, keys, p.config, p.params, 60.0, mech_params=jnp.asarray(batch))
                    for m in names]
         for r in results[1:]:

@@ -7,7 +7,7 @@ import pytest
 
 from cdmjax import mechanisms
 from cdmjax.config import GRID_FROM, SimConfig, get_preset, model_digest, model_record, override, resized, same_model
-from cdmjax.swarm import arena, motion, neighbours, sensors
+from cdmjax.swarm import arena, devices, motion, neighbours, sensors
 from cdmjax.swarm.simulator import simulate, trajectory
 
 RESULT_FIELDS = ("consensus_time", "consensus_opinion", "correct_time", "exit", "final_correct_fraction", "steps")
@@ -149,11 +149,14 @@ def test_contacts_against_the_lists_push_exactly_as_against_all_robots():
     pytest.param("paper", 50, "dc", {}, marks=pytest.mark.slow),  # qualities travel
 ])
 def test_runs_with_the_grid_equal_all_pairs_runs_bit_for_bit(preset, robots, mech, grid):
+    """The all-pairs runs under the plain forms (the same bits as the CPU's, which the
+    fingerprints check; at 150 robots they compile in a third of the time)."""
     p = resized(get_preset(preset), robots)
     settings = arena.make_settings(jax.random.PRNGKey(4), 12, 0.52, p.config, p.params)
     keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(5), i))(jnp.arange(12))
     m = mechanisms.get(mech)
-    a = simulate(m, settings, keys, override(p, neighbours="all_pairs").config, p.params, 60.0)
+    a = simulate(m, settings, keys, override(p, neighbours="all_pairs").config, p.params, 60.0,
+                 execution=devices.Execution(policy="plain"))
     b = simulate(m, settings, keys, override(p, neighbours="grid", **grid).config, p.params, 60.0)
     for f in RESULT_FIELDS:
         np.testing.assert_array_equal(np.asarray(getattr(b, f)), np.asarray(getattr(a, f)), err_msg=f)

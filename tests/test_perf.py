@@ -11,6 +11,7 @@ def test_cpu_model_names_the_cpu_and_its_vector_extension():
         assert cpu.endswith(")") and cpu.rsplit("(", 1)[1][:-1] in ("avx512f", "avx2", "avx", "sse4_2", "none")
 
 
+@pytest.mark.slow  # three kernels of its own; the step's cost and linearity stay in the default run
 def test_the_throughput_command_counts_robot_steps_and_rates_by_their_definitions(capsys):
     """A robot-step is one robot advanced by one 50 ms step: each row's count is its runs x
     robots x steps, its rate that count over the timed wall time, and the projection of the

@@ -438,14 +438,23 @@ def _decision_case(name, n=20, b=64, deciders=30, q=4, seed=0):
     return mech, jnp.asarray(deciding.reshape(n, b)), keys, queue, g, o, own, params
 
 
-def test_decisions_of_the_deciding_robots_alone_are_the_dense_decisions():
+# One mechanism of each kind the deciding robots' gathering treats apart: a rule drawing
+# random words, rules without, one reading qualities, a network by its table and directly,
+# and its table alone. Every registered mechanism with -m slow.
+DECISION_KINDS = ("vm", "mr", "hc2", "dc", "ann", "ann_direct", "ann_table")
+
+
+@pytest.mark.parametrize("every", [False, pytest.param(True, marks=pytest.mark.slow)], ids=["kinds", "every"])
+def test_decisions_of_the_deciding_robots_alone_are_the_dense_decisions(every):
     """The CPU's step runs the mechanism only on its deciding robots (30 fit the 52 slots
     of 1280 robots; with 200, every robot decides densely): each of them decides as when
-    the mechanism runs on every robot (the plain form), for every registered mechanism
-    without a memory (one with a memory decides in the plain form on every backend)."""
+    the mechanism runs on every robot (the plain form), for a mechanism of each kind, or
+    every registered one without a memory (one with a memory decides in the plain form
+    on every backend)."""
     n, b, t = 20, 64, 17
     assert cpu.decision_capacity(n * b) == 52
-    for name in (m for m in mechanisms.names() if mechanisms.get(m).memory is None):
+    names = mechanisms.names() if every else DECISION_KINDS
+    for name in (m for m in names if mechanisms.get(m).memory is None):
         mech, few, keys, queue, g, o, own, params = _decision_case(name, n, b, 30)
         many = _decision_case(name, n, b, 200, seed=1)[1]
         words = simulator._Words(lambda: rng.step_mechanism_words(keys, t, n),
