@@ -88,29 +88,30 @@ def test_a_shared_value_is_its_function_in_either_form():
     fn = lambda a: (jnp.sin(a) * 2.0, (a > 0).astype(jnp.int32))  # noqa: E731
     pair = lambda a: (jnp.cos(a), a * a)  # noqa: E731
     for policy in backend.POLICIES:
-        got = jax.jit(lambda a, t: backend.forms(policy, t).shared(fn, (a,)))(x, 0)
-        got_pair = jax.jit(lambda a, t: backend.forms(policy, t).shared(pair, (a,), pair=True))(x, 0)
+        got = jax.jit(lambda a, t: backend.forms(policy, t).shared(lambda: fn(a)))(x, 0)
+        got_pair = jax.jit(lambda a, t: backend.forms(policy, t).shared(lambda: pair(a), pair=True))(x, 0)
         for g, w in zip(got + got_pair, fn(x) + pair(x)):
             np.testing.assert_array_equal(np.asarray(g), np.asarray(w))
             assert g.dtype == w.dtype
 
 
-def test_a_declared_shared_value_takes_its_static_arguments_apart():
-    calls = []
+def test_a_declared_shared_value_sees_its_arguments_as_the_plain_function_does(monkeypatch):
+    monkeypatch.setattr(backend, "SHARED", dict(backend.SHARED))  # this test's declaration is not the step's
+    seen = []
 
-    @backend.shared(static=("n",), pair=True)
-    def tiled(a, n, scale=2.0):
-        calls.append(type(n))
-        return jnp.tile(a, n) * scale, jnp.tile(a, n) - scale
+    @backend.shared(pair=True)
+    def tiled(a, n, scale=2.0):  # n a count (a shape), scale a Python number: both stay what they are
+        seen.append((type(n), type(scale)))
+        return jnp.tile(a, n) * (scale / 3), jnp.tile(a, n) - scale
 
-    x = jnp.arange(3.0, dtype=jnp.float32)
-    want = tiled.__wrapped__(x, 2, 3.0)
+    assert backend.SHARED[f"{tiled.__module__}.{tiled.__qualname__}"] is tiled.__wrapped__
+    x = jnp.arange(3.0, dtype=jnp.float32) + 0.1
+    want = jax.jit(lambda a: tiled.__wrapped__(a, 2, scale=0.7))(x)
     for policy in backend.POLICIES:
-        got = jax.jit(lambda a, t: _in(policy, t, lambda: tiled(a, 2, scale=3.0)))(x, 0)
+        got = jax.jit(lambda a, t: _in(policy, t, lambda: tiled(a, 2, scale=0.7)))(x, 0)
         for g, w in zip(got, want):
-            np.testing.assert_array_equal(np.asarray(g), np.asarray(w))
-    assert set(calls) == {int}  # n reached the function as a Python int under both policies
-    del backend.SHARED[f"{tiled.__module__}.{tiled.__qualname__}"]
+            np.testing.assert_array_equal(np.asarray(g).view(np.uint32), np.asarray(w).view(np.uint32))
+    assert set(seen) == {(int, float)}
 
 
 def _in(policy, t, fn):
@@ -118,7 +119,8 @@ def _in(policy, t, fn):
         return fn()
 
 
-def test_the_steps_shared_values_are_the_documented_six():
+def test_the_steps_shared_values_are_the_documented_six_and_the_step_reads_each(monkeypatch):
+    import importlib
     assert sorted(backend.SHARED) == ["cdmjax.swarm.neighbours.cell_candidates", "cdmjax.swarm.rng.step_uniforms",
                                       "cdmjax.swarm.sensors.ground", "cdmjax.swarm.sensors.ray_directions",
                                       "cdmjax.swarm.sensors.robot_offsets", "cdmjax.swarm.sensors.within_range"]
@@ -126,6 +128,19 @@ def test_the_steps_shared_values_are_the_documented_six():
     for name in ("the step's uniforms", "the ground readings", "the robots within communication range",
                  "the rays' directions", "the rays' offsets to every robot", "a cell list's candidates"):
         assert name in table
+    called = []
+    for qualified in backend.SHARED:
+        module, name = qualified.rsplit(".", 1)
+        declared = getattr(importlib.import_module(module), name)
+        monkeypatch.setattr(importlib.import_module(module), name,
+                            lambda *a, _f=declared, _n=qualified, **k: called.append(_n) or _f(*a, **k))
+    mech = mechanisms.get("hc2")
+    for preset in ("paper", "paper:neighbours=grid"):  # the cell list's candidates: the grid's
+        p = get_preset(preset)
+        args = jax.eval_shape(lambda: step_inputs(8, "hc2", preset))
+        jax.make_jaxpr(lambda s, t, st, m: simulator.step(s, t, st, m, mech, p.config, p.params, policy=backend.CPU)
+                       )(args[0], jnp.int32(0), *args[1:])
+    assert set(called) == set(backend.SHARED)
 
 
 def test_log1p_of_either_form_is_jnp_log1p():

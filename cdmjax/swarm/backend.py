@@ -12,7 +12,7 @@ The model's functions take no backend argument: the step traces its body inside
 
 | operation | plain form | CPU form (why) |
 |---|---|---|
-| `shared(fn, args)`: the values of the step that several of its parts read, each a model function declared with `@backend.shared` (`SHARED`: the step's uniforms, the ground readings, the robots within communication range, the rays' directions, the rays' offsets to every robot, a cell list's candidates) | the function | a conditional's branch, computed once and stored (XLA:CPU copies a large elementwise producer into each of its consumers) |
+| `shared(fn)`: the values of the step that several of its parts read, each a model function declared with `@backend.shared` (`SHARED`: the step's uniforms, the ground readings, the robots within communication range, the rays' directions, the rays' offsets to every robot, a cell list's candidates) | the function | a conditional's branch, computed once and stored (XLA:CPU copies a large elementwise producer into each of its consumers) |
 | `log1p(x)` | `jnp.log1p(x)` | in a kernel of its own (fused into large kernels, XLA:CPU evaluated it lane by lane) |
 | `wrap_angle(a)` | `(a + pi) % 2 pi - pi` | the remainder by selects for the angles the walk produces (XLA:CPU calls fmodf once per element) |
 | `threefry(k1, k2, x1, x2)` | jax.random's Threefry primitive | unrolled rounds (XLA:CPU lowers the primitive to a rolled loop) |
@@ -31,7 +31,6 @@ import contextlib
 import contextvars
 import dataclasses
 import functools
-import inspect
 from typing import Any, Callable
 
 import jax
@@ -86,14 +85,14 @@ class Forms:
     def cpu(self) -> bool:
         return self.policy == CPU
 
-    def shared(self, fn, args, pair: bool = False):
-        """`fn(*args)`, a value that several parts of the step read, computed once for
-        all its consumers; `pair`: `fn` returns two float32 arrays of one shape (on a
-        CPU they leave the conditional as one complex64 array: as two arrays, each one's
-        fusion computed the whole of `fn` again)."""
+    def shared(self, fn, pair: bool = False):
+        """`fn()`, a value that several parts of the step read, computed once for all its
+        consumers; `pair`: `fn` returns two float32 arrays of one shape (on a CPU they
+        leave the conditional as one complex64 array: as two arrays, each one's fusion
+        computed the whole of `fn` again)."""
         if not self.cpu:
-            return fn(*args)
-        return (cpu.once_pair if pair else cpu.once)(self.live, fn, *args)
+            return fn()
+        return (cpu.once_pair if pair else cpu.once)(self.live, fn)
 
     def log1p(self, x):
         """log(1 + x), elementwise (NaN below -1, whose sign bit may differ between the
@@ -224,22 +223,16 @@ def active() -> Forms:
 SHARED: dict[str, Callable] = {}
 
 
-def shared(*, static: tuple = (), pair: bool = False):
+def shared(*, pair: bool = False):
     """Declare a model function one of the step's shared values (a value that several
     parts of the step read): called, it is the seam operation `shared` of the active
-    forms, with its arguments as the computation's operands; plain, the function itself.
-    `static`: the names of its arguments that are Python values (counts, shapes), not
-    arrays; `pair`: it returns two float32 arrays of one shape."""
+    forms; plain, the function itself. Its arguments reach it as they are (the CPU's
+    form closes over them: a Python number stays one, a traced value is an operand of
+    its conditional). `pair`: it returns two float32 arrays of one shape."""
     def declare(fn):
-        signature = inspect.signature(fn)
-
         @functools.wraps(fn)
         def value(*args, **kwargs):
-            bound = signature.bind(*args, **kwargs).arguments
-            fixed = {name: bound.pop(name) for name in static if name in bound}
-            names = tuple(bound)
-            return _ACTIVE.get().shared(lambda *operands: fn(**dict(zip(names, operands)), **fixed),
-                                        tuple(bound.values()), pair)
+            return _ACTIVE.get().shared(lambda: fn(*args, **kwargs), pair)
 
         SHARED[f"{fn.__module__}.{fn.__qualname__}"] = fn
         return value

@@ -39,7 +39,7 @@ def _hash_robots(k1, k2, t, robot, stream: int):
     return threefry2x32(*(jnp.broadcast_to(x, shape) for x in (k1, k2, step, robot)))
 
 
-@backend.shared(static=("n",), pair=True)
+@backend.shared(pair=True)
 def step_uniforms(key: jax.Array, t, n: int):
     """(u_motion, u_decision), each (N, *batch) uniforms, of step `t` of runs with `key` (*batch)."""
     b1, b2 = _hash(key, t, 0, n)
