@@ -43,7 +43,7 @@ def _same(a, b):
     return a["t"] == b["t"] and a["f"] == b["f"] and a["fit"] == b["fit"]
 
 
-@pytest.mark.slow  # two processes' compiles; blocks alone on one device stay in the default run
+@pytest.mark.heavy
 def test_a_benchmark_cell_does_not_depend_on_the_device_count_and_block_size_together():
     """One process per case (a device count is fixed at start): 1 device in one block
     against 3 devices in blocks of 1 run (batches of 6 and 5 runs: the 5 padded). An

@@ -70,7 +70,8 @@ def test_bodies_apart_only_for_the_contact_model():
 def test_a_4000_step_soak_of_three_kinds_of_mechanism_passes(capsys):
     """A rule, the rule whose messages carry qualities and the evolved network, each for
     4000 steps (200 s: each robot decides about ten times) in the paper preset, every
-    invariant at every step; every mechanism in every preset soaks with -m slow."""
+    invariant at every step; the soak's six mechanisms (VM, MR, HC1, HC2, DC, the network)
+    soak in every preset with -m slow."""
     import json
 
     from cdmjax.commands import soak

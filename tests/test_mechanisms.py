@@ -302,6 +302,21 @@ def test_ann_decides_as_the_direct_network_in_the_kernel():
         assert len(set(np.asarray(results[0].final_correct_fraction).round(3))) > 3  # the genomes behave differently
 
 
+@pytest.mark.slow  # a kernel of its own; the table against the network in the default run
+def test_ann_table_runs_as_ann_on_genomes_its_table_is_sure_of():
+    from cdmjax.config import get_preset
+    from cdmjax.swarm import arena
+    from cdmjax.swarm.simulator import simulate
+    p = get_preset("paper")
+    settings = arena.make_settings(jax.random.PRNGKey(1), 32, 0.52, p.config, p.params)
+    keys = jax.random.split(jax.random.PRNGKey(2), 32)
+    genomes = jnp.asarray(jax.random.uniform(jax.random.PRNGKey(3), (32, mechanisms.N_GENES), minval=-2, maxval=2))
+    a, b = (simulate(mechanisms.get(m), settings, keys, p.config, p.params, 60.0, mech_params=genomes)
+            for m in ("ann", "ann_table"))
+    for f in ("consensus_time", "correct_time", "final_correct_fraction"):
+        np.testing.assert_array_equal(np.asarray(getattr(b, f)), np.asarray(getattr(a, f)))
+
+
 def test_a_batch_with_an_unsure_run_runs_the_fallback():
     from cdmjax.mechanisms import Mechanism
     from cdmjax.config import get_preset
