@@ -102,7 +102,8 @@ def run_cell(
     """Run one benchmark cell; returns per-run arrays (consensus_time, exit, ...).
 
     `mech_params` is one parameter set shared by all runs (e.g. an evolved genome);
-    runs go to the kernel `batch_size` at a time.
+    runs go to the kernel `batch_size` at a time, in the one form the parameters need
+    (`Mechanism.form_for`: a network's table, or the direct network near a tie).
     """
     config, params = protocol.config, protocol.params
     settings, keys = cell_settings(protocol, rho, dominant)
@@ -114,7 +115,7 @@ def run_cell(
         batch, bkeys = jax.tree_util.tree_map(lambda x: x[start:stop], settings), keys[start:stop]
         mp = None if mech_params is None else jax.tree_util.tree_map(
             lambda x: jnp.broadcast_to(x, (size,) + jnp.shape(x)), mech_params)
-        res = simulate(mechanism, batch, bkeys, config, params, protocol.duration,
+        res = simulate(mechanism.form_for(mp, config.queue_size), batch, bkeys, config, params, protocol.duration,
                        mech_params=mp, early_stop=True, execution=execution)
         res = jax.tree_util.tree_map(np.asarray, res)
         for f in dataclasses.fields(res):

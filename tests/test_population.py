@@ -2,6 +2,7 @@
 
 import json
 
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -100,17 +101,26 @@ def test_cluster_bootstrap_difference_on_separated_groups():
 
 
 @pytest.mark.heavy
-def test_networks_in_a_padded_second_block_get_their_own_cells():
-    """Nine networks: the ninth runs in a second kernel call padded with copies of it, and
-    its cell equals benchmark.run_cell of its genome alone."""
+def test_networks_in_a_padded_second_block_and_near_a_tie_get_their_own_cells():
+    """Ten networks, one near a tie of its table: the nine others run by their tables,
+    the ninth of them in a second kernel call padded with copies of it, the tied one by
+    the direct network in a call of its own; each cell equals benchmark.run_cell of its
+    genome alone."""
     import jax
-    genomes = np.asarray(jax.random.uniform(jax.random.PRNGKey(7), (9, 19), minval=-3, maxval=3))
+    from conftest import crafted_near_ties
+    genomes = np.array(jax.random.uniform(jax.random.PRNGKey(7), (10, 19), minval=-3, maxval=3))
+    genomes[3] = crafted_near_ties(genomes[3:4], [37])[0]
+    ann = mechanisms.get("ann")
     protocol = benchmark.Protocol(settings=2, duration=20.0)
+    unsure = np.asarray(ann.unsure_params(jnp.asarray(genomes, jnp.float32), protocol.config.queue_size))
+    assert unsure.tolist() == [i == 3 for i in range(10)]
+    assert ann.form_for(jnp.asarray(genomes[3:4], jnp.float32), 4) is ann.fallback
     batched = population.network_cells(genomes, 0.82, "Black", protocol)
-    assert batched["exit"].shape == (9, 2)
-    cell = benchmark.run_cell(mechanisms.get("ann"), 0.82, "Black", protocol, mech_params=genomes[8])
-    np.testing.assert_array_equal(batched["consensus_time"][8], cell["consensus_time"])
-    np.testing.assert_array_equal(batched["exit"][8], cell["exit"])
+    assert batched["exit"].shape == (10, 2)
+    for j in (9, 3):  # the last of the second block of sure ones; the tied one
+        cell = benchmark.run_cell(ann, 0.82, "Black", protocol, mech_params=genomes[j])
+        np.testing.assert_array_equal(batched["consensus_time"][j], cell["consensus_time"])
+        np.testing.assert_array_equal(batched["exit"][j], cell["exit"])
 
 
 @pytest.mark.slow
