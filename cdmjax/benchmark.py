@@ -108,6 +108,8 @@ def run_cell(
     config, params = protocol.config, protocol.params
     settings, keys = cell_settings(protocol, rho, dominant)
     n = protocol.settings
+    form = mechanism.form_for(None if mech_params is None else jax.tree_util.tree_map(
+        lambda x: jnp.asarray(x)[None], mech_params), config.queue_size)
     out: dict[str, list] = {}
     for start in range(0, n, batch_size):
         stop = min(start + batch_size, n)
@@ -115,8 +117,8 @@ def run_cell(
         batch, bkeys = jax.tree_util.tree_map(lambda x: x[start:stop], settings), keys[start:stop]
         mp = None if mech_params is None else jax.tree_util.tree_map(
             lambda x: jnp.broadcast_to(x, (size,) + jnp.shape(x)), mech_params)
-        res = simulate(mechanism.form_for(mp, config.queue_size), batch, bkeys, config, params, protocol.duration,
-                       mech_params=mp, early_stop=True, execution=execution)
+        res = simulate(form, batch, bkeys, config, params, protocol.duration, mech_params=mp, early_stop=True,
+                       execution=execution)
         res = jax.tree_util.tree_map(np.asarray, res)
         for f in dataclasses.fields(res):
             out.setdefault(f.name, []).append(getattr(res, f.name))

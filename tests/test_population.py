@@ -102,24 +102,26 @@ def test_cluster_bootstrap_difference_on_separated_groups():
 
 @pytest.mark.heavy
 def test_networks_in_a_padded_second_block_and_near_a_tie_get_their_own_cells():
-    """Ten networks, one near a tie of its table: the nine others run by their tables,
-    the ninth of them in a second kernel call padded with copies of it, the tied one by
-    the direct network in a call of its own; each cell equals benchmark.run_cell of its
-    genome alone."""
+    """Ten networks, the ninth near a tie of its table: the nine others run by their
+    tables, the tenth in a second kernel call padded with copies of it, the tied one by
+    the direct network in a call of its own; their cells equal benchmark.run_cell of each
+    genome alone (the tied one's as the direct network's)."""
     import jax
     from conftest import crafted_near_ties
     genomes = np.array(jax.random.uniform(jax.random.PRNGKey(7), (10, 19), minval=-3, maxval=3))
-    genomes[3] = crafted_near_ties(genomes[3:4], [37])[0]
+    genomes[8] = crafted_near_ties(genomes[8:9], [37])[0]
     ann = mechanisms.get("ann")
-    protocol = benchmark.Protocol(settings=2, duration=20.0)
+    protocol = benchmark.Protocol(settings=2, duration=200.0)
     unsure = np.asarray(ann.unsure_params(jnp.asarray(genomes, jnp.float32), protocol.config.queue_size))
-    assert unsure.tolist() == [i == 3 for i in range(10)]
-    assert ann.form_for(jnp.asarray(genomes[3:4], jnp.float32), 4) is ann.fallback
-    batched = population.network_cells(genomes, 0.82, "Black", protocol)
-    assert batched["exit"].shape == (10, 2)
-    for j in (9, 3):  # the last of the second block of sure ones; the tied one
-        cell = benchmark.run_cell(ann, 0.82, "Black", protocol, mech_params=genomes[j])
-        np.testing.assert_array_equal(batched["consensus_time"][j], cell["consensus_time"])
+    assert unsure.tolist() == [i == 8 for i in range(10)]
+    assert ann.form_for(jnp.asarray(genomes[8:9], jnp.float32), protocol.config.queue_size) is ann.fallback
+    batched = population.network_cells(genomes, 0.25, "White", protocol)
+    times = batched["consensus_time"]
+    assert times.shape == (10, 2) and np.isfinite(times[8]).all()
+    assert len({tuple(r) for r in times if np.isfinite(r).all()}) >= 3  # the networks' cells differ
+    for j, name in ((9, "ann"), (8, "ann_direct")):  # the second block's one sure network; the tied one
+        cell = benchmark.run_cell(mechanisms.get(name), 0.25, "White", protocol, mech_params=genomes[j])
+        np.testing.assert_array_equal(times[j], cell["consensus_time"])
         np.testing.assert_array_equal(batched["exit"][j], cell["exit"])
 
 
