@@ -15,6 +15,10 @@ from cdmjax.mechanisms.base import DecisionInputs
 from cdmjax.mechanisms.table import lookup, pack, table_inputs
 
 N_INPUTS, N_HIDDEN = 4, 3
+# Every product of the network in true float32 (a GPU's default may round to TensorFloat-32,
+# under which unsure_inputs' bound, made for float32 sums, would not hold; a CPU computes
+# float32 either way).
+FLOAT32 = jax.lax.Precision.HIGHEST
 
 
 class DecisionNetwork(nn.Module):
@@ -24,8 +28,8 @@ class DecisionNetwork(nn.Module):
 
     @nn.compact
     def __call__(self, x):
-        h = nn.sigmoid(nn.Dense(self.hidden, name="hidden")(x))
-        return nn.sigmoid(nn.Dense(1, name="output")(h))[..., 0]
+        h = nn.sigmoid(nn.Dense(self.hidden, name="hidden", precision=FLOAT32)(x))
+        return nn.sigmoid(nn.Dense(1, name="output", precision=FLOAT32)(h))[..., 0]
 
 
 NETWORK = DecisionNetwork()
@@ -153,10 +157,11 @@ def unsure_inputs(genome: jnp.ndarray, features: jnp.ndarray) -> jnp.ndarray:
     p = unravel(genome)["params"]
     w1, b1 = p["hidden"]["kernel"], p["hidden"]["bias"]  # (4, 3), (3,)
     w2, b2 = p["output"]["kernel"][:, 0], p["output"]["bias"][0]  # (3,), ()
-    h = nn.sigmoid(features @ w1 + b1)
-    err_h = 0.25 * _gamma(5) * (jnp.abs(features) @ jnp.abs(w1) + jnp.abs(b1)) + SIGMOID_ERROR
-    z = h @ w2 + b2
-    err_z = err_h @ jnp.abs(w2) + _gamma(4) * ((jnp.abs(h) + err_h) @ jnp.abs(w2) + jnp.abs(b2))
+    dot = functools.partial(jnp.matmul, precision=FLOAT32)
+    h = nn.sigmoid(dot(features, w1) + b1)
+    err_h = 0.25 * _gamma(5) * (dot(jnp.abs(features), jnp.abs(w1)) + jnp.abs(b1)) + SIGMOID_ERROR
+    z = dot(h, w2) + b2
+    err_z = dot(err_h, jnp.abs(w2)) + _gamma(4) * (dot(jnp.abs(h) + err_h, jnp.abs(w2)) + jnp.abs(b2))
     return jnp.abs(z) <= 2 * (2 * err_z) + THRESHOLD_MARGIN
 
 
