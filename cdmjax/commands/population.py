@@ -131,7 +131,7 @@ def network_cells(genomes: np.ndarray, rho: float, dominant: str, protocol: benc
     # network as blocks of their own, the rest by their tables (one form per kernel)
     unsure = np.zeros(k, bool) if mech.fallback is None else np.asarray(
         mech.unsure_params(jnp.asarray(genomes, jnp.float32), protocol.config.queue_size))
-    groups = [(np.nonzero(~unsure)[0], mech if mech.fallback is None else mech.without_fallback()),
+    groups = [(np.nonzero(~unsure)[0], mech.without_fallback()),
               (np.nonzero(unsure)[0], mech.fallback)]
     for idx, form in groups:
         for start in range(0, len(idx), NETWORKS_PER_CALL):

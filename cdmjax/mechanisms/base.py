@@ -144,7 +144,8 @@ class Mechanism:
         return self.unsure_runs(self.prepared(params, queue_max))
 
     def without_fallback(self) -> "Mechanism":
-        """This mechanism deciding by its prepared form alone (for runs known to be sure)."""
+        """This mechanism deciding by its prepared form alone (for runs known to be sure;
+        itself, as an equal copy, for a mechanism without a fallback)."""
         return dataclasses.replace(self, fallback=None, unsure=None)
 
     def form_for(self, params, queue_max: int) -> "Mechanism":
