@@ -71,6 +71,28 @@ def flat_state(state) -> dict:
                 quality=p.quality, queue_ids=q.ids, queue_ops=q.ops, queue_quals=q.quals, queue_count=q.count)
 
 
+@pytest.fixture(autouse=True)
+def _plain_backend(request, monkeypatch):
+    """Tests marked `plain_backend` run under the plain forms of the backend's operations
+    (`CDMJAX_POLICY=plain` for the commands and subprocesses they start, and the process's
+    default execution): what they check (a command's outputs, a resume, a cache, an
+    evolution's bookkeeping) does not depend on the forms, which give the same results
+    bit for bit (test_backend.py, test_fingerprint.py), and their kernels compile in about
+    half the time of the CPU's forms. The forms themselves, the goldens, the fingerprints
+    and the paper's cells run under the CPU's."""
+    if request.node.get_closest_marker("plain_backend") is None:
+        yield
+        return
+    import dataclasses
+
+    from cdmjax.swarm import devices
+    before = devices.default_execution()
+    monkeypatch.setenv("CDMJAX_POLICY", "plain")
+    devices.set_default_execution(dataclasses.replace(before, policy="plain"))
+    yield
+    devices.set_default_execution(before)
+
+
 @pytest.fixture(scope="module", autouse=True)
 def _fresh_jax_caches():
     """Drop JAX's compiled executables after each test module. One process compiling

@@ -8,6 +8,8 @@ from scipy import stats
 from cdmjax.analysis import shap_analysis, tables
 from cdmjax.commands import report
 
+pytestmark = pytest.mark.plain_backend  # what these tests check does not depend on the forms (conftest.py)
+
 DATA = Path(__file__).parent / "data" / "small_results"
 
 

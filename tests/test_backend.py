@@ -254,3 +254,14 @@ def test_the_benchmark_rollout_and_the_fitness_evaluation_lower_for_cuda():
     fit = jax.jit(lambda g, s, k: evaluate(g, s, k, task, P.config, P.params, GPU))
     exported = export.export(fit, platforms=("cuda",))(genomes, s2, k2)
     assert exported.out_avals[0].shape == (50,) and "custom_call" not in exported.mlir_module()
+
+
+@pytest.mark.plain_backend
+def test_a_test_marked_plain_backend_runs_the_plain_forms_in_process_and_in_the_commands():
+    assert devices.default_execution().resolved().policy == backend.PLAIN
+    assert devices.Execution.from_env().resolved().policy == backend.PLAIN  # what a command sets at start
+
+
+def test_an_unmarked_test_runs_the_devices_own_forms():
+    expected = backend.CPU if jax.default_backend() == "cpu" else backend.PLAIN
+    assert devices.default_execution().resolved().policy == expected

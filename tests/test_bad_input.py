@@ -10,6 +10,8 @@ from cdmjax import io
 from cdmjax.evolution.individuals import save_individuals
 from cdmjax.commands import analyze, benchmark, evolve, fidelity, report, snapshots
 
+pytestmark = pytest.mark.plain_backend  # what these tests check does not depend on the forms (conftest.py)
+
 TINY_EVOLVE = ["--runs", "2", "--population", "6", "--patterns", "1", "--duration", "8", "--generations", "2"]
 
 

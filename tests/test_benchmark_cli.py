@@ -7,6 +7,8 @@ import pytest
 from cdmjax import io, metrics
 from cdmjax.commands import benchmark
 
+pytestmark = pytest.mark.plain_backend  # what these tests check does not depend on the forms (conftest.py)
+
 SMALL = ["--mechanisms", "vm,hc1", "--difficulties", "0.25", "--settings", "6", "--duration", "60"]
 
 

@@ -17,6 +17,8 @@ from cdmjax.mechanisms.network import N_GENES
 from cdmjax.commands import evolve
 from conftest import cheap_fitness, crafted_near_ties
 
+pytestmark = pytest.mark.plain_backend  # what these tests check does not depend on the forms (conftest.py)
+
 
 def test_roulette_frequencies_are_proportional_to_fitness():
     score = jnp.array([0.0, 1.0, 2.0, 3.0, 4.0])

@@ -4,6 +4,8 @@ from cdmjax import io
 from cdmjax.config import SimConfig, steps_of
 from cdmjax.commands import fidelity
 
+pytestmark = pytest.mark.plain_backend  # what these tests check does not depend on the forms (conftest.py)
+
 SMALL = ["--models", "dt=0.1", "--difficulties", "0.25,0.82", "--settings", "3",
          "--duration", "30"]
 

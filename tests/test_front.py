@@ -10,6 +10,8 @@ from cdmjax import benchmark, mechanisms
 from cdmjax.analysis import front
 from cdmjax.mechanisms import table
 
+pytestmark = pytest.mark.plain_backend  # what these tests check does not depend on the forms (conftest.py)
+
 
 def test_objectives_on_hand_made_runs():
     n = 10

@@ -17,6 +17,8 @@ from cdmjax.mechanisms.table import table_inputs
 
 import custom_network  # noqa: F401  (registers test_perceptron)
 
+pytestmark = pytest.mark.plain_backend  # what these tests check does not depend on the forms (conftest.py)
+
 TINY = ["--runs", "1", "--population", "4", "--patterns", "1", "--duration", "8", "--generations", "2"]
 
 

@@ -11,6 +11,8 @@ from cdmjax.analysis import population as pop
 from cdmjax.commands import evolve, population
 from cdmjax.mechanisms.table import pack, rule_table
 
+pytestmark = pytest.mark.plain_backend  # what these tests check does not depend on the forms (conftest.py)
+
 
 def test_more_accurate_needs_both_colours_and_counts_a_tie_at_the_ceiling():
     vm, mr = np.array([0.9, 0.8]), np.array([0.85, 0.9])  # best: 0.9 in both colours

@@ -9,6 +9,8 @@ import pytest
 from cdmjax import benchmark, mechanisms
 from cdmjax.commands import replay
 
+pytestmark = pytest.mark.plain_backend  # what these tests check does not depend on the forms (conftest.py)
+
 ARGS = ["--mechanism", "hc2", "--difficulty", "0.52", "--dominant", "Black", "--seed", "3", "--setting", "2",
         "--duration", "120", "--stride", "20"]
 

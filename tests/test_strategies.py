@@ -12,6 +12,8 @@ from cdmjax.evolution.loop import Evolution, EvolutionSetup, make_strategy
 from cdmjax.commands import compare_strategies
 from conftest import cheap_fitness
 
+pytestmark = pytest.mark.plain_backend  # what these tests check does not depend on the forms (conftest.py)
+
 TINY = dict(runs=2, population=6, patterns=1, duration=8.0, generations=2)
 
 

@@ -14,6 +14,8 @@ from cdmjax.mechanisms import N_GENES
 from cdmjax.swarm import simulator
 from cdmjax.commands import sweep as sweep_cli
 
+pytestmark = pytest.mark.plain_backend  # what these tests check does not depend on the forms (conftest.py)
+
 PAPER = get_preset("paper")
 
 

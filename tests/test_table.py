@@ -11,6 +11,8 @@ from cdmjax.swarm import arena
 from cdmjax.swarm.simulator import simulate
 from conftest import batch_inputs
 
+pytestmark = pytest.mark.plain_backend  # what these tests check does not depend on the forms (conftest.py)
+
 
 @pytest.mark.parametrize("name", ["mr", "hc1", "hc2", "hc3", "hc3_evo2", "hc2_ground_short", "hc2_ground_empty"])
 def test_a_rules_table_decides_like_the_rule_on_every_queue(name):
