@@ -103,13 +103,11 @@ def run_cell(
 
     `mech_params` is one parameter set shared by all runs (e.g. an evolved genome);
     runs go to the kernel `batch_size` at a time, in the one form the parameters need
-    (`Mechanism.form_for`: a network's table, or the direct network near a tie).
+    (`simulate`: a network's table, or the direct network near a tie).
     """
     config, params = protocol.config, protocol.params
     settings, keys = cell_settings(protocol, rho, dominant)
     n = protocol.settings
-    form = mechanism.form_for(None if mech_params is None else jax.tree_util.tree_map(
-        lambda x: jnp.asarray(x)[None], mech_params), config.queue_size)
     out: dict[str, list] = {}
     for start in range(0, n, batch_size):
         stop = min(start + batch_size, n)
@@ -117,7 +115,7 @@ def run_cell(
         batch, bkeys = jax.tree_util.tree_map(lambda x: x[start:stop], settings), keys[start:stop]
         mp = None if mech_params is None else jax.tree_util.tree_map(
             lambda x: jnp.broadcast_to(x, (size,) + jnp.shape(x)), mech_params)
-        res = simulate(form, batch, bkeys, config, params, protocol.duration, mech_params=mp, early_stop=True,
+        res = simulate(mechanism, batch, bkeys, config, params, protocol.duration, mech_params=mp, early_stop=True,
                        execution=execution)
         res = jax.tree_util.tree_map(np.asarray, res)
         for f in dataclasses.fields(res):

@@ -532,3 +532,27 @@ def test_the_network_without_biases_evolves_end_to_end(tmp_path):
                                     "--mutation", "gaussian", "--out", str(out)]) == 0
     setup = json.loads((out / "setup.json").read_text())
     assert (setup["network"], setup["mutation"], setup["reevaluate_elite"]) == ("ann_no_bias", "gaussian", False)
+
+
+def test_genomes_near_a_tie_are_evaluated_again_by_the_direct_network_with_the_fitness_of_both_forms():
+    """The fitness kernel runs every genome by its table, then the unsure ones by the
+    direct network (two unsure in run 0, one in run 1: one more call of 2 genomes a run);
+    F equals the kernel holding both forms (the form chosen per block at run time)."""
+    from cdmjax.evolution.loop import evaluation_kernel
+    from cdmjax.swarm import devices
+    setup = EvolutionSetup(runs=2, population=6, generations=1, patterns=1, duration=10.0).validate()
+    evo = Evolution(setup)
+    pop = np.array(evo._first(evo.run_keys))
+    pop[0, 2], pop[0, 4], pop[1, 1] = crafted_near_ties(np.stack([pop[0, 2], pop[0, 4], pop[1, 1]]), [37, 12, 37])
+    assert evo.unsure_genomes(pop).tolist() == [2, 1]
+    calls = []
+    fallback = evo._fallback_kernel
+    evo._fallback_kernel = lambda p, *a: calls.append(np.asarray(p)) or fallback(p, *a)
+    generation = devices.put_replicated(np.int32(0))
+    split = np.asarray(evo._evaluate(devices.put_replicated(pop), generation))
+    assert [c.shape for c in calls] == [(2, 2, N_GENES)]
+    np.testing.assert_array_equal(calls[0][0], pop[0, [2, 4]])
+    np.testing.assert_array_equal(calls[0][1], pop[1, [1, 1]])
+    both = evaluation_kernel(evo.task, evo.config, setup.preset, setup.fresh_environments, evo.execution, "both")
+    np.testing.assert_array_equal(split, np.asarray(both(devices.put_replicated(pop), evo.run_keys, generation)))
+    assert len(set(split.ravel().round(4))) > 2  # the genomes' fitness differs

@@ -317,7 +317,7 @@ def test_ann_table_runs_as_ann_on_genomes_its_table_is_sure_of():
         np.testing.assert_array_equal(np.asarray(getattr(b, f)), np.asarray(getattr(a, f)))
 
 
-def test_a_batch_with_an_unsure_run_runs_the_fallback():
+def test_unsure_runs_run_the_fallback_alone_before_launch_and_the_whole_batch_at_run_time():
     from cdmjax.mechanisms import Mechanism
     from cdmjax.config import get_preset
     from cdmjax.swarm import arena
@@ -330,10 +330,16 @@ def test_a_batch_with_an_unsure_run_runs_the_fallback():
     p = get_preset("paper")
     settings = arena.make_settings(jax.random.PRNGKey(1), 4, 0.52, p.config, p.params)
     keys = jax.random.split(jax.random.PRNGKey(2), 4)
-    run = lambda c: np.asarray(simulate(m, settings, keys, p.config, p.params, 120.0,  # noqa: E731
-                                        mech_params=jnp.array(c, jnp.int32)).consensus_opinion)
+    opinions = lambda c: simulate(m, settings, keys, p.config, p.params, 120.0,  # noqa: E731
+                                  mech_params=jnp.asarray(c, jnp.int32)).consensus_opinion
+    run = lambda c: np.asarray(opinions(c))  # noqa: E731
     np.testing.assert_array_equal(run([0, 1, 0, 1]), [0, 1, 0, 1])
-    np.testing.assert_array_equal(run([0, 1, 2, 1]), [1, 0, 1, 0])
+    # concrete params, split by form before launch: the unsure run alone by the fallback
+    np.testing.assert_array_equal(run([0, 1, 2, 1]), [0, 1, 1, 1])
+    np.testing.assert_array_equal(run([2, 2, 2, 2]), [1, 1, 1, 1])
+    # traced params: the form chosen at run time, the fallback for the whole batch
+    np.testing.assert_array_equal(np.asarray(jax.jit(opinions)(jnp.array([0, 1, 2, 1]))), [1, 0, 1, 0])
+    np.testing.assert_array_equal(np.asarray(jax.jit(opinions)(jnp.array([0, 1, 0, 1]))), [0, 1, 0, 1])
     x = make_inputs(jnp.zeros(4, jnp.int32), jnp.int32(0), 1.0, 1.0)  # called on one robot: per params
     assert [int(m(None, x, jnp.int32(c))) for c in (0, 1, 2)] == [0, 1, 1]
     with pytest.raises(ValueError, match="together"):

@@ -104,9 +104,9 @@ def test_cluster_bootstrap_difference_on_separated_groups():
 
 @pytest.mark.heavy
 def test_networks_in_a_padded_second_block_and_near_a_tie_get_their_own_cells():
-    """Ten networks, the ninth near a tie of its table: the nine others run by their
-    tables, the tenth in a second kernel call padded with copies of it, the tied one by
-    the direct network in a call of its own; their cells equal benchmark.run_cell of each
+    """Ten networks, the ninth near a tie of its table: eight in a first kernel call, two
+    in a second padded with copies of the tenth, the tied one's runs again by the direct
+    network (simulate's split by form); their cells equal benchmark.run_cell of each
     genome alone (the tied one's as the direct network's)."""
     import jax
     from conftest import crafted_near_ties
@@ -116,7 +116,6 @@ def test_networks_in_a_padded_second_block_and_near_a_tie_get_their_own_cells():
     protocol = benchmark.Protocol(settings=2, duration=200.0)
     unsure = np.asarray(ann.unsure_params(jnp.asarray(genomes, jnp.float32), protocol.config.queue_size))
     assert unsure.tolist() == [i == 8 for i in range(10)]
-    assert ann.form_for(jnp.asarray(genomes[8:9], jnp.float32), protocol.config.queue_size) is ann.fallback
     batched = population.network_cells(genomes, 0.25, "White", protocol)
     times = batched["consensus_time"]
     assert times.shape == (10, 2) and np.isfinite(times[8]).all()

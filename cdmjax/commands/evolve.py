@@ -7,8 +7,8 @@
 Writes into --out: setup.json, log.csv (run, generation, best_fitness, mean_fitness,
 min_fitness, wall_s: the generation's wall time in seconds, the same for every run of
 a generation; the first generation's includes compilation; unsure_genomes: how many of
-the run's genomes the network's decision table was unsure of, so that their blocks of
-runs ran the direct network, empty for a network without that fallback), checkpoint.npz (the whole
+the run's genomes the network's decision table was unsure of, each evaluated again by
+the direct network, empty for a network without that fallback), checkpoint.npz (the whole
 state, every --checkpoint-every generations), snapshots/best_gen{G:04d}.json (each run's
 best genome every --snapshot-every generations) and, at the end, best_individuals.json
 (the best genome of each run's last generation; format in

@@ -116,8 +116,9 @@ def network_cells(genomes: np.ndarray, rho: float, dominant: str, protocol: benc
                   network: str = "ann") -> dict:
     """Every network's runs in one cell: {"consensus_time", "exit"} of shape (K, settings),
     in the cell's settings and keys (benchmark.cell_settings), as benchmark.run_cell gives
-    them one network at a time; NETWORKS_PER_CALL networks per kernel call, the networks
-    whose table is unsure of an input (`Mechanism.unsure`) in calls of their own."""
+    them one network at a time; NETWORKS_PER_CALL networks per kernel call (the runs of
+    a network whose table is unsure of an input, `Mechanism.unsure`, again by the direct
+    network: `simulate`)."""
     from cdmjax.swarm.simulator import simulate
 
     settings, keys = benchmark.cell_settings(protocol, rho, dominant)
@@ -127,23 +128,16 @@ def network_cells(genomes: np.ndarray, rho: float, dominant: str, protocol: benc
     mech = mechanisms.get(network)
     k = genomes.shape[0]
     out: dict[str, np.ndarray] = {}
-    # split by form before launch: the networks near a tie of their table run the direct
-    # network as blocks of their own, the rest by their tables (one form per kernel)
-    unsure = np.zeros(k, bool) if mech.fallback is None else np.asarray(
-        mech.unsure_params(jnp.asarray(genomes, jnp.float32), protocol.config.queue_size))
-    groups = [(np.nonzero(~unsure)[0], mech.without_fallback()),
-              (np.nonzero(unsure)[0], mech.fallback)]
-    for idx, form in groups:
-        for start in range(0, len(idx), NETWORKS_PER_CALL):
-            rows = idx[start:start + NETWORKS_PER_CALL]
-            block = genomes[rows]
-            padded = np.concatenate([block, np.repeat(block[-1:], NETWORKS_PER_CALL - len(block), axis=0)])
-            mp = jnp.repeat(jnp.asarray(padded, jnp.float32), s, axis=0)
-            res = simulate(form, batch, bkeys, protocol.config, protocol.params, protocol.duration, mech_params=mp,
-                           early_stop=True)
-            for f in ("consensus_time", "exit"):
-                got = np.asarray(getattr(res, f)).reshape(NETWORKS_PER_CALL, s)[:len(rows)]
-                out.setdefault(f, np.empty((k, s), got.dtype))[rows] = got
+    for start in range(0, k, NETWORKS_PER_CALL):
+        block = genomes[start:start + NETWORKS_PER_CALL]
+        n = len(block)
+        padded = np.concatenate([block, np.repeat(block[-1:], NETWORKS_PER_CALL - n, axis=0)])
+        mp = jnp.repeat(jnp.asarray(padded, jnp.float32), s, axis=0)
+        res = simulate(mech, batch, bkeys, protocol.config, protocol.params, protocol.duration, mech_params=mp,
+                       early_stop=True)
+        for f in ("consensus_time", "exit"):
+            got = np.asarray(getattr(res, f)).reshape(NETWORKS_PER_CALL, s)[:n]
+            out.setdefault(f, np.empty((k, s), got.dtype))[start:start + n] = got
     return out
 
 

@@ -118,13 +118,30 @@ def swarm_fitness(final_correct_fraction: jnp.ndarray, aggregate: str = "min") -
     return AGGREGATES[VARIANTS[aggregate][1]](final_correct_fraction, axis=-1)
 
 
+FORMS = ("both", "prepared", "fallback")
+
+
+def form_of(mechanism, form: str):
+    """The mechanism a fitness kernel runs: itself ("both": for a network with a
+    fallback, the form chosen per block at run time), its prepared form alone
+    ("prepared", `Mechanism.without_fallback`) or its fallback ("fallback")."""
+    if form not in FORMS:
+        raise ValueError(f"unknown form {form!r}; known: {', '.join(FORMS)}")
+    if form == "both" or mechanism.fallback is None:
+        return mechanism
+    return mechanism.without_fallback() if form == "prepared" else mechanism.fallback
+
+
 def evaluate(genomes: jnp.ndarray, settings: Setting, keys: jax.Array, task: FitnessTask,
-             config: SimConfig, params: ModelParams, execution: Execution | None = None) -> jnp.ndarray:
+             config: SimConfig, params: ModelParams, execution: Execution | None = None,
+             form: str = "both") -> jnp.ndarray:
     """Fitness F of genomes (..., D) in environments (..., E) that broadcast over genomes.
 
     `genomes` has batch shape S + (G,) and `settings`/`keys` batch shape S + (E,), for any
     leading S (e.g. independent runs). Every (genome, environment) pair is one run of
-    one flat jitted batch; returns F of shape S + (G,).
+    one flat jitted batch; returns F of shape S + (G,). `form`: which of the network's
+    forms runs (`form_of`); a genome's F is the same under each form its table is sure
+    of, and under "both" and "fallback" whatever its table.
     """
     lead, nl = genomes.shape[:-2], genomes.ndim - 2
     g, d = genomes.shape[-2:]
@@ -142,7 +159,8 @@ def evaluate(genomes: jnp.ndarray, settings: Setting, keys: jax.Array, task: Fit
     for i, (_, duration) in enumerate(task.levels):  # one call per difficulty: its own length
         sl = lambda x: jax.lax.slice_in_dim(x, i * per_level, (i + 1) * per_level, axis=nl)
         s_i, k_i = jax.tree_util.tree_map(sl, settings), sl(keys)
-        res = simulate(mechanisms.get(task.mechanism), jax.tree_util.tree_map(per_genome, s_i), per_genome(k_i),
+        res = simulate(form_of(mechanisms.get(task.mechanism), form), jax.tree_util.tree_map(per_genome, s_i),
+                       per_genome(k_i),
                        config, params, duration, mech_params=flat_genomes, execution=execution,
                        late_window=window(task, duration))
         frac = res.late_correct_fraction  # equal to final_correct_fraction without a window

@@ -80,11 +80,15 @@ class Evolution:
         # resumed run's step is the same compiled kernel as a fresh run's
         self._first, self._start = _replicated_jit(self._first_population), _replicated_jit(self._start_state)
         self._ask, self._tell = _replicated_jit(self._ask_impl), _replicated_jit(self._tell_impl)
-        self._kernel = evaluation_kernel(self.task, self.config, setup.preset, setup.fresh_environments,
-                                         self.execution)
         mech, q = mechanisms.get(setup.network), self.config.queue_size
-        self._unsure = None if mech.fallback is None else jax.jit(
-            lambda pop: jnp.sum(jax.vmap(lambda p: mech.unsure_params(p, q))(pop), axis=1))
+        kernel = functools.partial(evaluation_kernel, self.task, self.config, setup.preset,
+                                   setup.fresh_environments, self.execution)
+        # one form per kernel (the split by form before launch): every genome by the
+        # network's table, then the genomes whose table is unsure again by the direct network
+        self._kernel = kernel("both" if mech.fallback is None else "prepared")
+        self._fallback_kernel = None if mech.fallback is None else kernel("fallback")
+        self._unsure_each = None if mech.fallback is None else jax.jit(
+            lambda pop: jax.vmap(lambda p: mech.unsure_params(p, q))(pop))
 
     @property
     def robot_steps_per_generation(self) -> int:
@@ -100,8 +104,28 @@ class Evolution:
         """F (R, G) of a population (R, G, D) in the environments of `generation` (the
         shared evaluation kernel). `generation` is an int32 placed as the state's is
         (replicated over the batch mesh): placed otherwise, the first generation's call
-        would compile the kernel a second time."""
-        return self._kernel(population, self.run_keys, generation)
+        would compile the kernel a second time.
+
+        A network with a fallback: every genome by its table, then the genomes whose table
+        is unsure (a host round trip) again by the direct network, in their runs'
+        environments, M per run (M the most unsure genomes of a run, rounded up to a power
+        of two; a run with fewer repeats one); a genome's F does not depend on the others
+        it is evaluated with."""
+        fitness = self._kernel(population, self.run_keys, generation)
+        if self._fallback_kernel is None:
+            return fitness
+        unsure = np.asarray(self._unsure_each(population))
+        if not unsure.any():
+            return fitness
+        counts = unsure.sum(axis=1)
+        m = 1 << int(counts.max() - 1).bit_length()
+        rows = np.stack([np.resize(np.flatnonzero(u), m) if u.any() else np.zeros(m, int) for u in unsure])
+        again = self._fallback_kernel(devices.put_replicated(np.take_along_axis(
+            np.asarray(population), rows[..., None], axis=1)), self.run_keys, generation)
+        merged = np.array(fitness)
+        for r in np.flatnonzero(counts):
+            merged[r, rows[r, :counts[r]]] = np.asarray(again)[r, :counts[r]]
+        return devices.put_replicated(merged)
 
     @staticmethod
     def _gen_keys(run_keys, generation):
@@ -158,11 +182,11 @@ class Evolution:
 
     def unsure_genomes(self, population: jnp.ndarray) -> np.ndarray | None:
         """(R,) how many genomes of each run's population (R, G, D) the network's prepared
-        form is unsure of (a block of runs holding one ran the direct network instead:
+        form is unsure of (each was evaluated again by the direct network:
         `Mechanism.fallback`); None for a network without a fallback."""
-        if self._unsure is None:
+        if self._unsure_each is None:
             return None
-        return np.asarray(self._unsure(jnp.asarray(population)))
+        return np.asarray(self._unsure_each(jnp.asarray(population))).sum(axis=1)
 
     def evaluation_runs(self, genomes: jnp.ndarray, generation: int):
         """Every run's RunResult of one genome per evolutionary run (genomes (R, D)) in the
@@ -212,16 +236,16 @@ def run_environments(run_key, generation, task, config, params, fresh: bool):
 
 
 @functools.lru_cache(maxsize=64)
-def evaluation_kernel(task, config, preset: str, fresh: bool, execution):
+def evaluation_kernel(task, config, preset: str, fresh: bool, execution, form: str = "both"):
     """The jitted evaluation F (R, G) of (population (R, G, D), run keys (R,), generation),
-    one per (task, model, execution): every Evolution of the same task and model shares it,
-    whatever its strategy and seed. The model's numbers are the preset's, constants of the
-    kernel; the run keys and the generation are its arguments."""
+    one per (task, model, execution, form: `fitness.form_of`): every Evolution of the same
+    task and model shares it, whatever its strategy and seed. The model's numbers are the
+    preset's, constants of the kernel; the run keys and the generation are its arguments."""
     params = get_preset(preset).params
 
     def run(population, run_keys, generation):
         settings, keys = jax.vmap(lambda k: run_environments(k, generation, task, config, params, fresh))(run_keys)
-        return evaluate(population, settings, keys, task, config, params, execution)
+        return evaluate(population, settings, keys, task, config, params, execution, form)
 
     return _replicated_jit(run)
 

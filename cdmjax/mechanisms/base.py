@@ -144,18 +144,9 @@ class Mechanism:
         return self.unsure_runs(self.prepared(params, queue_max))
 
     def without_fallback(self) -> "Mechanism":
-        """This mechanism deciding by its prepared form alone (for runs known to be sure;
-        itself, as an equal copy, for a mechanism without a fallback)."""
+        """This mechanism deciding by its prepared form alone (for runs known to be sure,
+        `simulator.by_form`; itself, as an equal copy, for a mechanism without a fallback)."""
         return dataclasses.replace(self, fallback=None, unsure=None)
-
-    def form_for(self, params, queue_max: int) -> "Mechanism":
-        """The one form that runs a batch of concrete params (leading axis B), chosen
-        before launch: the fallback where some run's prepared form is unsure, else the
-        prepared form alone, so that the batch's kernel holds one form instead of the
-        conditional between two (`simulator.with_form`), with the same outcomes."""
-        if self.fallback is None or params is None:
-            return self
-        return self.fallback if bool(jnp.any(self.unsure_params(params, queue_max))) else self.without_fallback()
 
     def prepared(self, params, queue_max: int, batched: bool = True):
         """`params` as `fn` takes them: `prepare` of each run's (leading batch axis unless

@@ -27,8 +27,8 @@ RESULTS = ROOT / "docs" / "results"
 FOLDERS = {
     "analysis": "SHAP values, decision inputs and Figs. 4-5 of the ten paper-protocol networks "
                 "(`cdmjax analyze --evolved docs/results/evolution`); read in [Results](../results.md)",
-    "ann_check": "an evolution with the network evaluated directly, compared generation by generation with "
-                 "the stored one (`compare.md`); [Levers measured](../performance-history.md)",
+    "ann_check": "20 generations with `ann` (its table, the unsure genomes again by the direct network), compared "
+                 "generation by generation with the stored evolution (`compare.md`); [Levers measured](../performance-history.md)",
     "ann_table_check": "the evolution with `--network ann_table` (the network looked up in its decision table) "
                        "against the direct network (`compare.md`); [Levers measured](../performance-history.md)",
     "benchmark": "Table 1, Figs. 3 and 6 and the networks' claims: the paper's protocol with the ten networks "
