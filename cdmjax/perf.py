@@ -14,7 +14,7 @@ import numpy as np
 
 from cdmjax import benchmark, mechanisms, reference
 from cdmjax.config import get_preset, override, resized
-from cdmjax.evolution.fitness import FitnessTask, environments, evaluate
+from cdmjax.evolution.fitness import FitnessTask, environments, evaluate, split_by_form
 from cdmjax.evolution.setup import NETWORKS, EvolutionSetup
 from cdmjax.mechanisms.network import N_GENES
 from cdmjax.swarm import arena, devices, simulator
@@ -92,7 +92,7 @@ def measure_benchmark(mechanism: str, batch: int, duration: float, preset: str, 
 
 
 def unsure_runs(mech, mech_params, config) -> int | None:
-    """How many runs' params the mechanism's prepared form is unsure of (their blocks run
+    """How many runs' params the mechanism's prepared form is unsure of (those runs run
     its fallback, `Mechanism.unsure`); None for a mechanism without a fallback."""
     if mech.fallback is None or mech_params is None:
         return None
@@ -109,20 +109,28 @@ def _execution_fields(execution) -> dict:
 def measure_evolution(population: int, runs: int, duration: float, preset: str, repeats: int = REPEATS,
                       network: str = "ann", execution=None) -> dict:
     """Evolution kernel: fitness of runs x population genomes in 6 environments each,
-    driving `network` (a mechanism of evolution.setup.NETWORKS), under `execution`."""
+    driving `network` (a mechanism of evolution.setup.NETWORKS), under `execution`, as an
+    evolution computes it (`fitness.split_by_form`: the unsure genomes again by the
+    direct network, within the timed call)."""
     p = get_preset(preset)
     task = FitnessTask(patterns=3, rho=0.25, duration=duration, mechanism=network)
     env_keys = jax.random.split(jax.random.PRNGKey(2), runs)
     settings, keys = jax.vmap(lambda k: environments(k, task, p.config, p.params))(env_keys)
     genomes = jax.random.uniform(jax.random.PRNGKey(3), (runs, population, N_GENES), minval=-2, maxval=2)
-    fn = jax.jit(lambda g: evaluate(g, settings, keys, task, p.config, p.params, execution))
-    wall, comp = time_best(lambda: jax.block_until_ready(fn(genomes)), repeats)
+    kernels = {form: jax.jit(lambda g, form=form: evaluate(g, settings, keys, task, p.config, p.params, execution,
+                                                          form))
+               for form in ("prepared", "fallback")}
+    mech = mechanisms.get(network)
+    unsure = np.zeros(genomes.shape[:2], bool) if mech.fallback is None else np.asarray(
+        jax.vmap(lambda g: mech.unsure_params(g, p.config.queue_size))(genomes))
+    run = lambda: split_by_form(genomes, unsure, lambda form, g: jax.block_until_ready(kernels[form](g)))  # noqa: E731
+    wall, comp = time_best(run, repeats)
     steps = runs * population * task.environments * p.config.n_steps(duration) * p.config.n_robots
     return dict(kernel="evolution", mechanism=network, batch=runs * population * task.environments,
                 **_execution_fields(execution),
                 population=population, runs=runs, wall_s=wall, compile_s=comp, robot_steps=steps,
                 robot_steps_per_s=steps / wall,
-                unsure_genomes=unsure_runs(mechanisms.get(network), genomes, p.config))
+                unsure_genomes=None if mech.fallback is None else int(unsure.sum()))
 
 
 def measure_numpy(duration: float, preset: str) -> dict:

@@ -3,6 +3,7 @@ form's bits, the plain policy (what a GPU runs) gives the CPU policy's outcomes,
 work is linear in the batch, and the kernel lowers for CUDA on a machine without one."""
 
 import json
+import os
 import re
 
 import jax
@@ -263,5 +264,6 @@ def test_a_test_marked_plain_backend_runs_the_plain_forms_in_process_and_in_the_
 
 
 def test_an_unmarked_test_runs_the_devices_own_forms():
-    expected = backend.CPU if jax.default_backend() == "cpu" else backend.PLAIN
+    own = backend.CPU if jax.default_backend() == "cpu" else backend.PLAIN
+    expected = os.environ.get("CDMJAX_POLICY", "").strip() or own  # or the forms a user exported
     assert devices.default_execution().resolved().policy == expected

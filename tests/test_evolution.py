@@ -547,12 +547,15 @@ def test_genomes_near_a_tie_are_evaluated_again_by_the_direct_network_with_the_f
     assert evo.unsure_genomes(pop).tolist() == [2, 1]
     calls = []
     fallback = evo._fallback_kernel
-    evo._fallback_kernel = lambda p, *a: calls.append(np.asarray(p)) or fallback(p, *a)
     generation = devices.put_replicated(np.int32(0))
-    split = np.asarray(evo._evaluate(devices.put_replicated(pop), generation))
+    evo._fallback_kernel = lambda p, *a: calls.append(np.asarray(p)) or fallback(p, *a) + 10  # marked
+    marked = np.asarray(evo._evaluate(devices.put_replicated(pop), generation))
     assert [c.shape for c in calls] == [(2, 2, N_GENES)]
     np.testing.assert_array_equal(calls[0][0], pop[0, [2, 4]])
     np.testing.assert_array_equal(calls[0][1], pop[1, [1, 1]])
+    assert sorted(zip(*np.nonzero(marked >= 10))) == [(0, 2), (0, 4), (1, 1)]  # put in place, the rest untouched
+    evo._fallback_kernel = fallback
+    split = np.asarray(evo._evaluate(devices.put_replicated(pop), generation))
     both = evaluation_kernel(evo.task, evo.config, setup.preset, setup.fresh_environments, evo.execution, "both")
     np.testing.assert_array_equal(split, np.asarray(both(devices.put_replicated(pop), evo.run_keys, generation)))
     assert len(set(split.ravel().round(4))) > 2  # the genomes' fitness differs

@@ -279,8 +279,8 @@ def test_unsure_inputs_hold_every_float32_disagreement_of_the_network():
 
 def test_ann_decides_as_the_direct_network_in_the_kernel():
     # "ann" decides by its table where the table is sure, and runs the direct network
-    # for a batch holding an unsure genome: the outcomes of either batch equal
-    # "ann_direct"'s (one kernel each: the form is chosen per batch at run time)
+    # for the runs of an unsure genome (again, after the whole batch by the table: the
+    # split by form before launch): the outcomes of either batch equal "ann_direct"'s
     from cdmjax.config import get_preset
     from cdmjax.mechanisms.network import sure_table
     from cdmjax.swarm import arena
@@ -340,6 +340,8 @@ def test_unsure_runs_run_the_fallback_alone_before_launch_and_the_whole_batch_at
     # traced params: the form chosen at run time, the fallback for the whole batch
     np.testing.assert_array_equal(np.asarray(jax.jit(opinions)(jnp.array([0, 1, 2, 1]))), [1, 0, 1, 0])
     np.testing.assert_array_equal(np.asarray(jax.jit(opinions)(jnp.array([0, 1, 0, 1]))), [0, 1, 0, 1])
+    # known params inside a jit of one's own: the same run-time choice
+    np.testing.assert_array_equal(np.asarray(jax.jit(lambda: opinions(np.array([0, 1, 2, 1])))()), [1, 0, 1, 0])
     x = make_inputs(jnp.zeros(4, jnp.int32), jnp.int32(0), 1.0, 1.0)  # called on one robot: per params
     assert [int(m(None, x, jnp.int32(c))) for c in (0, 1, 2)] == [0, 1, 1]
     with pytest.raises(ValueError, match="together"):

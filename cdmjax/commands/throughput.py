@@ -34,7 +34,7 @@ from cdmjax.perf import (ALL_PAIRS_UP_TO, REPEATS, cpu_model, measure_benchmark,
 
 
 def _unsure(row) -> str:
-    """', k unsure' for a mechanism with a fallback (its blocks holding them ran it)."""
+    """', k unsure' for a mechanism with a fallback (those runs or genomes ran it)."""
     k = row.get("unsure_runs", row.get("unsure_genomes"))
     return "" if k is None else f", {k} unsure {'runs' if 'unsure_runs' in row else 'genomes'}"
 

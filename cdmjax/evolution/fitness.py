@@ -132,6 +132,26 @@ def form_of(mechanism, form: str):
     return mechanism.without_fallback() if form == "prepared" else mechanism.fallback
 
 
+def split_by_form(population, unsure: np.ndarray, run):
+    """F (R, G) of a population (R, G, D), one form per call: `run("prepared",
+    population)`, then the genomes where `unsure` (R, G) holds again by `run("fallback",
+    genomes (R, M, D))`, M the most unsure genomes of a run rounded up to a power of two
+    (a run with fewer repeats one), their F put in place (a NumPy array then; `run`'s
+    own result where none is unsure). A genome's F does not depend on the genomes it is
+    evaluated with: each run's environments are broadcast over its genomes."""
+    fitness = run("prepared", population)
+    if not unsure.any():
+        return fitness
+    counts = unsure.sum(axis=1)
+    m = 1 << int(counts.max() - 1).bit_length()
+    rows = np.stack([np.resize(np.flatnonzero(u), m) if u.any() else np.zeros(m, int) for u in unsure])
+    again = np.asarray(run("fallback", np.take_along_axis(np.asarray(population), rows[..., None], axis=1)))
+    merged = np.array(fitness)
+    for r in np.flatnonzero(counts):
+        merged[r, rows[r, :counts[r]]] = again[r, :counts[r]]
+    return merged
+
+
 def evaluate(genomes: jnp.ndarray, settings: Setting, keys: jax.Array, task: FitnessTask,
              config: SimConfig, params: ModelParams, execution: Execution | None = None,
              form: str = "both") -> jnp.ndarray:

@@ -27,7 +27,7 @@ from cdmjax import io, mechanisms
 from cdmjax.mechanisms import networks
 from cdmjax.config import get_preset, model_record, same_model
 from cdmjax.evolution import paper_ga
-from cdmjax.evolution.fitness import environments, evaluate, window
+from cdmjax.evolution.fitness import environments, evaluate, split_by_form, window
 from cdmjax.swarm import devices
 from cdmjax.swarm.devices import Execution
 from cdmjax.evolution.setup import NETWORKS, EvolutionSetup  # noqa: F401  (re-exported)
@@ -107,25 +107,14 @@ class Evolution:
         would compile the kernel a second time.
 
         A network with a fallback: every genome by its table, then the genomes whose table
-        is unsure (a host round trip) again by the direct network, in their runs'
-        environments, M per run (M the most unsure genomes of a run, rounded up to a power
-        of two; a run with fewer repeats one); a genome's F does not depend on the others
-        it is evaluated with."""
-        fitness = self._kernel(population, self.run_keys, generation)
+        is unsure (a host round trip) again by the direct network (`fitness.split_by_form`)."""
         if self._fallback_kernel is None:
-            return fitness
+            return self._kernel(population, self.run_keys, generation)
         unsure = np.asarray(self._unsure_each(population))
-        if not unsure.any():
-            return fitness
-        counts = unsure.sum(axis=1)
-        m = 1 << int(counts.max() - 1).bit_length()
-        rows = np.stack([np.resize(np.flatnonzero(u), m) if u.any() else np.zeros(m, int) for u in unsure])
-        again = self._fallback_kernel(devices.put_replicated(np.take_along_axis(
-            np.asarray(population), rows[..., None], axis=1)), self.run_keys, generation)
-        merged = np.array(fitness)
-        for r in np.flatnonzero(counts):
-            merged[r, rows[r, :counts[r]]] = np.asarray(again)[r, :counts[r]]
-        return devices.put_replicated(merged)
+        kernels = {"prepared": lambda g: self._kernel(g, self.run_keys, generation),
+                   "fallback": lambda g: self._fallback_kernel(devices.put_replicated(g), self.run_keys, generation)}
+        fitness = split_by_form(population, unsure, lambda form, g: kernels[form](g))
+        return devices.put_replicated(fitness) if unsure.any() else fitness
 
     @staticmethod
     def _gen_keys(run_keys, generation):

@@ -89,9 +89,11 @@ class Mechanism:
             instead of one run's params, computed once per run before its first step
             (a network's decision table, say); `Mechanism.prepared` applies it.
         fallback: None, or the same rule computed the direct way, for the runs whose
-            prepared form cannot be trusted to decide as it does: a batch (in the
-            kernel, a block of runs) in which `unsure(prepared params)` holds for some
-            run runs `fallback` instead, on the unprepared params (`simulator.with_form`).
+            prepared form cannot be trusted to decide as it does: the runs for which
+            `unsure(prepared params)` holds run `fallback` instead, on the unprepared
+            params, chosen before launch where the params are known
+            (`simulator.by_form`, `fitness.split_by_form`) and, where they are traced,
+            for the whole block of runs holding one (`simulator.with_form`).
         unsure: with `fallback`, `unsure(one run's prepared params) -> bool`.
         memory: None, or the per-robot Memory the mechanism keeps (its `fn` then takes
             and returns it: Memory's signature).

@@ -512,10 +512,10 @@ def simulate(
 
     Traceable: fitness evaluation calls it inside its own jit. A mechanism with a
     fallback (`Mechanism.fallback`: a network's table, the direct network where the
-    table is unsure) runs in one form per kernel where its params are concrete: the
-    batch by the prepared form, and its unsure runs again by the fallback (`by_form`);
-    traced, the form is chosen per block at run time (`with_form`). The outcomes are
-    the same either way.
+    table is unsure) runs in one form per kernel where its params are known before
+    launch: the batch by the prepared form, and its unsure runs again by the fallback
+    (`by_form`); inside a jit, the form is chosen per block at run time (`with_form`).
+    The outcomes are the same either way.
 
     Args:
         mechanism: the decision mechanism (all runs of the batch use it).
@@ -545,8 +545,9 @@ def simulate(
         raise ValueError(
             f"settings must be batched (B, {config.n_robots}, 2); got {settings.position.shape}")
     run_params = check_run_params(run_params, params, keys.shape[0])
-    if _split_by_form(mechanism, mech_params):
-        return by_form(mechanism, mech_params, config.queue_size, settings, keys, run_params,
+    unsure = _unsure_before_launch(mechanism, mech_params, config.queue_size)
+    if unsure is not None:
+        return by_form(mechanism, unsure, settings, keys, mech_params, run_params,
                        lambda form, s, k, mp, rp: simulate(form, s, k, config, params, duration, mp, early_stop,
                                                            chunk_steps, execution, rp, late_window))
     execution = (execution or devices.default_execution()).resolved()
@@ -558,24 +559,29 @@ def simulate(
     return result if padded == b else jax.tree_util.tree_map(lambda x: x[:b], result)
 
 
-def _split_by_form(mechanism: Mechanism, mech_params) -> bool:
-    leaves = jax.tree_util.tree_leaves(mech_params)
-    return mechanism.fallback is not None and bool(leaves) and not any(isinstance(x, jax.core.Tracer) for x in leaves)
-
-
 @partial(jax.jit, static_argnums=(0, 2))
 def _unsure_runs(mechanism: Mechanism, mech_params, queue_max: int):
     return mechanism.unsure_params(mech_params, queue_max)
 
 
-def by_form(mechanism: Mechanism, mech_params, queue_max: int, settings, keys, run_params, run):
-    """`run(form, settings, keys, mech_params, run_params)` of a batch whose params are
-    concrete, one form per call: the whole batch by the prepared form alone
-    (`Mechanism.without_fallback`), then, where some runs are unsure, those runs again by
-    the fallback, their results put in place (every run by the fallback where all are).
-    A run's outcome does not depend on the batch it is in (tested), so that each run's
-    result is the one its own form gives; with early stop, RunResult.steps is each call's."""
-    unsure = np.asarray(_unsure_runs(mechanism, mech_params, queue_max))
+def _unsure_before_launch(mechanism: Mechanism, mech_params, queue_max: int) -> np.ndarray | None:
+    """(B,) bool, the runs whose prepared form is unsure, for a mechanism with a fallback
+    whose params are known before launch; None otherwise (no fallback, no params, or
+    params traced: inside a jit, where `with_form` chooses at run time)."""
+    if mechanism.fallback is None or not jax.tree_util.tree_leaves(mech_params):
+        return None
+    unsure = _unsure_runs(mechanism, mech_params, queue_max)
+    return None if isinstance(unsure, jax.core.Tracer) else np.asarray(unsure)
+
+
+def by_form(mechanism: Mechanism, unsure: np.ndarray, settings, keys, mech_params, run_params, run):
+    """`run(form, settings, keys, mech_params, run_params)` of a batch of runs (leading
+    axis B of every argument) one form per call, `unsure` (B,) the runs whose prepared
+    form is unsure: the whole batch by the prepared form alone
+    (`Mechanism.without_fallback`), then the unsure runs again by the fallback, their
+    results put in place (every run by the fallback where all are). A run's outcome does
+    not depend on the batch it is in (tested), so that each run's result is the one its
+    own form gives; with early stop, RunResult.steps is each call's."""
     if unsure.all():
         return run(mechanism.fallback, settings, keys, mech_params, run_params)
     result = run(mechanism.without_fallback(), settings, keys, mech_params, run_params)
@@ -791,11 +797,9 @@ def trajectory(
     batch = jax.tree_util.tree_map(lambda x: x[None], setting)
     mp = None if mech_params is None else jax.tree_util.tree_map(lambda x: x[None], mech_params)
     policy = devices.default_execution().resolved().policy
-    run = lambda form, s, k, p, _: _trajectory(form, config, n_steps, policy, s, k, p, params)  # noqa: E731
-    if _split_by_form(mechanism, mp):  # one run: one form, chosen before launch
-        trace, result = by_form(mechanism, mp, config.queue_size, batch, key[None], None, run)
-    else:
-        trace, result = run(mechanism, batch, key[None], mp, None)
+    unsure = _unsure_before_launch(mechanism, mp, config.queue_size)
+    form = mechanism if unsure is None else mechanism.fallback if unsure[0] else mechanism.without_fallback()
+    trace, result = _trajectory(form, config, n_steps, policy, batch, key[None], mp, params)  # one run: one form
     return (jax.tree_util.tree_map(lambda x: x[..., 0], trace),
             jax.tree_util.tree_map(lambda x: x[0], result))
 

@@ -86,7 +86,7 @@ FOLDERS = {
     "variants": "evolution variants (`--difficulty 0.52`; the model's open choices one at a time, 200 generations) "
                 "and their benchmarks, compared in `variants.md` (`cdmjax compare_variants`); [Evolution](../evolution.md); "
                 "`no-bias/`, `keep-elite-fitness/`, `fixed-environments/`, `gaussian-mutation/` the "
-                "600-generation variants (the last part way), their population benchmarks under `<name>/population/`, compared with the "
+                "600-generation variants, their population benchmarks under `<name>/population/`, compared with the "
                 "baseline's in `populations.md` (`cdmjax compare_variants --population-benchmark`)",
 }
 LINKED = (".md", ".png")  # files the site renders; the rest are listed by name
