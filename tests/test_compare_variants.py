@@ -61,6 +61,17 @@ def test_the_network_level_test_on_hand_worked_splits():
     assert compare_variants.network_level_test(a, b, draws=100) == pytest.approx(exact, abs=0.1)
 
 
+def test_the_cluster_test_on_hand_worked_splits():
+    # runs of 1/2 and 2/2 against 0/2 and 1/2: pooled 3/4 against 1/4; of the 6 splits of
+    # the four runs into pairs, 4 are as far apart
+    assert compare_variants.cluster_test([(1, 2), (2, 2)], [(0, 2), (1, 2)]) == pytest.approx(4 / 6)
+    # runs of unequal size are weighted by their networks: 2/2 against 0/1 and 1/1 is 0.5
+    # apart; the split {0/1} against the rest 1.0, {1/1} against the rest 1/3: p = 2/3
+    assert compare_variants.cluster_test([(2, 2)], [(0, 1), (1, 1)]) == pytest.approx(2 / 3)
+    a, b = [(3, 4), (2, 5), (2, 2), (1, 3), (0, 2)], [(1, 3), (0, 2), (0, 4), (0, 1), (1, 2)]
+    assert compare_variants.cluster_test(a, b, draws=200) == pytest.approx(compare_variants.cluster_test(a, b), abs=0.1)
+
+
 def test_bad_variants_are_refused_before_reading(tmp_path, capsys):
     base = _variant(tmp_path, "base", {0.52: 2}, 0.9, [1.0] * 10)
     for args, message in ((["--variant", f"base={base}"], "at least one variant"),
@@ -71,8 +82,10 @@ def test_bad_variants_are_refused_before_reading(tmp_path, capsys):
         assert message in capsys.readouterr().err and not (tmp_path / "out").exists()
 
 
-def _population(folder, runs, settings=200):
-    """A population benchmark's shares.csv and protocol.json: runs {name: share at every hard rho*}."""
+def _population(folder, runs, networks, settings=200):
+    """A population benchmark's shares.csv, summary.csv and protocol.json: runs {name:
+    share at every hard rho*}, networks {name: (distinct networks that succeed, distinct
+    networks) at every hard rho*}."""
     import json
 
     from cdmjax import io
@@ -81,6 +94,12 @@ def _population(folder, runs, settings=200):
             for name, share in runs.items()]
     rows.append(dict(rho=0.52, level="pooled", name="all", share=0.99))  # not a run: left out
     io.atomic_write_csv(folder / "shares.csv", rows)
+    summary = []
+    for name, (hits, n) in networks.items():
+        replicate, run = name.split("-")
+        summary += [dict(replicate=replicate, run=run, network=f"{name}-{i}",
+                         **{f"more_accurate_{rho:g}": i < hits for rho in (0.52, 0.67, 0.82)}) for i in range(n)]
+    io.atomic_write_csv(folder / "summary.csv", summary)
     (folder / "protocol.json").write_text(json.dumps(dict(settings=settings)))
     return folder
 
@@ -88,10 +107,15 @@ def _population(folder, runs, settings=200):
 def test_populations_are_compared_run_by_run_with_an_exact_permutation_test(tmp_path):
     """Worked by hand: baseline runs 0.1, 0.2, 0.3 (replicate s0; s1's run left out),
     variant 0.5, 0.6, 0.7: difference +0.4; of the 20 splits of the six values only the
-    observed one and its mirror are as far apart, p = 2 / 20."""
+    observed one and its mirror are as far apart, p = 2 / 20. Network level: the
+    baseline's runs 1, 0 and 1 of 2 distinct networks, the variant's 2, 1 and 2 of 2:
+    shares 2/6 and 5/6, +0.5; a split of the six runs into three and three is as far
+    apart when its three sum to 5 or more or to 2 or less, 6 of the 20, p = 0.3."""
     from cdmjax import io
-    base = _population(tmp_path / "base", {"s0-0": 0.1, "s0-1": 0.2, "s0-2": 0.3, "s1-0": 0.9}, settings=300)
-    var = _population(tmp_path / "var", {"s0-0": 0.5, "s0-1": 0.6, "s0-2": 0.7})
+    base = _population(tmp_path / "base", {"s0-0": 0.1, "s0-1": 0.2, "s0-2": 0.3, "s1-0": 0.9},
+                       {"s0-0": (1, 2), "s0-1": (0, 2), "s0-2": (1, 2), "s1-0": (2, 2)}, settings=300)
+    var = _population(tmp_path / "var", {"s0-0": 0.5, "s0-1": 0.6, "s0-2": 0.7},
+                      {"s0-0": (2, 2), "s0-1": (1, 2), "s0-2": (2, 2)})
     out = tmp_path / "out"
     assert compare_variants.main(["--population-benchmark", f"base={base}:s0", "--population-benchmark", f"var={var}",
                                   "--out", str(out)]) == 0
@@ -102,8 +126,11 @@ def test_populations_are_compared_run_by_run_with_an_exact_permutation_test(tmp_
         assert int(got["base", rho]["runs"]) == 3 and float(got["base", rho]["mean_share"]) == pytest.approx(0.2)
         assert float(got["var", rho]["diff_vs_baseline"]) == pytest.approx(0.4)
         assert float(got["var", rho]["p_vs_baseline"]) == pytest.approx(0.1)
-    assert got["base", "0.52"]["settings"] == "300" and "| var | 200 | hard | 3 | 0.600 | +0.400 | 0.100 |" in (
-        out / "populations.md").read_text()
+        assert int(got["base", rho]["networks"]) == 6 and float(got["base", rho]["network_share"]) == pytest.approx(1 / 3)
+        assert float(got["var", rho]["network_diff_vs_baseline"]) == pytest.approx(0.5)
+        assert float(got["var", rho]["p_network_level"]) == pytest.approx(0.3)
+    assert got["base", "0.52"]["settings"] == "300" and (
+        "| var | 200 | hard | 3 | 0.600 | +0.400 | 0.100 | 6 | 0.833 | +0.500 | 0.300 |" in (out / "populations.md").read_text())
     # bad input before any work
     assert compare_variants.main(["--population-benchmark", f"base={base}", "--out", str(out)]) == 2
     assert compare_variants.main(["--population-benchmark", f"base={base}:s7", "--population-benchmark", f"var={var}",

@@ -26,7 +26,10 @@ run level instead: per hard difficulty each run's share of converged genomes mor
 accurate than VM and MR in both colours (`shares.csv`; REPLICATE, say s0, keeps that
 replicate's runs), the variant's mean share against the baseline's and a permutation
 test over the runs (each run one value), then the runs' mean over the three difficulties
-the same way. Writes populations.csv and populations.md.
+the same way; and at the network level, each distinct network of a run once
+(`summary.csv`), the share of the population's distinct networks more accurate against
+the baseline's by a permutation test that shuffles whole runs (`cluster_test`). Writes
+populations.csv and populations.md.
 """
 
 from __future__ import annotations
@@ -140,6 +143,31 @@ def network_level_test(a, b, draws: int = 200000, seed: int = 0) -> float:
     return float(hits / (draws + 1))
 
 
+def cluster_test(a, b, draws: int = 200000, seed: int = 0) -> float:
+    """Two-sided permutation p of the difference in pooled proportions between two groups
+    of clusters, `a` and `b` lists of (successes, trials) per cluster (a run: its
+    distinct networks that succeed, of its distinct networks): whole clusters are shuffled
+    between the groups, exactly over every split when there are at most `draws` of them,
+    else over `draws` random splits (the observed split counted). scipy.stats.permutation_test
+    shuffles single observations, not clusters of unequal size, hence this one."""
+    s = np.array([c[0] for c in (*a, *b)], float)
+    n = np.array([c[1] for c in (*a, *b)], float)
+    k, total_s, total_n = len(a), s.sum(), n.sum()
+
+    def gap(idx):  # |proportion of the clusters idx - that of the rest|, idx (M, k)
+        sa, na = s[idx].sum(axis=-1), n[idx].sum(axis=-1)
+        return np.abs(sa / na - (total_s - sa) / (total_n - na))
+
+    observed = float(gap(np.arange(k)[None])[0])
+    tol = 1e-9 * max(1.0, observed)
+    if math.comb(len(s), k) <= draws:
+        splits = np.array(list(itertools.combinations(range(len(s)), k)))
+        return float(np.mean(gap(splits) >= observed - tol))
+    rng = np.random.default_rng(seed)
+    splits = np.array([rng.permutation(len(s))[:k] for _ in range(draws)])
+    return float((1 + np.sum(gap(splits) >= observed - tol)) / (draws + 1))
+
+
 def pooled_rows(rows: list[dict], baseline: str, scores: dict[str, dict[str, int]]) -> list[dict]:
     """Per variant, its more-accurate network-difficulties over rho* 0.52, 0.67 and 0.82
     together, its networks' mean score (`network_scores`), and the network-level
@@ -183,9 +211,11 @@ def markdown(rows: list[dict], pooled: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def parse_population(text: str) -> tuple[str, dict[float, dict[str, float]], int]:
-    """(name, {rho: {run: share}}, settings per cell) of NAME=FOLDER[:REPLICATE], from the
-    folder's shares.csv and protocol.json; ValueError or FileNotFoundError otherwise."""
+def parse_population(text: str) -> tuple[str, dict, int, dict]:
+    """(name, {rho: {run: share}}, settings per cell, {rho: {run: (networks that succeed,
+    networks)}}) of NAME=FOLDER[:REPLICATE], from the folder's shares.csv, summary.csv
+    (one row per distinct network of a run) and protocol.json; ValueError or
+    FileNotFoundError otherwise."""
     import json
 
     name, eq, rest = text.partition("=")
@@ -193,7 +223,7 @@ def parse_population(text: str) -> tuple[str, dict[float, dict[str, float]], int
         raise ValueError(f"--population-benchmark is NAME=FOLDER[:REPLICATE], got {text!r}")
     folder, _, replicate = rest.partition(":")
     folder = Path(folder)
-    for need in ("shares.csv", "protocol.json"):
+    for need in ("shares.csv", "summary.csv", "protocol.json"):
         if not (folder / need).exists():
             raise FileNotFoundError(f"population {name}: no {need} in {folder} (run `cdmjax population` to the end)")
     shares: dict[float, dict[str, float]] = {}
@@ -203,30 +233,55 @@ def parse_population(text: str) -> tuple[str, dict[float, dict[str, float]], int
     if not shares:
         raise ValueError(f"population {name}: no runs{' of replicate ' + replicate if replicate else ''} in "
                          f"{folder / 'shares.csv'}")
+    networks: dict[float, dict[str, tuple[int, int]]] = {}
+    for r in io.read_csv(folder / "summary.csv"):
+        run = f"{r['replicate']}-{r['run']}"
+        if run not in shares.get(HARD[0], {}):
+            continue
+        for rho in HARD:
+            hit, n = networks.setdefault(rho, {}).get(run, (0, 0))
+            networks[rho][run] = (hit + (r[f"more_accurate_{rho:g}"] == "True"), n + 1)
     settings = int(json.loads((folder / "protocol.json").read_text())["settings"])
-    return name, shares, settings
+    return name, shares, settings, networks
 
 
-def population_rows(pops: list[tuple[str, dict, int]]) -> list[dict]:
+def population_rows(pops: list[tuple[str, dict, int, dict]]) -> list[dict]:
     """Per population and hard difficulty (then "hard", each run's mean over the three):
-    its runs, mean run share, the difference from the baseline's (the first) and the
-    permutation p over runs (`network_level_test`, each run one value)."""
+    its runs, mean run share (copies counted), the difference from the baseline's (the
+    first) and the permutation p over runs (`network_level_test`, each run one value);
+    then at the network level, each distinct network of a run once: the share of the
+    population's distinct networks that succeed ("hard": their mean over the three), its
+    difference from the baseline's and the permutation p with the runs as clusters
+    (`cluster_test`)."""
     def per_run(shares, rho):
         if rho != "hard":
             return list(shares.get(rho, {}).values())
         runs = set.intersection(*(set(shares.get(h, {})) for h in HARD))
         return [float(np.mean([shares[h][r] for h in HARD])) for r in sorted(runs)]
 
+    def clusters(networks, rho):  # [(successes, distinct networks)] per run
+        if rho != "hard":
+            return list(networks.get(rho, {}).values())
+        runs = set.intersection(*(set(networks.get(h, {})) for h in HARD))
+        return [(sum(networks[h][r][0] for h in HARD) / len(HARD), networks[HARD[0]][r][1]) for r in sorted(runs)]
+
+    def share(cl):
+        return sum(c[0] for c in cl) / sum(c[1] for c in cl)
+
     rows = []
-    base_name, base, _ = pops[0]
-    for name, shares, settings in pops:
+    base_name, base, _, base_networks = pops[0]
+    for name, shares, settings, networks in pops:
         for rho in (*HARD, "hard"):
             a, b = per_run(shares, rho), per_run(base, rho)
-            if not a or not b:
-                raise ValueError(f"population {name if not a else base_name}: no runs at rho* {rho}")
+            ca, cb = clusters(networks, rho), clusters(base_networks, rho)
+            if not a or not b or not ca or not cb:
+                raise ValueError(f"population {name if not a or not ca else base_name}: no runs at rho* {rho}")
             rows.append(dict(population=name, settings=settings, rho=rho, runs=len(a), mean_share=float(np.mean(a)),
                              diff_vs_baseline=float(np.mean(a) - np.mean(b)),
-                             p_vs_baseline=float("nan") if name == base_name else network_level_test(a, b)))
+                             p_vs_baseline=float("nan") if name == base_name else network_level_test(a, b),
+                             networks=sum(c[1] for c in ca), network_share=share(ca),
+                             network_diff_vs_baseline=share(ca) - share(cb),
+                             p_network_level=float("nan") if name == base_name else cluster_test(ca, cb)))
     return rows
 
 
@@ -235,16 +290,22 @@ def population_markdown(rows: list[dict]) -> str:
     lines = ["# Evolution variants' converged networks against the baseline's", "",
              f"Baseline: {base}. Per hard difficulty, and over the three (\"hard\": each run's mean share), the "
              "runs' mean share of converged genomes more accurate than VM and MR in both colours, its difference "
-             "from the baseline's and a two-sided permutation test over the runs (each run one value). A run "
-             "without a converged genome is not counted. Populations benchmarked on different numbers of "
-             "settings per cell carry different noise in E_N (the settings column).", "",
-             "| population | settings | rho* | runs | mean share | minus baseline | p vs baseline |",
-             "|---|---|---|---|---|---|---|"]
+             "from the baseline's and a two-sided permutation test over the runs (each run one value); then each "
+             "distinct network of a run counted once: the share of the population's distinct networks more "
+             "accurate, its difference from the baseline's and a two-sided permutation test that shuffles whole "
+             "runs (the runs as clusters). A run without a converged genome is not counted. Populations "
+             "benchmarked on different numbers of settings per cell carry different noise in E_N (the settings "
+             "column).", "",
+             "| population | settings | rho* | runs | mean share | minus baseline | p vs baseline | distinct networks "
+             "| network share | minus baseline | p (network level) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         p = "" if np.isnan(r["p_vs_baseline"]) else f"{r['p_vs_baseline']:.3f}"
+        q = "" if np.isnan(r["p_network_level"]) else f"{r['p_network_level']:.3f}"
         rho = r["rho"] if r["rho"] == "hard" else f"{r['rho']:g}"
         lines.append(f"| {r['population']} | {r['settings']} | {rho} | {r['runs']} | {r['mean_share']:.3f} | "
-                     f"{r['diff_vs_baseline']:+.3f} | {p} |")
+                     f"{r['diff_vs_baseline']:+.3f} | {p} | {r['networks']} | {r['network_share']:.3f} | "
+                     f"{r['network_diff_vs_baseline']:+.3f} | {q} |")
     return "\n".join(lines) + "\n"
 
 
