@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import argparse
 import itertools
+import json
 import math
 import sys
 from pathlib import Path
@@ -211,13 +212,11 @@ def markdown(rows: list[dict], pooled: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def parse_population(text: str) -> tuple[str, dict, int, dict]:
+def parse_population(text: str) -> tuple[str, dict, int, dict, tuple[Path, str]]:
     """(name, {rho: {run: share}}, settings per cell, {rho: {run: (networks that succeed,
-    networks)}}) of NAME=FOLDER[:REPLICATE], from the folder's shares.csv, summary.csv
-    (one row per distinct network of a run) and protocol.json; ValueError or
-    FileNotFoundError otherwise."""
-    import json
-
+    networks)}}, (folder, replicate)) of NAME=FOLDER[:REPLICATE], from the folder's
+    shares.csv, summary.csv (one row per distinct network of a run) and protocol.json;
+    ValueError or FileNotFoundError otherwise."""
     name, eq, rest = text.partition("=")
     if not eq or not name or not rest:
         raise ValueError(f"--population-benchmark is NAME=FOLDER[:REPLICATE], got {text!r}")
@@ -242,10 +241,61 @@ def parse_population(text: str) -> tuple[str, dict, int, dict]:
             hit, n = networks.setdefault(rho, {}).get(run, (0, 0))
             networks[rho][run] = (hit + (r[f"more_accurate_{rho:g}"] == "True"), n + 1)
     settings = int(json.loads((folder / "protocol.json").read_text())["settings"])
-    return name, shares, settings, networks
+    return name, shares, settings, networks, (folder, replicate)
 
 
-def population_rows(pops: list[tuple[str, dict, int, dict]]) -> list[dict]:
+SAME_SETTINGS = ("duration", "independent_colours", "preset", "seed")  # protocol fields whose settings nest
+
+
+def judged_on(folder: Path, replicate: str, k: int) -> tuple[dict, dict]:
+    """(shares, networks) as `parse_population` reads them, recomputed from the folder's
+    raw pieces on the first `k` settings of every cell, VM's and MR's bar too. Settings are
+    drawn per index from the protocol's seed (`benchmark.cell_settings`), so that a
+    benchmark of k settings is the first k of one of more with the same protocol."""
+    from cdmjax import metrics
+    from cdmjax.analysis import population as pop
+
+    (raw,) = [d for d in (folder / "raw").iterdir() if d.is_dir()]
+    with np.load(raw / "rules.npz") as z:
+        bar = {(m, rho, dom): metrics.exit_probability(z[f"{m}_rho{rho:g}_{dom}_exit"][:k])
+               for m in ("vm", "mr") for rho in HARD for dom in ("White", "Black")}
+    shares: dict = {}
+    networks: dict = {}
+    for piece in sorted(raw.glob("*-run*.npz")):
+        tag, run = piece.stem.split("-run")
+        if replicate and tag != replicate:
+            continue
+        name = f"{tag}-{run}"
+        with np.load(piece) as z:
+            copies = z["copies"]
+            for rho in HARD:
+                e = np.stack([np.mean(z[f"rho{rho:g}_{dom}_exit"][:, :k], axis=1) for dom in ("White", "Black")], -1)
+                hits = pop.more_accurate(e, [bar["vm", rho, d] for d in ("White", "Black")],
+                                         [bar["mr", rho, d] for d in ("White", "Black")])
+                shares.setdefault(rho, {})[name] = float(np.sum(copies * hits) / np.sum(copies))
+                networks.setdefault(rho, {})[name] = (int(hits.sum()), len(hits))
+    return shares, networks
+
+
+def on_common_settings(pops: list[tuple]) -> list[tuple]:
+    """The populations (`parse_population`'s) judged on the settings they share, where
+    their protocols nest (the same seed, length, preset and colour pairing): each one
+    benchmarked on more than the fewest, k, judged again on its first k (`judged_on`);
+    all as they are where the protocols do not nest."""
+    k = min(p[2] for p in pops)
+    records = [json.loads((p[4][0] / "protocol.json").read_text()) for p in pops]
+    key = lambda r: tuple(r.get(f) for f in SAME_SETTINGS)  # noqa: E731
+    if any(key(r) != key(records[0]) for r in records):
+        return pops
+    out = []
+    for name, shares, settings, networks, (folder, replicate) in pops:
+        if settings != k:
+            shares, networks = judged_on(folder, replicate, k)
+        out.append((name, shares, k, networks, (folder, replicate)))
+    return out
+
+
+def population_rows(pops: list[tuple]) -> list[dict]:
     """Per population and hard difficulty (then "hard", each run's mean over the three):
     its runs, mean run share (copies counted), the difference from the baseline's (the
     first) and the permutation p over runs (`network_level_test`, each run one value);
@@ -269,8 +319,8 @@ def population_rows(pops: list[tuple[str, dict, int, dict]]) -> list[dict]:
         return sum(c[0] for c in cl) / sum(c[1] for c in cl)
 
     rows = []
-    base_name, base, _, base_networks = pops[0]
-    for name, shares, settings, networks in pops:
+    base_name, base, _, base_networks, _ = pops[0]
+    for name, shares, settings, networks, _ in pops:
         for rho in (*HARD, "hard"):
             a, b = per_run(shares, rho), per_run(base, rho)
             ca, cb = clusters(networks, rho), clusters(base_networks, rho)
@@ -294,8 +344,8 @@ def population_markdown(rows: list[dict]) -> str:
              "distinct network of a run counted once: the share of the population's distinct networks more "
              "accurate, its difference from the baseline's and a two-sided permutation test that shuffles whole "
              "runs (the runs as clusters). A run without a converged genome is not counted. Populations "
-             "benchmarked on different numbers of settings per cell carry different noise in E_N (the settings "
-             "column).", "",
+             "benchmarked on more settings than another with the same protocol are judged on the settings they "
+             "share, their first (the settings column), VM's and MR's bar too.", "",
              "| population | settings | rho* | runs | mean share | minus baseline | p vs baseline | distinct networks "
              "| network share | minus baseline | p (network level) |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -334,7 +384,7 @@ def main(argv=None) -> int:
         if len({v[0] for v in variants}) != len(variants):
             raise ValueError("two variants share a name")
         io.check_out_folder(Path(args.out))
-        rows = population_rows(variants) if args.population else None
+        rows = population_rows(on_common_settings(variants)) if args.population else None
     except (ValueError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
