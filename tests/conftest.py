@@ -77,8 +77,8 @@ def _plain_backend(request, monkeypatch):
     (`CDMJAX_POLICY=plain` for the commands and subprocesses they start, and the process's
     default execution): what they check (a command's outputs, a resume, a cache, an
     evolution's bookkeeping) does not depend on the forms, which give the same results
-    bit for bit (test_backend.py, test_fingerprint.py), and their kernels compile in about
-    half the time of the CPU's forms. The forms themselves, the goldens, the fingerprints
+    bit for bit (test_backend.py, test_fingerprint.py), and their kernels compile in less
+    time than the CPU's forms. The forms themselves, the goldens, the fingerprints
     and the paper's cells run under the CPU's."""
     if request.node.get_closest_marker("plain_backend") is None:
         yield

@@ -250,7 +250,7 @@ SAME_SETTINGS = ("duration", "independent_colours", "preset", "seed")  # protoco
 def judged_on(folder: Path, replicate: str, k: int) -> tuple[dict, dict]:
     """(shares, networks) as `parse_population` reads them, recomputed from the folder's
     raw pieces on the first `k` settings of every cell, VM's and MR's bar too. Settings are
-    drawn per index from the protocol's seed (`benchmark.cell_settings`), so that a
+    drawn by index from the protocol's seed (`arena.make_settings`), so that a
     benchmark of k settings is the first k of one of more with the same protocol."""
     from cdmjax import metrics
     from cdmjax.analysis import population as pop
