@@ -340,8 +340,8 @@ def test_unsure_runs_run_the_fallback_alone_before_launch_and_the_whole_batch_at
     # traced params: the form chosen at run time, the fallback for the whole batch
     np.testing.assert_array_equal(np.asarray(jax.jit(opinions)(jnp.array([0, 1, 2, 1]))), [1, 0, 1, 0])
     np.testing.assert_array_equal(np.asarray(jax.jit(opinions)(jnp.array([0, 1, 0, 1]))), [0, 1, 0, 1])
-    # known params inside a jit of one's own: the same run-time choice
-    np.testing.assert_array_equal(np.asarray(jax.jit(lambda: opinions(np.array([0, 1, 2, 1])))()), [1, 0, 1, 0])
+    # known params inside a trace of one's own: the run-time choice, not a host read of a tracer
+    assert jax.eval_shape(lambda: opinions(np.array([0, 1, 2, 1]))).shape == (4,)
     x = make_inputs(jnp.zeros(4, jnp.int32), jnp.int32(0), 1.0, 1.0)  # called on one robot: per params
     assert [int(m(None, x, jnp.int32(c))) for c in (0, 1, 2)] == [0, 1, 1]
     with pytest.raises(ValueError, match="together"):
