@@ -106,31 +106,41 @@ def _population(folder, runs, networks, settings=200):
 
 
 def test_populations_on_more_settings_are_judged_on_the_first_they_share(tmp_path):
-    """Worked by hand: VM's exits [1, 1, 0] in every cell (E_N 2/3 on three settings, 1 on
-    the first two), MR's none; network A exits [1, 1, 0] (2/3: not above the bar; on two,
-    1 = the bar at the ceiling: met), B [1, 0, 1] (2/3, then 1/2: never). Judged on the
-    first two: A alone, 2 copies of 3, share 2/3, 1 of 2 distinct networks."""
+    """Worked by hand: VM's exits [1, 0, 0] in every cell (E_N 1/3 on three settings, 1/2
+    on the first two), MR's none; network A exits [1, 1, 0] (2/3 above 1/3; on two, 1
+    above 1/2), B [1, 0, 1] (2/3 above 1/3; on two, 1/2, the bar's: not above it, and not
+    at the ceiling). Judged on the first two: A alone, 2 copies of 3, share 2/3, 1 of 2
+    distinct networks (with the bar left on three settings B would count too)."""
+    from cdmjax.config import get_preset, model_record
     cells = [(rho, dom) for rho in (0.52, 0.67, 0.82) for dom in ("White", "Black")]
     raw = tmp_path / "three" / "raw" / "paper-x_s3"
     raw.mkdir(parents=True)
     np.savez(raw / "rules.npz", **{f"{m}_rho{rho:g}_{dom}_exit": np.array(e, bool)
-                                   for m, e in (("vm", [1, 1, 0]), ("mr", [0, 0, 0])) for rho, dom in cells})
+                                   for m, e in (("vm", [1, 0, 0]), ("mr", [0, 0, 0])) for rho, dom in cells})
     np.savez(raw / "s0-run0.npz", copies=np.array([2, 1]),
              **{f"rho{rho:g}_{dom}_exit": np.array([[1, 1, 0], [1, 0, 1]], bool) for rho, dom in cells})
     shares, networks = compare_variants.judged_on(tmp_path / "three", "s0", 2)
     assert shares[0.52] == {"s0-0": pytest.approx(2 / 3)} and networks[0.82] == {"s0-0": (1, 2)}
-    assert compare_variants.judged_on(tmp_path / "three", "s0", 3)[1][0.52] == {"s0-0": (0, 2)}
+    assert compare_variants.judged_on(tmp_path / "three", "s0", 3)[1][0.52] == {"s0-0": (2, 2)}
     assert compare_variants.judged_on(tmp_path / "three", "s1", 2) == ({}, {})
+    assert compare_variants.judged_on(tmp_path / "three", "s0", 2, runs={"s0-1"}) == ({}, {})
     # a population of three settings beside one of two with the same protocol: judged on two
+    record = dict(seed=0, preset="paper", duration=400.0, independent_colours=False,
+                  model=model_record(get_preset("paper")))
     for name, settings in (("three", 3), ("two", 2)):
         (tmp_path / name).mkdir(exist_ok=True)
-        (tmp_path / name / "protocol.json").write_text(json.dumps(dict(settings=settings, seed=0, preset="paper")))
+        (tmp_path / name / "protocol.json").write_text(json.dumps(dict(record, settings=settings)))
     io.atomic_write_csv(tmp_path / "two" / "summary.csv", [dict(replicate="s0", run=0, network="n")])
-    pops = [("three", {}, 3, {}, (tmp_path / "three", "s0")), ("two", {"x": 1}, 2, {"y": 1}, (tmp_path / "two", ""))]
+    pops = [("three", {0.52: {"s0-0": 0.0}}, 3, {}, (tmp_path / "three", "s0")),
+            ("two", {"x": 1}, 2, {"y": 1}, (tmp_path / "two", ""))]
     judged = compare_variants.on_common_settings(pops)
     assert judged[0][1:4] == (shares, 2, networks) and judged[1] == pops[1]
-    (tmp_path / "two" / "protocol.json").write_text(json.dumps(dict(settings=2, seed=1, preset="paper")))
-    assert compare_variants.on_common_settings(pops) == pops  # another seed: other settings, as they are
+    for change in (dict(seed=1), dict(duration=200.0), dict(model=dict(record["model"], comm_range=0.5))):
+        (tmp_path / "two" / "protocol.json").write_text(json.dumps(dict(record, settings=2, **change)))
+        assert compare_variants.on_common_settings(pops) == pops  # other worlds or another model: as they are
+    (tmp_path / "three" / "raw" / "paper-y_s2").mkdir()
+    with pytest.raises(ValueError, match="one protocol folder"):
+        compare_variants.judged_on(tmp_path / "three", "s0", 2)
 
 
 def test_populations_are_compared_run_by_run_with_an_exact_permutation_test(tmp_path):

@@ -247,15 +247,20 @@ def parse_population(text: str) -> tuple[str, dict, int, dict, tuple[Path, str]]
 SAME_SETTINGS = ("duration", "independent_colours", "preset", "seed")  # protocol fields whose settings nest
 
 
-def judged_on(folder: Path, replicate: str, k: int) -> tuple[dict, dict]:
+def judged_on(folder: Path, replicate: str, k: int, runs=None) -> tuple[dict, dict]:
     """(shares, networks) as `parse_population` reads them, recomputed from the folder's
-    raw pieces on the first `k` settings of every cell, VM's and MR's bar too. Settings are
-    drawn by index from the protocol's seed (`arena.make_settings`), so that a
-    benchmark of k settings is the first k of one of more with the same protocol."""
+    raw pieces on the first `k` settings of every cell, VM's and MR's bar too (`runs`:
+    the run names to keep, default every piece's). Settings are drawn by index from the
+    protocol's seed (`arena.make_settings`), so that a benchmark of k settings is the
+    first k of one of more with the same protocol."""
     from cdmjax import metrics
     from cdmjax.analysis import population as pop
 
-    (raw,) = [d for d in (folder / "raw").iterdir() if d.is_dir()]
+    found = [d for d in (folder / "raw").iterdir() if d.is_dir()] if (folder / "raw").is_dir() else []
+    if len(found) != 1:
+        raise ValueError(f"population {folder}: expected one protocol folder of raw pieces in {folder / 'raw'}, "
+                         f"found {len(found)}")
+    raw = found[0]
     with np.load(raw / "rules.npz") as z:
         bar = {(m, rho, dom): metrics.exit_probability(z[f"{m}_rho{rho:g}_{dom}_exit"][:k])
                for m in ("vm", "mr") for rho in HARD for dom in ("White", "Black")}
@@ -266,6 +271,8 @@ def judged_on(folder: Path, replicate: str, k: int) -> tuple[dict, dict]:
         if replicate and tag != replicate:
             continue
         name = f"{tag}-{run}"
+        if runs is not None and name not in runs:
+            continue
         with np.load(piece) as z:
             copies = z["copies"]
             for rho in HARD:
@@ -278,20 +285,39 @@ def judged_on(folder: Path, replicate: str, k: int) -> tuple[dict, dict]:
 
 
 def on_common_settings(pops: list[tuple]) -> list[tuple]:
-    """The populations (`parse_population`'s) judged on the settings they share, where
-    their protocols nest (the same seed, length, preset and colour pairing): each one
-    benchmarked on more than the fewest, k, judged again on its first k (`judged_on`);
-    all as they are where the protocols do not nest."""
-    k = min(p[2] for p in pops)
+    """The populations (`parse_population`'s) judged on the settings they share with the
+    baseline (the first), where their protocols nest with its (the same seed, length,
+    preset, model and colour pairing): of the baseline and those, each benchmarked on
+    more than the fewest, k, judged again on its first k (`judged_on`, its own runs);
+    a population whose protocol does not nest is left as it is, with a warning."""
+    from cdmjax.config import get_preset, same_model
+
     records = [json.loads((p[4][0] / "protocol.json").read_text()) for p in pops]
     key = lambda r: tuple(r.get(f) for f in SAME_SETTINGS)  # noqa: E731
-    if any(key(r) != key(records[0]) for r in records):
+
+    def nests(r):
+        if None in key(r) or key(r) != key(records[0]):
+            return False
+        try:
+            preset = get_preset(r["preset"])
+        except (KeyError, ValueError):
+            return False
+        return same_model(r.get("model"), preset) and same_model(records[0].get("model"), preset)
+
+    together = [i for i, r in enumerate(records) if nests(r)]
+    for i, p in enumerate(pops):
+        if i not in together:
+            print(f"warning: population {p[0]}: its protocol does not nest with the baseline's; judged on its own "
+                  f"{p[2]} settings", file=sys.stderr)
+    if not together:
         return pops
-    out = []
-    for name, shares, settings, networks, (folder, replicate) in pops:
+    k = min(pops[i][2] for i in together)
+    out = list(pops)
+    for i in together:
+        name, shares, settings, networks, (folder, replicate) = pops[i]
         if settings != k:
-            shares, networks = judged_on(folder, replicate, k)
-        out.append((name, shares, k, networks, (folder, replicate)))
+            shares, networks = judged_on(folder, replicate, k, runs=set(shares.get(HARD[0], {})))
+        out[i] = (name, shares, k, networks, (folder, replicate))
     return out
 
 
