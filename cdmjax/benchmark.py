@@ -115,8 +115,8 @@ def run_cell(
         batch, bkeys = jax.tree_util.tree_map(lambda x: x[start:stop], settings), keys[start:stop]
         mp = None if mech_params is None else jax.tree_util.tree_map(
             lambda x: jnp.broadcast_to(x, (size,) + jnp.shape(x)), mech_params)
-        res = simulate(mechanism, batch, bkeys, config, params, protocol.duration, mech_params=mp, early_stop=True,
-                       execution=execution)
+        res = simulate(mechanism, batch, bkeys, config, params, protocol.duration,
+                       mech_params=mp, early_stop=True, execution=execution)
         res = jax.tree_util.tree_map(np.asarray, res)
         for f in dataclasses.fields(res):
             out.setdefault(f.name, []).append(getattr(res, f.name))

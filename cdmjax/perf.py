@@ -16,6 +16,7 @@ from cdmjax import benchmark, mechanisms, reference
 from cdmjax.config import get_preset, override, resized
 from cdmjax.evolution.fitness import FitnessTask, environments, evaluate, split_by_form
 from cdmjax.evolution.setup import NETWORKS, EvolutionSetup
+from cdmjax.mechanisms.base import unsure_of
 from cdmjax.mechanisms.network import N_GENES
 from cdmjax.swarm import arena, devices, simulator
 
@@ -97,7 +98,7 @@ def unsure_runs(mech, mech_params, config) -> int | None:
     if mech.fallback is None or mech_params is None:
         return None
     flat = jax.tree_util.tree_map(lambda x: x.reshape((-1,) + x.shape[-1:]), mech_params)
-    return int(np.sum(np.asarray(mech.unsure_params(flat, config.queue_size))))
+    return int(np.sum(np.asarray(unsure_of(mech, flat, config.queue_size))))
 
 
 def _execution_fields(execution) -> dict:
@@ -122,7 +123,7 @@ def measure_evolution(population: int, runs: int, duration: float, preset: str, 
                for form in ("prepared", "fallback")}
     mech = mechanisms.get(network)
     unsure = np.zeros(genomes.shape[:2], bool) if mech.fallback is None else np.asarray(
-        jax.vmap(lambda g: mech.unsure_params(g, p.config.queue_size))(genomes))
+        unsure_of(mech, genomes.reshape(-1, N_GENES), p.config.queue_size)).reshape(genomes.shape[:2])
     run = lambda: split_by_form(genomes, unsure, lambda form, g: jax.block_until_ready(kernels[form](g)))  # noqa: E731
     wall, comp = time_best(run, repeats)
     steps = runs * population * task.environments * p.config.n_steps(duration) * p.config.n_robots

@@ -126,19 +126,17 @@ def network_cells(genomes: np.ndarray, rho: float, dominant: str, protocol: benc
     tile = lambda x: jnp.concatenate([x] * NETWORKS_PER_CALL)
     batch, bkeys = jax.tree_util.tree_map(tile, settings), tile(keys)
     mech = mechanisms.get(network)
+    out = {"consensus_time": [], "exit": []}
     k = genomes.shape[0]
-    out: dict[str, np.ndarray] = {}
     for start in range(0, k, NETWORKS_PER_CALL):
         block = genomes[start:start + NETWORKS_PER_CALL]
-        n = len(block)
-        padded = np.concatenate([block, np.repeat(block[-1:], NETWORKS_PER_CALL - n, axis=0)])
+        padded = np.concatenate([block, np.repeat(block[-1:], NETWORKS_PER_CALL - len(block), axis=0)])
         mp = jnp.repeat(jnp.asarray(padded, jnp.float32), s, axis=0)
         res = simulate(mech, batch, bkeys, protocol.config, protocol.params, protocol.duration, mech_params=mp,
                        early_stop=True)
-        for f in ("consensus_time", "exit"):
-            got = np.asarray(getattr(res, f)).reshape(NETWORKS_PER_CALL, s)[:n]
-            out.setdefault(f, np.empty((k, s), got.dtype))[start:start + n] = got
-    return out
+        for f in out:
+            out[f].append(np.asarray(getattr(res, f)).reshape(NETWORKS_PER_CALL, s)[:len(block)])
+    return {f: np.concatenate(v) for f, v in out.items()}
 
 
 def cell_name(rho: float, dominant: str) -> str:

@@ -25,6 +25,7 @@ from flax import struct
 
 from cdmjax import io, mechanisms
 from cdmjax.mechanisms import networks
+from cdmjax.mechanisms.base import unsure_of
 from cdmjax.config import get_preset, model_record, same_model
 from cdmjax.evolution import paper_ga
 from cdmjax.evolution.fitness import environments, evaluate, split_by_form, window
@@ -80,15 +81,14 @@ class Evolution:
         # resumed run's step is the same compiled kernel as a fresh run's
         self._first, self._start = _replicated_jit(self._first_population), _replicated_jit(self._start_state)
         self._ask, self._tell = _replicated_jit(self._ask_impl), _replicated_jit(self._tell_impl)
-        mech, q = mechanisms.get(setup.network), self.config.queue_size
+        mech = mechanisms.get(setup.network)
         kernel = functools.partial(evaluation_kernel, self.task, self.config, setup.preset,
                                    setup.fresh_environments, self.execution)
         # one form per kernel (the split by form before launch): every genome by the
         # network's table, then the genomes whose table is unsure again by the direct network
         self._kernel = kernel("both" if mech.fallback is None else "prepared")
         self._fallback_kernel = None if mech.fallback is None else kernel("fallback")
-        self._unsure_each = None if mech.fallback is None else jax.jit(
-            lambda pop: jax.vmap(lambda p: mech.unsure_params(p, q))(pop))
+        self._mechanism = mech
 
     @property
     def robot_steps_per_generation(self) -> int:
@@ -110,11 +110,21 @@ class Evolution:
         is unsure (a host round trip) again by the direct network (`fitness.split_by_form`)."""
         if self._fallback_kernel is None:
             return self._kernel(population, self.run_keys, generation)
-        unsure = np.asarray(self._unsure_each(population))
-        kernels = {"prepared": lambda g: self._kernel(g, self.run_keys, generation),
-                   "fallback": lambda g: self._fallback_kernel(devices.put_replicated(g), self.run_keys, generation)}
-        fitness = split_by_form(population, unsure, lambda form, g: kernels[form](g))
+        unsure = self._unsure(population)
+
+        def run(form, genomes):
+            if form == "prepared":
+                return self._kernel(genomes, self.run_keys, generation)
+            return self._fallback_kernel(devices.put_replicated(genomes), self.run_keys, generation)
+
+        fitness = split_by_form(population, unsure, run)
         return devices.put_replicated(fitness) if unsure.any() else fitness
+
+    def _unsure(self, population) -> np.ndarray:
+        """(R, G) bool: the genomes of a population (R, G, D) whose table is unsure."""
+        r, g, d = population.shape
+        q = self.config.queue_size
+        return np.asarray(unsure_of(self._mechanism, jnp.reshape(population, (r * g, d)), q)).reshape(r, g)
 
     @staticmethod
     def _gen_keys(run_keys, generation):
@@ -173,9 +183,9 @@ class Evolution:
         """(R,) how many genomes of each run's population (R, G, D) the network's prepared
         form is unsure of (each was evaluated again by the direct network:
         `Mechanism.fallback`); None for a network without a fallback."""
-        if self._unsure_each is None:
+        if self._fallback_kernel is None:
             return None
-        return np.asarray(self._unsure_each(jnp.asarray(population))).sum(axis=1)
+        return self._unsure(jnp.asarray(population)).sum(axis=1)
 
     def evaluation_runs(self, genomes: jnp.ndarray, generation: int):
         """Every run's RunResult of one genome per evolutionary run (genomes (R, D)) in the

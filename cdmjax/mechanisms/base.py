@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Any, Callable
 
 import jax
@@ -177,3 +178,11 @@ def make_inputs(queue: jnp.ndarray, size: jnp.ndarray, g, o, queue_max: int | No
         g=jnp.asarray(g, jnp.float32), o=jnp.asarray(o, jnp.float32),
         quality=quality, own_quality=own_quality,
     )
+
+
+@functools.partial(jax.jit, static_argnums=(0, 2))
+def unsure_of(mechanism: Mechanism, params, queue_max: int) -> jnp.ndarray:
+    """`mechanism.unsure_params(params, queue_max)` (a leading batch axis B) compiled once
+    per mechanism and shape: the host's check of a batch's params before launch (op by op
+    every operation of the decision table's build would be dispatched on its own)."""
+    return mechanism.unsure_params(params, queue_max)

@@ -33,6 +33,7 @@ from cdmjax.swarm import backend, devices, messaging, motion, neighbours, numeri
 from cdmjax.swarm.arena import Setting
 from cdmjax.config import ModelParams, SimConfig, validate_duration
 from cdmjax.mechanisms import Mechanism, make_inputs
+from cdmjax.mechanisms.base import unsure_of
 
 
 @struct.dataclass
@@ -559,18 +560,15 @@ def simulate(
     return result if padded == b else jax.tree_util.tree_map(lambda x: x[:b], result)
 
 
-@partial(jax.jit, static_argnums=(0, 2))
-def _unsure_runs(mechanism: Mechanism, mech_params, queue_max: int):
-    return mechanism.unsure_params(mech_params, queue_max)
-
-
 def _unsure_before_launch(mechanism: Mechanism, mech_params, queue_max: int) -> np.ndarray | None:
     """(B,) bool, the runs whose prepared form is unsure, for a mechanism with a fallback
     whose params are known before launch; None otherwise (no fallback, no params, or
-    params traced: inside a jit, where `with_form` chooses at run time)."""
-    if mechanism.fallback is None or not jax.tree_util.tree_leaves(mech_params):
+    params traced: inside a jit, where `with_form` chooses at run time; known params
+    closed over inside a trace of one's own come out of the check traced)."""
+    leaves = jax.tree_util.tree_leaves(mech_params)
+    if mechanism.fallback is None or not leaves or any(isinstance(x, jax.core.Tracer) for x in leaves):
         return None
-    unsure = _unsure_runs(mechanism, mech_params, queue_max)
+    unsure = unsure_of(mechanism, mech_params, queue_max)
     return None if isinstance(unsure, jax.core.Tracer) else np.asarray(unsure)
 
 
@@ -797,9 +795,10 @@ def trajectory(
     batch = jax.tree_util.tree_map(lambda x: x[None], setting)
     mp = None if mech_params is None else jax.tree_util.tree_map(lambda x: x[None], mech_params)
     policy = devices.default_execution().resolved().policy
+    run = lambda form, s, k, p, _: _trajectory(form, config, n_steps, policy, s, k, p, params)  # noqa: E731
     unsure = _unsure_before_launch(mechanism, mp, config.queue_size)
-    form = mechanism if unsure is None else mechanism.fallback if unsure[0] else mechanism.without_fallback()
-    trace, result = _trajectory(form, config, n_steps, policy, batch, key[None], mp, params)  # one run: one form
+    trace, result = (run(mechanism, batch, key[None], mp, None) if unsure is None
+                     else by_form(mechanism, unsure, batch, key[None], mp, None, run))  # one run: one call
     return (jax.tree_util.tree_map(lambda x: x[..., 0], trace),
             jax.tree_util.tree_map(lambda x: x[0], result))
 
