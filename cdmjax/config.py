@@ -17,10 +17,6 @@ import jax.numpy as jnp
 from flax import struct
 
 BODY_MODELS = ("overlap", "contact")
-NEIGHBOURS = ("auto", "all_pairs", "grid")
-# The swarm size from which SimConfig.neighbours "auto" finds neighbours by cell lists
-# (where they run faster than all pairs; docs/devices.md).
-GRID_FROM = 150
 SWITCHES = ("listen_during_exploration", "broadcast_while_receiving", "avoid_from_heading", "refresh_known_sender",
             "walk_timers_twice", "vector_avoidance")
 
@@ -74,18 +70,6 @@ class SimConfig:
             each pushes every overlapping pair apart and keeps the bodies inside the
             walls. One pass suffices while robots avoid by turning on the spot; robots
             that pivot forward into each other (vector_avoidance) need more.
-        neighbours: how each robot finds the robots it senses, touches and hears
-            (cdmjax/swarm/neighbours.py): "all_pairs" tests every pair of robots;
-            "grid" uses neighbour lists built from a cell list of the arena, O(N) work
-            per swarm at constant density, with all pairs, a few rows at a time, for a
-            batch whose lists or cells overflow (counted, RunResult.neighbour_overflows);
-            "auto" (the default) is "grid" from GRID_FROM robots on. The same outcomes
-            either way (tested bit for bit).
-        neighbour_slots: slots M of the rays' and the contact solver's lists (the grid).
-        neighbour_skin: the lists' margin beyond the rays' reach (ray_range +
-            robot_radius), in m; a list is rebuilt once a robot moved half of it.
-        neighbour_capacity: robots a row of three cells of the lists' cell list holds.
-        comm_capacity: senders a row of three cells of the broadcast's cell list holds.
 
     The switches are static: each value compiles its own kernel, with no work spent on
     the branch not taken. Constructing a SimConfig validates it (ValueError).
@@ -107,19 +91,9 @@ class SimConfig:
     vector_avoidance: bool = struct.field(pytree_node=False, default=False)
     contact_passes: int = struct.field(pytree_node=False, default=1)
     decision_window: int = struct.field(pytree_node=False, default=0)
-    neighbours: str = struct.field(pytree_node=False, default="auto")
-    neighbour_slots: int = struct.field(pytree_node=False, default=8)
-    neighbour_skin: float = struct.field(pytree_node=False, default=0.1)
-    neighbour_capacity: int = struct.field(pytree_node=False, default=16)
-    comm_capacity: int = struct.field(pytree_node=False, default=32)
 
     def __post_init__(self):
         self.validate()
-
-    @property
-    def grid(self) -> bool:
-        """Whether the kernel finds neighbours by the cell lists (`neighbours`)."""
-        return self.neighbours == "grid" or (self.neighbours == "auto" and self.n_robots >= GRID_FROM)
 
     def every(self, period: float) -> int:
         """Number of steps between two events of the given period.
@@ -159,14 +133,6 @@ class SimConfig:
                              f"queue), got {self.decision_window!r}")
         if not (isinstance(self.contact_passes, int) and self.contact_passes >= 1):
             raise ValueError(f"contact_passes must be an int >= 1, got {self.contact_passes!r}")
-        if self.neighbours not in NEIGHBOURS:
-            raise ValueError(f"neighbours must be one of {NEIGHBOURS}, got {self.neighbours!r}")
-        for name in ("neighbour_slots", "neighbour_capacity", "comm_capacity"):
-            v = getattr(self, name)
-            if not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
-                raise ValueError(f"{name} must be an int >= 1, got {v!r}")
-        if not self.neighbour_skin > 0:
-            raise ValueError(f"neighbour_skin must be positive, got {self.neighbour_skin}")
         if self.body_model not in BODY_MODELS:
             raise ValueError(f"body_model must be one of {BODY_MODELS}, got {self.body_model!r}")
         for name in SWITCHES:
@@ -390,11 +356,12 @@ def validate_duration(duration: float) -> float:
 LEGACY_MODEL_CHANGES = {"refresh_known_sender": False}
 
 
-# SimConfig fields that say how the kernel computes, never what (tested bit for bit):
-# not part of the model, so results and caches are shared with and without them.
+# Fields of earlier records that said how the kernel computed, never what: the neighbour
+# search, now the spatial layer's setting (cdmjax/swarm/spatial.py, Execution.spatial).
+# Not part of the model, so results and caches are shared with and without them.
 COMPUTATION_FIELDS = ("neighbours", "neighbour_slots", "neighbour_skin", "neighbour_capacity", "comm_capacity",
                       "comm_slots", "neighbour_cells", "neighbour_cell_capacity", "comm_cells",
-                      "comm_cell_capacity")  # the last five: fields of earlier records
+                      "comm_cell_capacity")
 
 
 def model_record(preset: Preset) -> dict:
@@ -453,6 +420,10 @@ def override(preset: Preset, **changes) -> Preset:
     cfg = {k: v for k, v in changes.items() if k in cfg_fields}
     par = {k: v for k, v in changes.items() if k in par_fields}
     unknown = set(changes) - cfg_fields - par_fields
+    if unknown & set(COMPUTATION_FIELDS):
+        raise ValueError(f"{sorted(unknown & set(COMPUTATION_FIELDS))}: the neighbour search is a computation setting, "
+                         "not a model field: pass execution=Execution(spatial=Spatial(...)) (cdmjax.swarm.spatial), "
+                         "or --neighbours to the commands that take it")
     if unknown:
         raise ValueError(f"unknown model field(s) {sorted(unknown)}")
     name = preset.name + "".join(f"+{k}={v}" for k, v in changes.items())

@@ -3,6 +3,7 @@ and experiments.gpu_check print. One robot-step is one robot advanced by one ste
 
 from __future__ import annotations
 
+import dataclasses
 import re
 
 import resource
@@ -13,12 +14,13 @@ import jax
 import numpy as np
 
 from cdmjax import benchmark, mechanisms, reference
-from cdmjax.config import get_preset, override, resized
+from cdmjax.config import get_preset, resized
 from cdmjax.evolution.fitness import FitnessTask, environments, evaluate, split_by_form
 from cdmjax.evolution.setup import NETWORKS, EvolutionSetup
 from cdmjax.mechanisms.base import unsure_of
 from cdmjax.mechanisms.network import N_GENES
 from cdmjax.swarm import arena, devices, simulator
+from cdmjax.swarm.spatial import Spatial
 
 REPEATS = 3
 # the largest swarm the swarm-size rows also time with all pairs (their reach test's compile grows with N^2)
@@ -63,13 +65,14 @@ def measure_benchmark(mechanism: str, batch: int, duration: float, preset: str, 
                       execution=None) -> dict:
     """Benchmark kernel: one batched rollout of a hand-coded rule (optionally with another
     swarm size, in the preset's arena or, with `grow_arena`, one of the same density, and
-    with SimConfig.neighbours `neighbours`), under `execution` (blocks, devices, backend
-    policy; default: the process's). The row counts the neighbour overflows (polls and
-    rounds that ran all pairs) of the last call."""
+    with the neighbour search `neighbours`, Spatial.method), under `execution` (blocks,
+    devices, backend policy; default: the process's, its neighbour search replaced). The
+    row counts the neighbour overflows of the last call (queries at which a run's cell
+    lists were too small, so that it ran again with larger ones)."""
     p = get_preset(preset)
     if robots:
         p = resized(p, robots, fixed_arena=not grow_arena)
-    p = override(p, neighbours=neighbours)
+    execution = dataclasses.replace(execution or devices.default_execution(), spatial=Spatial(method=neighbours))
     settings = arena.make_settings(jax.random.PRNGKey(0), batch, 0.25, p.config, p.params)
     keys = jax.random.split(jax.random.PRNGKey(1), batch)
     mech = mechanisms.get(mechanism)
@@ -86,7 +89,7 @@ def measure_benchmark(mechanism: str, batch: int, duration: float, preset: str, 
     steps = batch * p.config.n_steps(duration) * p.config.n_robots
     return dict(kernel="benchmark", mechanism=mechanism, batch=batch, robots=p.config.n_robots,
                 **_execution_fields(execution),
-                arena_m=float(p.params.arena_size), neighbours="grid" if p.config.grid else "all_pairs",
+                arena_m=float(p.params.arena_size), neighbours="grid" if execution.spatial.grid(p.config.n_robots) else "all_pairs",
                 neighbour_overflows=int(np.sum(np.asarray(last["result"].neighbour_overflows))), wall_s=wall,
                 compile_s=comp, peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
                 robot_steps=steps, robot_steps_per_s=steps / wall, unsure_runs=unsure_runs(mech, mp, p.config))
@@ -159,15 +162,15 @@ def projection(bench_rate: float, evo_rate: float, preset: str) -> dict:
                 benchmark_robot_steps_full_length=bench_steps, benchmark_s_full_length=bench_steps / bench_rate)
 
 
-def step_inputs(batch: int, mechanism: str = "hc2", preset: str = "paper"):
+def step_inputs(batch: int, mechanism: str = "hc2", preset: str = "paper", spatial=None):
     """(states, settings, mech_params) of `batch` swarms at their start, in the kernel's
-    layout: what one `simulator.step` takes."""
+    layout: what one `simulator.step` takes (with the same `spatial`, default Spatial())."""
     import jax.numpy as jnp
 
     p = get_preset(preset)
     settings = arena.make_settings(jax.random.PRNGKey(0), batch, 0.25, p.config, p.params)
     keys = jax.random.split(jax.random.PRNGKey(1), batch)
-    states, _, settings = simulator.start(keys, settings, p.config, p.params)
+    states, _, settings = simulator.start(keys, settings, p.config, p.params, spatial=spatial)
     mech = mechanisms.get(mechanism)
     mp = None
     if mech.name in NETWORKS:

@@ -18,6 +18,7 @@ from cdmjax.evolution.fitness import FitnessTask, environments, evaluate
 from cdmjax.mechanisms.network import N_GENES
 from cdmjax.perf import step_cost, step_inputs
 from cdmjax.swarm import arena, backend, devices, simulator
+from cdmjax.swarm.spatial import Spatial
 from cdmjax.commands import fingerprint
 
 P = get_preset("paper")
@@ -136,11 +137,11 @@ def test_the_steps_shared_values_are_the_documented_six_and_the_step_reads_each(
         monkeypatch.setattr(importlib.import_module(module), name,
                             lambda *a, _f=declared, _n=qualified, **k: called.append(_n) or _f(*a, **k))
     mech = mechanisms.get("hc2")
-    for preset in ("paper", "paper:neighbours=grid"):  # the cell list's candidates: the grid's
-        p = get_preset(preset)
-        args = jax.eval_shape(lambda: step_inputs(8, "hc2", preset))
-        jax.make_jaxpr(lambda s, t, st, m: simulator.step(s, t, st, m, mech, p.config, p.params, policy=backend.CPU)
-                       )(args[0], jnp.int32(0), *args[1:])
+    p = get_preset("paper")
+    for spatial in (Spatial("all_pairs"), Spatial("grid")):  # the cell list's candidates: the grid's
+        args = jax.eval_shape(lambda: step_inputs(8, "hc2", "paper", spatial))
+        jax.make_jaxpr(lambda s, t, st, m: simulator.step(s, t, st, m, mech, p.config, p.params, policy=backend.CPU,
+                                                          spatial=spatial))(args[0], jnp.int32(0), *args[1:])
     assert set(called) == set(backend.SHARED)
 
 
@@ -234,11 +235,13 @@ def test_the_cpu_step_keeps_every_once_after_xla_optimises_it(monkeypatch):
 
 def test_the_grid_adds_its_named_conditionals_to_the_plain_step():
     mech = mechanisms.get("hc2")
-    grid = get_preset("paper:neighbours=grid")
-    args = jax.eval_shape(lambda: step_inputs(8, "hc2", "paper:neighbours=grid"))
-    fn = jax.jit(lambda s, t, st, m: simulator.step(s, t, st, m, mech, grid.config, grid.params, policy=backend.PLAIN))
+    grid = Spatial("grid")
+    args = jax.eval_shape(lambda: step_inputs(8, "hc2", "paper", grid))
+    fn = jax.jit(lambda s, t, st, m: simulator.step(s, t, st, m, mech, P.config, P.params, policy=backend.PLAIN,
+                                                    spatial=grid))
     text = export.export(fn, platforms=("cuda",))(args[0], jax.ShapeDtypeStruct((), jnp.int32), *args[1:]).mlir_module()
-    assert _conditionals(text) == len(backend.PLAIN_STEP_CONDITIONALS) + len(backend.PLAIN_GRID_CONDITIONALS) == 5
+    # no fallback: a run whose lists overflow runs again, outside the step (spatial.py)
+    assert _conditionals(text) == len(backend.PLAIN_STEP_CONDITIONALS) + len(backend.PLAIN_GRID_CONDITIONALS) == 3
 
 
 def test_the_benchmark_rollout_and_the_fitness_evaluation_lower_for_cuda():

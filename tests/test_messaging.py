@@ -137,8 +137,8 @@ def test_a_round_with_the_cpu_forms_is_the_plain_round(batch):
 
 
 def test_a_round_over_neighbour_lists_is_the_all_pairs_round():
-    """deliver_heard from the senders a cell list finds within the communication range,
-    and deliver_by_rows: the same queues as deliver over all pairs, round after round,
+    """deliver_heard from the senders a cell list finds within the communication range:
+    the same queues as deliver over all pairs, round after round,
     batched, with and without refreshes and qualities, robots moving between rounds."""
     import jax
 
@@ -148,12 +148,12 @@ def test_a_round_over_neighbour_lists_is_the_all_pairs_round():
     n, q, b, size, comm = 40, 4, 6, 3.0, 0.7
 
     @functools.partial(jax.jit, static_argnames="refresh")  # one compiled round, as in the kernel
-    def round_three_ways(a, c, pos, op, snd, lis, qual, refresh):
+    def round_both_ways(a, c, pos, op, snd, lis, qual, refresh):
         found, overflow = neighbours.within(pos, comm, size, 4, 24, snd)
         in_range = sensors.pairwise_sq_distance(pos) <= comm ** 2
         return (messaging.deliver(a, op, snd, lis, in_range, refresh=refresh, quality=qual),
                 messaging.deliver_heard(c, op, jnp.where(lis[:, None], found, n), refresh=refresh, quality=qual),
-                messaging.deliver_by_rows(a, op, snd, lis, pos, comm, refresh=refresh, quality=qual), overflow)
+                overflow)
 
     for refresh, with_quality in ((False, False), (True, True), (True, False)):
         a = c = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x[..., None], x.shape + (b,)), messaging.empty(n, q))
@@ -163,10 +163,8 @@ def test_a_round_over_neighbour_lists_is_the_all_pairs_round():
             op = jnp.asarray(r.integers(0, 2, (n, b)), jnp.int32)
             snd, lis = (jnp.asarray(r.random((n, b)) < 0.5) for _ in range(2))
             qual = jnp.asarray(r.random((n, b)), jnp.float32) if with_quality else None
-            a, c, rows, overflow = round_three_ways(a, c, pos, op, snd, lis, qual, refresh)
+            a, c, overflow = round_both_ways(a, c, pos, op, snd, lis, qual, refresh)
             assert not np.any(np.asarray(overflow))
-            for f in ("ids", "ops", "quals", "count"):  # all pairs a few listeners at a time: the same round
-                np.testing.assert_array_equal(np.asarray(getattr(rows, f)), np.asarray(getattr(a, f)), err_msg=f)
         for f in ("ids", "ops", "quals", "count"):
             np.testing.assert_array_equal(np.asarray(getattr(c, f)), np.asarray(getattr(a, f)), err_msg=f)
         assert int((np.asarray(a.count) > q).sum()) > 0  # queues did evict their oldest entries

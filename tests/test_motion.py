@@ -8,7 +8,7 @@ from cdmjax.config import ModelParams, SimConfig
 
 P, C = ModelParams(), SimConfig()
 # The motion model compiled, as in the kernel: one XLA compile per function and shape, not one per operation
-_act = jax.jit(motion.act, static_argnums=3)
+_act = jax.jit(lambda *a: motion.act(*a)[:2], static_argnums=3)  # (walk, body); no lists here
 _transition = jax.jit(motion.transition, static_argnums=4)
 _proximity = jax.jit(sensors.proximity)
 

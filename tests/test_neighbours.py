@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 
 from cdmjax import mechanisms
-from cdmjax.config import GRID_FROM, SimConfig, get_preset, model_digest, model_record, override, resized, same_model
-from cdmjax.swarm import arena, devices, motion, neighbours, sensors
+from cdmjax.config import get_preset, model_record, override, resized, same_model
+from cdmjax.swarm import arena, devices, motion, neighbours, sensors, simulator
 from cdmjax.swarm.simulator import simulate, trajectory
+from cdmjax.swarm.spatial import GRID_FROM, Spatial
 
 RESULT_FIELDS = ("consensus_time", "consensus_opinion", "correct_time", "exit", "final_correct_fraction", "steps")
 
@@ -87,21 +88,6 @@ def test_a_cell_list_finds_every_member_within_the_radius_once_or_says_it_overfl
         assert overflow.any() if capacity == 5 else not overflow.any()
 
 
-def test_all_pairs_by_rows_are_all_pairs_bit_for_bit():
-    # compiled, as in the kernel (op by op, eagerly, XLA rounds some products apart)
-    pos = _positions(30, 5, 0.7, seed=9)  # crowded: many hits and overlaps
-    heading = jax.random.uniform(jax.random.PRNGKey(10), (30, 5), maxval=2 * np.pi)
-    for preset in ("paper", "argos"):
-        params = get_preset(preset).params
-        rows = jax.jit(lambda p, h: sensors.proximity(p, h, params, by_rows=True))(pos, heading)
-        pairs = jax.jit(lambda p, h: sensors.proximity(p, h, params))(pos, heading)
-        for x, y in zip(rows, pairs):
-            np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
-        assert np.asarray(pairs[1]).mean() > 0.3
-        np.testing.assert_array_equal(np.asarray(jax.jit(lambda p: motion.resolve_contacts(p, params, by_rows=True))(pos)),
-                                      np.asarray(jax.jit(lambda p: motion.resolve_contacts(p, params))(pos)))
-
-
 def test_rays_against_fresh_lists_see_the_same_hits_as_against_all_robots():
     params = get_preset("paper").params
     reach = float(params.ray_range + params.robot_radius)
@@ -138,10 +124,9 @@ def test_contacts_against_the_lists_push_exactly_as_against_all_robots():
 
 @pytest.mark.parametrize("preset,robots,mech,grid", [
     ("paper", 20, "vm", {}),  # the default capacities: hardly a poll or round overflows
-    # small lists and rows: many polls and rounds overflow, all pairs by rows then
-    ("argos-code", 20, "hc2", dict(neighbour_slots=2, neighbour_capacity=3, comm_capacity=3)),
-    pytest.param("paper", 20, "vm", dict(neighbour_slots=2, neighbour_capacity=2, comm_capacity=2),
-                 marks=pytest.mark.slow),
+    # small lists and rows: many polls, contact passes and rounds overflow, and those runs run again
+    ("argos-code", 20, "hc2", dict(slots=2, capacity=3, comm_capacity=3)),
+    pytest.param("paper", 20, "vm", dict(slots=2, capacity=2, comm_capacity=2), marks=pytest.mark.slow),
     # where `auto` switches to the grid (GRID_FROM) and the large-swarm results were computed
     pytest.param("paper", 150, "hc2", {}, marks=pytest.mark.heavy),
     pytest.param("paper", 50, "hc2", {}, marks=pytest.mark.slow),  # a grown arena
@@ -155,9 +140,9 @@ def test_runs_with_the_grid_equal_all_pairs_runs_bit_for_bit(preset, robots, mec
     settings = arena.make_settings(jax.random.PRNGKey(4), 12, 0.52, p.config, p.params)
     keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(5), i))(jnp.arange(12))
     m = mechanisms.get(mech)
-    a = simulate(m, settings, keys, override(p, neighbours="all_pairs").config, p.params, 60.0,
-                 execution=devices.Execution(policy="plain"))
-    b = simulate(m, settings, keys, override(p, neighbours="grid", **grid).config, p.params, 60.0)
+    a = simulate(m, settings, keys, p.config, p.params, 60.0,
+                 execution=devices.Execution(policy="plain", spatial=Spatial("all_pairs")))
+    b = simulate(m, settings, keys, p.config, p.params, 60.0, execution=devices.Execution(spatial=Spatial("grid", **grid)))
     for f in RESULT_FIELDS:
         np.testing.assert_array_equal(np.asarray(getattr(b, f)), np.asarray(getattr(a, f)), err_msg=f)
     assert not np.any(np.asarray(a.neighbour_overflows))
@@ -171,33 +156,83 @@ def test_a_trajectory_with_the_grid_is_the_all_pairs_trajectory():
     setting = jax.tree_util.tree_map(lambda x: x[0], arena.make_settings(jax.random.PRNGKey(6), 1, 0.52,
                                                                          p.config, p.params))
     m = mechanisms.get("hc2")
-    ta, ra = trajectory(m, setting, jax.random.PRNGKey(7), override(p, neighbours="all_pairs").config, p.params, 40.0)
-    tb, rb = trajectory(m, setting, jax.random.PRNGKey(7), override(p, neighbours="grid").config, p.params, 40.0)
+    ta, ra = trajectory(m, setting, jax.random.PRNGKey(7), p.config, p.params, 40.0,
+                        execution=devices.Execution(spatial=Spatial("all_pairs")))
+    tb, rb = trajectory(m, setting, jax.random.PRNGKey(7), p.config, p.params, 40.0,
+                        execution=devices.Execution(spatial=Spatial("grid")))
     for f in ("position", "heading", "opinion", "decided"):
         np.testing.assert_array_equal(np.asarray(getattr(tb, f)), np.asarray(getattr(ta, f)), err_msg=f)
 
 
+def test_runs_that_overflow_run_again_with_larger_capacities_and_keep_their_first_counts():
+    """`with_larger_capacities` on a worked case: runs 1 and 3 of 4 overflowed; they (and
+    only they) run again with the doubled setting, whose run 3 overflows once more and
+    runs again at the next; the counts stay the first attempt's."""
+    n = 200
+    first = Spatial("grid", slots=2, skin=0.1, capacity=3, comm_capacity=5)
+    calls = []
+
+    def result(values, counts):
+        v = jnp.asarray(values, jnp.float32)
+        return simulator.RunResult(v, v, v > 0, v, v > 0, v, v, jnp.asarray(counts, jnp.int32),
+                                   jnp.asarray(counts, jnp.int32))
+
+    def again(spatial, idx):
+        calls.append((spatial, None if idx is None else list(idx)))
+        if spatial == first.larger(n):  # the two runs again: run 3 (the second) overflows again
+            return simulator.with_larger_capacities(result([10.0, 30.0], [0, 2]), spatial, n, again)
+        return result([33.0], [0])
+
+    out = simulator.with_larger_capacities(result([0.0, 1.0, 2.0, 3.0], [0, 4, 0, 1]), first, n, again)
+    assert calls == [(first.larger(n), [1, 3]), (first.larger(n).larger(n), [1])]
+    assert first.larger(n) == Spatial("grid", slots=4, skin=0.2, capacity=6, comm_capacity=10)
+    np.testing.assert_array_equal(np.asarray(out.consensus_time), [0.0, 10.0, 2.0, 33.0])
+    np.testing.assert_array_equal(np.asarray(out.neighbour_overflows), [0, 4, 0, 1])
+    # all pairs at last (a row could hold the swarm), and never for a swarm without lists
+    assert Spatial("grid", capacity=n).larger(n).method == "all_pairs"
+    untouched = result([1.0], [3])
+    assert simulator.with_larger_capacities(untouched, Spatial("all_pairs"), n, None) is untouched
+
+
+def test_overflowing_runs_inside_a_jit_are_all_pairs_runs():
+    """Traced (a fitness kernel's case: no host round trip), a batch where a run overflows
+    is run again by all pairs: the outcomes of all pairs."""
+    p = get_preset("paper")
+    settings = arena.make_settings(jax.random.PRNGKey(4), 8, 0.52, p.config, p.params)
+    keys = jax.random.split(jax.random.PRNGKey(5), 8)
+    m = mechanisms.get("vm")
+    tiny = devices.Execution(spatial=Spatial("grid", slots=1, capacity=1, comm_capacity=1))
+    traced = jax.jit(lambda s, k: simulate(m, s, k, p.config, p.params, 20.0, execution=tiny))(settings, keys)
+    plain = simulate(m, settings, keys, p.config, p.params, 20.0, execution=devices.Execution(spatial=Spatial("all_pairs")))
+    for f in RESULT_FIELDS:
+        np.testing.assert_array_equal(np.asarray(getattr(traced, f)), np.asarray(getattr(plain, f)), err_msg=f)
+    assert np.asarray(traced.neighbour_overflows).all()
+
+
 def test_the_grid_is_the_default_from_grid_from_robots_on():
-    assert not SimConfig(n_robots=GRID_FROM - 2).grid and SimConfig(n_robots=GRID_FROM).grid
-    assert SimConfig(neighbours="grid").grid and not SimConfig(n_robots=1000, neighbours="all_pairs").grid
+    assert not Spatial().grid(GRID_FROM - 2) and Spatial().grid(GRID_FROM)
+    assert Spatial("grid").grid(20) and not Spatial("all_pairs").grid(1000)
 
 
 def test_bad_neighbour_settings_are_refused():
-    with pytest.raises(ValueError, match="neighbours must be one of"):
-        SimConfig(neighbours="cells")
-    for name in ("neighbour_slots", "neighbour_capacity", "comm_capacity"):
+    with pytest.raises(ValueError, match="neighbour search must be one of"):
+        Spatial("cells")
+    for name in ("slots", "capacity", "comm_capacity"):
         with pytest.raises(ValueError, match=f"{name} must be an int >= 1"):
-            SimConfig(**{name: 0})
-    with pytest.raises(ValueError, match="neighbour_slots"):
-        SimConfig(neighbour_slots=2.5)
-    with pytest.raises(ValueError, match="neighbour_skin"):
-        SimConfig(neighbour_skin=0.0)
+            Spatial(**{name: 0})
+    with pytest.raises(ValueError, match="slots"):
+        Spatial(slots=2.5)
+    with pytest.raises(ValueError, match="skin"):
+        Spatial(skin=0.0)
+    with pytest.raises(TypeError, match="spatial must be a Spatial"):
+        devices.Execution(spatial="grid")
 
 
 def test_neighbour_search_is_not_part_of_the_model():
     p = get_preset("paper")
-    q = override(p, neighbours="grid", neighbour_slots=4, neighbour_skin=0.2, neighbour_capacity=4, comm_capacity=9)
-    assert model_record(q) == model_record(p) and model_digest(q) == model_digest(p)
+    with pytest.raises(ValueError, match="computation setting"):
+        override(p, neighbours="grid")
     # records written while the fields were in the record still describe the model
     assert same_model(dict(model_record(p), neighbour_slots=0, neighbour_skin=0.1, neighbour_cells=0, comm_slots=32), p)
+    assert same_model(dict(model_record(p), neighbours="grid", neighbour_capacity=4, comm_capacity=9), p)
     assert not same_model(dict(model_record(p), comm_range=0.5), p)

@@ -38,8 +38,9 @@ import numpy as np
 
 from cdmjax.commands._flags import HelpFormatter
 from cdmjax import io, mechanisms
-from cdmjax.config import NEIGHBOURS, get_preset, override, resized
+from cdmjax.config import get_preset, resized
 from cdmjax.swarm import arena, devices, simulator
+from cdmjax.swarm.spatial import METHODS, Spatial
 
 STORE = Path(__file__).resolve().parents[2] / "tests" / "data" / "fingerprints.json"  # in the checkout
 PRESETS = ("paper", "beeground", "argos", "argos-code")
@@ -76,21 +77,20 @@ def _result_arrays(result) -> dict:
     return {f: np.asarray(getattr(result, f)) for f in RESULT_FIELDS}
 
 
-def _preset(name: str, neighbours: str, n: int | None = None):
-    p = get_preset(name) if n is None else resized(get_preset(name), n)
-    return override(p, neighbours=neighbours)
+def _preset(name: str, n: int | None = None):
+    return get_preset(name) if n is None else resized(get_preset(name), n)
 
 
-def _outcome(rule: str, preset: str, rho: float, neighbours: str = "auto", **kw) -> dict:
-    p = _preset(preset, neighbours)
+def _outcome(rule: str, preset: str, rho: float, **kw) -> dict:
+    p = _preset(preset)
     settings, keys = _settings(RUNS, rho, p.config, p.params)
     res = simulator.simulate(mechanisms.get(rule), settings, keys, p.config, p.params, DURATION,
                              mech_params=_mech_params(rule, RUNS), **kw)
     return _result_arrays(res)
 
 
-def _trajectory(rule: str, preset: str, neighbours: str = "auto") -> dict:
-    p = _preset(preset, neighbours)
+def _trajectory(rule: str, preset: str) -> dict:
+    p = _preset(preset)
     settings, keys = _settings(2, 0.52, p.config, p.params)
     one = jax.tree_util.tree_map(lambda x: x[0], settings)
     mp = None if rule != "ann" else jnp.asarray(_genomes(1)[0])
@@ -101,35 +101,34 @@ def _trajectory(rule: str, preset: str, neighbours: str = "auto") -> dict:
     return out | _result_arrays(res)
 
 
-def _robots(rule: str, n: int, preset: str = "paper", neighbours: str = "auto") -> dict:
-    p = _preset(preset, neighbours, n)
+def _robots(rule: str, n: int, preset: str = "paper") -> dict:
+    p = _preset(preset, n)
     settings, keys = _settings(16, 0.52, p.config, p.params)
     res = simulator.simulate(mechanisms.get(rule), settings, keys, p.config, p.params, 60.0,
                              mech_params=_mech_params(rule, 16))
     return _result_arrays(res)
 
 
-def cases(neighbours: str = "auto") -> dict:
+def cases() -> dict:
     """{case name: a function returning {array name: array}}, in a fixed order, each run
-    with SimConfig.neighbours = `neighbours` (the same arrays whichever)."""
-    nb = neighbours
+    under the process's default execution (`fingerprints` sets its neighbour search)."""
     out = {}
     for rule in RULES:
         for preset in PRESETS:
             for rho in DIFFICULTIES:
-                out[f"outcome/{rule}/{preset}/{rho}"] = (lambda r=rule, p=preset, d=rho: _outcome(r, p, d, nb))
+                out[f"outcome/{rule}/{preset}/{rho}"] = (lambda r=rule, p=preset, d=rho: _outcome(r, p, d))
     for rule in RULES:
-        out[f"trajectory/{rule}/paper"] = lambda r=rule: _trajectory(r, "paper", nb)
+        out[f"trajectory/{rule}/paper"] = lambda r=rule: _trajectory(r, "paper")
     for rule in ("hc2", "vm", "ann"):
         for chunk in (200, 700):
             out[f"early_stop/{rule}/{chunk}"] = (
-                lambda r=rule, c=chunk: _outcome(r, "paper", 0.52, nb, early_stop=True, chunk_steps=c))
+                lambda r=rule, c=chunk: _outcome(r, "paper", 0.52, early_stop=True, chunk_steps=c))
     for rule in ("hc2", "vm", "ann"):
-        out[f"late_window/{rule}"] = lambda r=rule: _outcome(r, "paper", 0.52, nb, late_window=30.0)
+        out[f"late_window/{rule}"] = lambda r=rule: _outcome(r, "paper", 0.52, late_window=30.0)
     for rule in ("hc2", "vm"):
         for n in (50, 100):
-            out[f"robots/{rule}/{n}"] = lambda r=rule, n=n: _robots(r, n, neighbours=nb)
-        out[f"robots/{rule}/50/argos"] = lambda r=rule: _robots(r, 50, "argos", nb)
+            out[f"robots/{rule}/{n}"] = lambda r=rule, n=n: _robots(r, n)
+        out[f"robots/{rule}/50/argos"] = lambda r=rule: _robots(r, 50, "argos")
     return out
 
 
@@ -142,12 +141,18 @@ def digest(a: np.ndarray) -> str:
 
 
 def fingerprints(names, neighbours: str = "auto") -> dict:
-    """{case: {array: digest}} for the named cases."""
-    table = cases(neighbours)
+    """{case: {array: digest}} for the named cases, each run with the neighbour search
+    `neighbours` (Spatial.method; the same arrays whichever)."""
+    table = cases()
     unknown = [n for n in names if n not in table]
     if unknown:
         raise ValueError(f"unknown fingerprint case(s): {', '.join(unknown)}")
-    return {n: {k: digest(v) for k, v in table[n]().items()} for n in names}
+    before = devices.default_execution()
+    devices.set_default_execution(dataclasses.replace(before, spatial=Spatial(method=neighbours)))
+    try:
+        return {n: {k: digest(v) for k, v in table[n]().items()} for n in names}
+    finally:
+        devices.set_default_execution(before)
 
 
 def environment() -> dict:
@@ -192,9 +197,9 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--policy", default="auto", choices=["auto", "cpu", "plain"],
                     help="the backend's forms to run (default auto: cpu on a CPU); every policy must give "
                          "the stored hashes")
-    ap.add_argument("--neighbours", default="auto", choices=NEIGHBOURS,
-                    help="SimConfig.neighbours of every case (default auto: all pairs at these sizes); every "
-                         "choice must give the stored hashes")
+    ap.add_argument("--neighbours", default="auto", choices=METHODS,
+                    help="the neighbour search of every case (cdmjax/swarm/spatial.py; default auto: all pairs "
+                         "at these sizes); every choice must give the stored hashes")
     ap.add_argument("--store", default=str(STORE), help=f"the hashes' file (default {STORE.relative_to(STORE.parents[2])})")
     return ap
 

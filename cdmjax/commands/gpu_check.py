@@ -14,7 +14,7 @@ bit-identity is not expected; the check passes when
   - the fitness values differ by at most 0.05 on average over the genomes (|mean
     difference|) and by at most 0.10 in mean absolute difference (F moves in steps of 1/20),
 and exits 1 naming what disagreed. It also runs a 100-robot cell (HC2, 256 runs, 60 s)
-with all pairs and with the cell lists (SimConfig.neighbours) on the
+with all pairs and with the cell lists (the spatial layer's neighbour search) on the
 device itself, where every run must come out identical (not with --quick).
 
 Then it times the benchmark kernel (HC2) and the evolution kernel (the ANN, 10 runs x
@@ -38,6 +38,7 @@ from __future__ import annotations
 import cdmjax.commands  # noqa: F401  (one device per CPU core when on a CPU)
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -76,15 +77,17 @@ def small_results() -> dict:
 def lists_check() -> dict:
     """A 100-robot cell with all pairs and with the cell lists on this device: the share
     of runs whose outcome (consensus time and opinion, exit) is identical (must be 1)."""
-    from cdmjax.config import override, resized
-    from cdmjax.swarm import arena
+    from cdmjax.config import resized
+    from cdmjax.swarm import arena, devices
     from cdmjax.swarm.simulator import simulate
+    from cdmjax.swarm.spatial import Spatial
 
     p = resized(get_preset("paper"), 100)
     settings = arena.make_settings(jax.random.PRNGKey(13), 256, 0.52, p.config, p.params)
     keys = jax.random.split(jax.random.PRNGKey(14), 256)
-    runs = [simulate(mechanisms.get("hc2"), settings, keys, q.config, q.params, 60.0)
-            for q in (override(p, neighbours="all_pairs"), override(p, neighbours="grid"))]
+    runs = [simulate(mechanisms.get("hc2"), settings, keys, p.config, p.params, 60.0,
+                     execution=dataclasses.replace(devices.default_execution(), spatial=Spatial(method=how)))
+            for how in ("all_pairs", "grid")]
     same = np.ones(256, bool)
     for f in ("consensus_time", "consensus_opinion", "exit", "final_correct_fraction"):
         a, b = (np.nan_to_num(np.asarray(getattr(r, f), float), nan=-1.0) for r in runs)

@@ -51,7 +51,7 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--grow-arena", action="store_true",
                     help="with --robots: grow the arena at 10 cm tiles to keep the density (default: same arena)")
     ap.add_argument("--neighbours", default="auto", choices=("auto", "all_pairs", "grid", "both"),
-                    help="with --robots: how robots find their neighbours (SimConfig.neighbours; same outcomes); "
+                    help="with --robots: how robots find their neighbours (the spatial layer, cdmjax/swarm/spatial.py; same outcomes); "
                          "both: each swarm size with all pairs (up to --all-pairs-up-to robots), then with the "
                          "cell lists (default auto)")
     ap.add_argument("--all-pairs-up-to", type=int, default=ALL_PAIRS_UP_TO,

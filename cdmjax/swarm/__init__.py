@@ -12,8 +12,9 @@ Modules, bottom up: numerics (the hash, uniforms, sin and cos, pick: a leaf), la
 (array layout, batch axis last); cpu and backend (the operations whose form differs by
 backend); rng; arena (patterns, poses, opinions); sensors (proximity rays, ground);
 motion (bodies, random walk); messaging (broadcast, the unique-sender FIFO queue);
-phases (exploration and dissemination); simulator (state, step, rollouts); devices (the
-batch over CPU cores or GPUs, the execution config).
+phases (exploration and dissemination); neighbours and spatial (cell lists; the spatial
+layer, all pairs or cell lists, behind one interface); simulator (state, step, rollouts);
+devices (the batch over CPU cores or GPUs, the execution config).
 
 The names above are loaded on first use, so that importing `cdmjax.swarm.devices`
 (which the commands do to split the CPU into devices before JAX starts) does not

@@ -47,11 +47,9 @@ OPERATIONS = ("shared", "log1p", "wrap_angle", "threefry", "tiles", "nearest_hit
 # The conditionals of one step under the plain policy, and why each remains: the step
 # index is shared by the batch, so an event's work is skipped at the steps between.
 PLAIN_STEP_CONDITIONALS = ("the proximity poll, every proximity_period", "the broadcast round, every broadcast_period")
-# Those the grid adds (SimConfig.neighbours "grid"; the contact solver, body_model
-# "contact", adds one a pass): each a batch's own, taken rarely.
-PLAIN_GRID_CONDITIONALS = ("the rays' lists rebuilt, once a robot moved half the skin",
-                           "the rays by all pairs, when a list or row overflowed",
-                           "the broadcast round by all pairs, when a list or row overflowed")
+# The one the cell lists add (cdmjax/swarm/spatial.py): a batch's own, taken about every
+# tenth step. A list or row that overflows has no fallback in the step: its run runs again.
+PLAIN_GRID_CONDITIONALS = ("the rays' lists rebuilt, once a robot moved half the skin",)
 
 
 def check(policy: str) -> str:

@@ -29,6 +29,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from cdmjax.swarm import backend
+from cdmjax.swarm.spatial import Spatial
 
 BATCH = "batch"
 _FLAG = "--xla_force_host_platform_device_count"
@@ -150,17 +151,22 @@ class Execution:
         policy: the forms of the step's backend-sensitive operations
             (cdmjax/swarm/backend.py): "cpu", "plain", or "auto" ("cpu" on a CPU,
             "plain" on a GPU). The same results whichever.
+        spatial: how robots find their neighbours (cdmjax/swarm/spatial.py: all pairs
+            or cell lists, and the cell lists' capacities). The same results whichever.
     """
 
     block_size: int | None | str = AUTO
     shard: bool = True
     policy: str = AUTO
+    spatial: Spatial = Spatial()
 
     def __post_init__(self):
         b = self.block_size
         if not (b is None or b == AUTO or (isinstance(b, int) and not isinstance(b, bool) and b >= 1)):
             raise ValueError(f"block_size must be a positive int, None or {AUTO!r}; got {b!r}")
         backend.check(self.policy)  # a clear error for an unknown policy (before JAX starts)
+        if not isinstance(self.spatial, Spatial):
+            raise TypeError(f"spatial must be a Spatial, got {type(self.spatial).__name__}")
 
     def resolved(self) -> "Execution":
         """This execution with each "auto" replaced by the default backend's choice."""

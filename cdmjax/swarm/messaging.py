@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import functools
+from typing import Any
 
-import jax
 import jax.numpy as jnp
 from flax import struct
 
-from cdmjax.swarm import backend, neighbours
+from cdmjax.swarm import backend
 from cdmjax.swarm.layout import filled_slots, off_diagonal, trailing
 
 
@@ -28,6 +28,36 @@ class Queue:
     ops: jnp.ndarray
     quals: jnp.ndarray
     count: jnp.ndarray
+
+
+@struct.dataclass
+class Heard:
+    """Who hears whom in one broadcast round, as the neighbour search found it
+    (cdmjax/swarm/spatial.py): one of
+
+    Attributes:
+        mask: (N, N, *batch) bool, mask[i, j]: robot i hears robot j (all pairs).
+        senders: (N, C, *batch) int32, the senders robot i hears, each once, in any
+            order, n (the swarm size) in the other entries (a cell list).
+    """
+
+    mask: Any = None
+    senders: Any = None
+
+
+def heard_mask(sender, listener, in_range) -> jnp.ndarray:
+    """(N, N, *batch) bool: listener i hears sender j != i within range (in_range (N, N, *batch))."""
+    n, nb = sender.shape[0], sender.ndim - 1
+    return listener[:, None] & sender[None, :] & in_range & off_diagonal(n, nb)
+
+
+def receive(queue: Queue, opinion, heard: Heard, refresh: bool = False, quality=None) -> Queue:
+    """The queues after a broadcast round from who hears whom (`deliver` from a mask,
+    `deliver_heard` from the senders' lists: the same queues)."""
+    if heard.senders is not None:
+        return deliver_heard(queue, opinion, heard.senders, refresh, quality)
+    return Queue(*backend.deliver_round(queue.ids, queue.ops, queue.quals, queue.count, opinion, heard.mask, refresh,
+                                        quality))
 
 
 def empty(n: int, q: int) -> Queue:
@@ -64,10 +94,7 @@ def deliver(queue: Queue, opinion, sender, listener, in_range, refresh: bool = F
         the queues after the round (`backend.deliver_round`: who hears whom is the
         model's, the round's delivery into the ring buffers takes the backend's form).
     """
-    n, nb = opinion.shape[0], opinion.ndim - 1
-    heard = listener[:, None] & sender[None, :] & in_range & off_diagonal(n, nb)  # (N, N, *b): i hears j
-    return Queue(*backend.deliver_round(queue.ids, queue.ops, queue.quals, queue.count, opinion, heard, refresh,
-                                        quality))
+    return receive(queue, opinion, Heard(mask=heard_mask(sender, listener, in_range)), refresh, quality)
 
 
 def clear(queue: Queue, mask) -> Queue:
@@ -139,20 +166,3 @@ def deliver_heard(queue: Queue, opinion, heard, refresh: bool = False, quality=N
         if quality is not None:
             queue_quals = jnp.where(hit, of(quality, below)[:, None], queue_quals).astype(queue_quals.dtype)
     return Queue(queue_ids, queue_ops, queue_quals, queue_count + n_new)
-
-
-def deliver_by_rows(queue: Queue, opinion, sender, listener, position, comm_range, refresh: bool = False,
-                    quality=None) -> Queue:
-    """`deliver` over all pairs, a few listeners at a time (neighbours.by_rows): each
-    listener's row of the round from every robot it hears (`deliver_heard`), so the same
-    queues in memory of a few rows. The fallback of a round whose cell list overflows."""
-    n, nb = position.shape[0], position.ndim - 2
-    every = trailing(jnp.arange(n, dtype=jnp.int32), nb)[None]  # (1, j, 1...)
-
-    def row(i):  # listener i's queue after the round, with a leading axis of one
-        rx, ry = position[None, :, 0] - position[i, 0][None, None], position[None, :, 1] - position[i, 1][None, None]
-        hears = (rx * rx + ry * ry <= comm_range**2) & (every != i) & sender[None] & listener[i][None, None]
-        mine = jax.tree_util.tree_map(lambda x: x[i][None], queue)
-        return deliver_heard(mine, opinion, jnp.where(hears, every, n), refresh, quality)
-
-    return jax.tree_util.tree_map(lambda x: x[:, 0], neighbours.by_rows(row, n))

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
 from flax import struct
 
@@ -10,7 +9,7 @@ from cdmjax.config import ModelParams, SimConfig
 from cdmjax.swarm import backend, neighbours
 from cdmjax.swarm.numerics import pick, sincos, split_uniform
 from cdmjax.swarm.rng import exponential
-from cdmjax.swarm.layout import off_diagonal, trailing
+from cdmjax.swarm.layout import off_diagonal
 
 STRAIGHT, ROTATE, AVOID, UNSTUCK = 0, 1, 2, 3
 
@@ -113,10 +112,13 @@ def _walk_transition(walk: Walk, u, coin, u2, params: ModelParams) -> Walk:
                         turn_dir=jnp.where(to_rotate, coin, walk.turn_dir))
 
 
-def act(walk: Walk, body: Body, params: ModelParams, config: SimConfig, near=None) -> tuple[Walk, Body]:
-    """Apply one step of the current walk state to the bodies (`near`: the rays'
-    neighbour lists, which the contact solver uses while they hold every robot within
-    contact distance; the same positions as without them)."""
+def act(walk: Walk, body: Body, params: ModelParams, config: SimConfig, near=None, search=None):
+    """Apply one step of the current walk state to the bodies: (walk, body, stale).
+
+    The contact solver (body_model "contact") finds the pairs in contact by the spatial
+    layer's query (`search.contact_lists` of the rays' lists `near`; every pair without
+    a `search`); `stale`, (*batch) bool or None, says where the lists may have missed a
+    pair (the spatial layer then runs that swarm again)."""
     dt = config.dt
     motion, heading = walk.mode, body.heading
     straight = motion == STRAIGHT
@@ -144,37 +146,26 @@ def act(walk: Walk, body: Body, params: ModelParams, config: SimConfig, near=Non
         step = params.speed * dt * jnp.stack([cos_h, sin_h], axis=1)
         proposed = position + jnp.where(straight[:, None], step, 0.0)
     r, size = params.robot_radius, params.arena_size
+    stale = None
     if config.body_model == "overlap":
         inside = jnp.all((proposed >= r) & (proposed <= size - r), axis=1)
         position = jnp.where(inside[:, None], proposed, position)
     else:
         position = proposed
-        # the lists hold every pair in contact while no robot moved more than this
-        margin = 0.5 * (neighbours.radius(params, config.neighbour_skin) - 2 * r) if near is not None else None
         for _ in range(config.contact_passes):
-            if near is None:
-                position = resolve_contacts(position, params)
-            else:
-                position = jax.lax.cond(neighbours.fresh(near, position, margin) & ~jnp.any(near.overflow),
-                                        lambda p: resolve_contacts(p, params, near),
-                                        lambda p: resolve_contacts(p, params, by_rows=True), position)
-    return walk, Body(position, heading, sin_h, cos_h)
+            lists, missed = (None, None) if search is None else search.contact_lists(near, position, params)
+            position = resolve_contacts(position, params, lists)
+            stale = missed if stale is None or missed is None else stale | missed
+    return walk, Body(position, heading, sin_h, cos_h), stale
 
 
-def resolve_contacts(position: jnp.ndarray, params: ModelParams, near=None, by_rows: bool = False) -> jnp.ndarray:
+def resolve_contacts(position: jnp.ndarray, params: ModelParams, near=None) -> jnp.ndarray:
     """Push overlapping bodies apart along their centre line, then keep them inside the walls.
 
     position (N, 2, *batch); `near`: neighbour lists holding every robot within contact
-    distance, to test those pairs only; `by_rows`: every pair, a few robots at a time
-    (neighbours.by_rows), the same pushes in memory of a few rows."""
+    distance, to test those pairs only (None: every pair)."""
     r, size = params.robot_radius, params.arena_size
     n, nb = position.shape[0], position.ndim - 2
-    if by_rows:  # robot i's push from every robot: row i of the pairs below
-        def push_on(i):
-            rel = position[i][None, None] - position[None]  # (1, j, 2, *batch): i minus j
-            return _push(rel, trailing(jnp.arange(n) != i, nb)[None], r)[0]
-
-        return jnp.clip(position + neighbours.by_rows(push_on, n), r, size - r)
     if near is None:
         rel = position[:, None] - position[None, :]  # (i, j, 2, *batch): i minus j
         others = off_diagonal(n, nb)

@@ -1,5 +1,5 @@
-"""The spatial neighbour search of large swarms (SimConfig.neighbours "grid"): cell
-lists, the neighbour lists built from them, and all pairs a few rows at a time.
+"""Cell lists and the neighbour lists built from them: the grid of the spatial layer
+(cdmjax/swarm/spatial.py).
 
 The rays of robot i can only hit a robot whose centre lies within ray_range +
 robot_radius of i, and two bodies touch only within 2 robot_radius. A list keeps, per
@@ -8,18 +8,16 @@ it was built; while no robot has moved more than skin / 2 since then, every robo
 within reach is on its list, so the rays traced against the list give the same hits
 within range as against all robots (see sensors.proximity for what may differ beyond
 it), and the contact solver, while every robot is within (reach + skin - 2
-robot_radius) / 2 of its anchor, the same pushes. A list is rebuilt when a robot has
-moved further. The broadcast finds, at every round, the senders within comm_range of
-each robot and delivers from them (messaging.deliver_heard).
+robot_radius) / 2 of its anchor, the same pushes. The broadcast finds, at every round,
+the senders within comm_range of each robot (`within`; messaging.deliver_heard).
 
 Both come from a cell list (`within`): the arena cut into squares of at least the
 search radius, robots sorted by cell, each robot's candidates the robots of its own and
 the eight adjacent cells: O(N) work per swarm at constant density; the lists keep them
 in ascending index (`build_grid`). Capacities are fixed (the robots a row of three
-cells holds, the slots of a list); where one is exceeded somewhere in a batch, that
-batch's poll or round runs all pairs instead (`by_rows`, O(N) memory per row), and the
-swarms whose lists or cells overflowed count it (RunResult.neighbour_overflows), so no
-neighbour is ever lost and the outcomes are those of all pairs, bit for bit.
+cells holds, the slots of a list); where one is exceeded, the swarm's `overflow` flag
+says that a robot may be missing, and the spatial layer runs that swarm again with
+larger ones.
 """
 
 from __future__ import annotations
@@ -32,10 +30,6 @@ from flax import struct
 
 from cdmjax.swarm import backend
 from cdmjax.swarm.layout import trailing
-
-# robots whose rows of an all-pairs fallback are computed together (`by_rows`)
-ROWS = 8
-
 
 @struct.dataclass
 class Near:
@@ -152,8 +146,8 @@ def build_grid(position: jnp.ndarray, radius, slots: int, arena_size, max_cells:
     """The lists of `build` from a cell list (`within`): the same lists, O(N) work per
     swarm. The robots within `radius` are inserted into the list in ascending index, the
     first `slots` kept, as `build` has them; where that could miss a robot (`within`'s
-    overflow, or more than `slots` robots within `radius`), `overflow` is set, so that
-    the caller uses all pairs for that swarm's batch. `slots`: static."""
+    overflow, or more than `slots` robots within `radius`), the swarm's
+    `overflow` is set. `slots`: static."""
     n, batch = position.shape[0], position.shape[2:]
     found, crowded = within(position, radius, arena_size, max_cells, capacity)
     found = found.reshape(n, 3 * capacity, -1)
@@ -173,19 +167,6 @@ def build_grid(position: jnp.ndarray, radius, slots: int, arena_size, max_cells:
                 valid=(m < n_close[:, None]).reshape((n, slots) + batch), anchor=position, overflow=overflow)
 
 
-def lists(position: jnp.ndarray, params, config) -> Near:
-    """The rays' and the contact solver's lists a SimConfig asks for, from a cell list."""
-    return build_grid(position, radius(params, config.neighbour_skin), config.neighbour_slots, params.arena_size,
-                      grid_cells(config.n_robots), config.neighbour_capacity)
-
-
-def by_rows(row, n: int, rows: int = ROWS):
-    """`jnp.stack([row(i) for i in range(n)])`, a pytree of robot i's row of an all-pairs
-    computation, computed `rows` robots at a time (`lax.map`): the arithmetic of all
-    pairs in memory of `rows` rows. The fallback of a poll or round whose lists overflow."""
-    return jax.lax.map(row, jnp.arange(n, dtype=jnp.int32), batch_size=min(rows, n))
-
-
 def ray_reach(params):
     """How far from a robot's centre another robot's centre can be for a ray to hit it."""
     return params.ray_range + params.robot_radius
@@ -196,12 +177,17 @@ def radius(params, skin):
     return ray_reach(params) + skin
 
 
-def fresh(near: Near, position: jnp.ndarray, margin) -> jnp.ndarray:
-    """Scalar bool: no robot of the whole batch has moved more than `margin` since the
-    lists were built; with margin (list radius - d) / 2 the lists still hold every pair
-    within d (d = ray_reach: margin skin / 2)."""
+def fresh_runs(near: Near, position: jnp.ndarray, margin) -> jnp.ndarray:
+    """(*batch) bool: no robot of the swarm has moved more than `margin` since its lists
+    were built; with margin (list radius - d) / 2 the lists still hold every pair within
+    d (d = ray_reach: margin skin / 2)."""
     d = position - near.anchor
-    return jnp.all(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] <= margin ** 2)
+    return jnp.all(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] <= margin ** 2, axis=0)
+
+
+def fresh(near: Near, position: jnp.ndarray, margin) -> jnp.ndarray:
+    """Scalar bool: `fresh_runs` of every swarm of the batch."""
+    return jnp.all(fresh_runs(near, position, margin))
 
 
 def offsets(position: jnp.ndarray, near: Near):

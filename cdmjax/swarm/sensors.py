@@ -6,11 +6,10 @@ axes (the x/y component, the ray), then any batch axes of independent swarms.
 
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
 
 from cdmjax.swarm import backend, neighbours
-from cdmjax.config import ModelParams, SimConfig
+from cdmjax.config import ModelParams
 from cdmjax.swarm.layout import off_diagonal, trailing
 from cdmjax.swarm.numerics import sincos
 
@@ -35,8 +34,7 @@ def robot_offsets(position, radius):
     return _pairs(*pair_offsets(position), radius)
 
 
-def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams, heading_sincos=None, near=None,
-              by_rows: bool = False):
+def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams, heading_sincos=None, near=None):
     """Nearest hit along each proximity ray of every robot of a swarm.
 
     Args:
@@ -49,8 +47,6 @@ def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams, 
             ray_range, `detected`, and `nearest` where detected are the same; a
             distance beyond ray_range may be larger (a far robot not listed), so
             `nearest` of a robot that detects nothing may differ (it is not used then).
-        by_rows: (static) every robot against every robot, a few robots' rays at a
-            time (neighbours.by_rows): all pairs' values, in memory of a few rows.
     Returns:
         distance: (N, R, *batch) distance from the robot centre to the nearest wall or
             other robot body along each ray (a large number when nothing is in range).
@@ -81,7 +77,7 @@ def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams, 
 
     # Other robots: |p + s d - c| = r  ->  s = b - sqrt(b^2 - c2), b = d.(c - p); j runs
     # over all robots, or over the listed neighbours.
-    def trace(rx, ry, c2, others, dx=dx, dy=dy):  # the hits (R, i, j, *batch) of rays dx, dy (R, i, *batch) on robots j
+    def trace(rx, ry, c2, others):  # the hits (R, i, j, *batch) of rays dx, dy (R, i, *batch) on robots j
         b = dx[:, :, None] * rx[None] + dy[:, :, None] * ry[None]
         disc = b * b - c2
         s = jnp.where(c2 < 0, 0.0, b - jnp.sqrt(jnp.maximum(disc, 0.0)))
@@ -98,15 +94,7 @@ def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams, 
             rx, ry, c2 = _pairs(rx, ry, params.robot_radius)
         return jnp.minimum(d_wall, jnp.min(trace(rx, ry, c2, others), axis=2))
 
-    def row(i):  # robot i's rays against every robot: row i of all_pairs, (R, *batch)
-        others = trailing(jnp.arange(n) != i, nb)[None]  # (1, j, 1...)
-        rx, ry, c2 = _pairs(px[None] - px[i][None, None], py[None] - py[i][None, None], params.robot_radius)
-        hits = trace(rx, ry, c2, others, dx[:, i][:, None], dy[:, i][:, None])  # (R, 1, j, *batch)
-        return jnp.minimum(d_wall[:, i], jnp.min(hits, axis=2)[:, 0])
-
-    if by_rows:
-        distance = jnp.moveaxis(neighbours.by_rows(row, n), 0, 1)
-    elif near is None:
+    if near is None:
         distance = backend.nearest_hits(position, neighbours.ray_reach(params), params.robot_radius, trace, all_pairs,
                                         d_wall)
     else:
@@ -114,21 +102,6 @@ def proximity(position: jnp.ndarray, heading: jnp.ndarray, params: ModelParams, 
     detected = jnp.any(distance <= params.ray_range, axis=0)
     nearest = jnp.argmin(distance, axis=0).astype(jnp.int32)
     return jnp.moveaxis(distance, 0, 1), detected, nearest
-
-
-def poll(position, heading, params: ModelParams, config: SimConfig, heading_sincos=None, near=None):
-    """One poll of the proximity rays: `proximity`'s (distance, detected, nearest) and the
-    rays' neighbour lists (None without them: SimConfig.grid false). The lists are
-    rebuilt once a robot moved too far, and the rays traced against every robot, by
-    rows, while a list overflows: the same readings as without lists."""
-    if near is None:
-        return (*proximity(position, heading, params, heading_sincos), None)
-    near = jax.lax.cond(neighbours.fresh(near, position, 0.5 * config.neighbour_skin), lambda: near,
-                        lambda: neighbours.lists(position, params, config))
-    reading = jax.lax.cond(jnp.any(near.overflow),
-                           lambda: proximity(position, heading, params, heading_sincos, by_rows=True),
-                           lambda: proximity(position, heading, params, heading_sincos, near))
-    return (*reading, near)
 
 
 def ir_readings(distance: jnp.ndarray, params: ModelParams) -> jnp.ndarray:

@@ -14,11 +14,15 @@ The step is written as the model: its few operations whose fast form differs bet
 backends are named calls of `cdmjax/swarm/backend.py` (the plain form, what a GPU runs,
 or the CPU's in cdmjax/swarm/cpu.py, bit for bit the same). The step traces its body
 inside `backend.use(policy, t)`, the policy the `Execution` resolved; no function of
-the model takes the backend as an argument.
+the model takes the backend as an argument. Who is near whom (the rays' targets, the
+pairs in contact, who hears whom) is one query each of the spatial layer
+(cdmjax/swarm/spatial.py), all pairs or cell lists, the `Execution`'s choice too; a run
+whose cell lists overflowed runs again with larger ones (`with_larger_capacities`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from functools import partial
 from typing import Any, Callable, NamedTuple
@@ -29,8 +33,9 @@ import numpy as np
 from flax import struct
 from jax.sharding import PartitionSpec
 
-from cdmjax.swarm import backend, devices, messaging, motion, neighbours, numerics, phases, rng, sensors
+from cdmjax.swarm import backend, devices, messaging, motion, numerics, phases, rng, sensors
 from cdmjax.swarm.arena import Setting
+from cdmjax.swarm.spatial import ALL_PAIRS, Spatial
 from cdmjax.config import ModelParams, SimConfig, validate_duration
 from cdmjax.mechanisms import Mechanism, make_inputs
 from cdmjax.mechanisms.base import unsure_of
@@ -52,11 +57,11 @@ class SwarmState:
         queue: message queues (messaging.Queue).
         key: the run's PRNG key (fixed; each step's numbers are hashed from it and the
             step index, cdmjax/swarm/rng.py).
-        near: the proximity rays' neighbour lists (neighbours.Near) when config.grid,
-            else None.
-        overflows: (*batch) int32, the polls and broadcast rounds at which the swarm's
-            lists or cells overflowed, so that its batch ran all pairs (config.grid;
-            else None).
+        near: the rays' and the contacts' neighbour lists (neighbours.Near) where the
+            spatial layer keeps them (cdmjax/swarm/spatial.py), else None.
+        overflows: (*batch) int32, the queries of the spatial layer (polls, contact
+            passes, broadcast rounds) at which the swarm's lists or cells may have
+            missed a robot (with lists; else None).
         memory: the mechanism's per-robot memory (Mechanism.memory; `initial_memory`),
             each leaf (N, *leaf, *batch); None for a mechanism without one.
     """
@@ -118,9 +123,10 @@ class RunResult:
             (simulate's `late_window`); without one, equal to final_correct_fraction.
         steps: steps simulated (smaller than the duration when stopped early: then the
             steps of the runs simulated together with it, its device's share or block).
-        neighbour_overflows: the polls and broadcast rounds at which the run's neighbour
-            lists or cells overflowed, so that all pairs ran for its batch instead
-            (SimConfig.grid; always 0 without the grid).
+        neighbour_overflows: the queries of the spatial layer at which the run's
+            neighbour lists or cells may have missed a robot at the capacities it was
+            first run with (cdmjax/swarm/spatial.py); such a run was run again with
+            larger ones, so that its outcome is all pairs'. Always 0 without lists.
     """
 
     consensus_time: jnp.ndarray
@@ -134,8 +140,11 @@ class RunResult:
     neighbour_overflows: jnp.ndarray
 
 
-def reset(key: jax.Array, setting: Setting, config: SimConfig, params: ModelParams) -> SwarmState:
-    """Initial state of one swarm: straight motion, exploring, empty queues."""
+def reset(key: jax.Array, setting: Setting, config: SimConfig, params: ModelParams,
+          spatial: Spatial | None = None) -> SwarmState:
+    """Initial state of one swarm: straight motion, exploring, empty queues (and the
+    neighbour lists of the spatial layer `spatial`, default Spatial(), if it keeps any)."""
+    search = (spatial or Spatial()).search(config.n_robots)
     n, q = config.n_robots, config.queue_size
     k_run, k_str, k_exp = jax.random.split(key, 3)
     zeros = jnp.zeros((n,), jnp.float32)
@@ -156,37 +165,40 @@ def reset(key: jax.Array, setting: Setting, config: SimConfig, params: ModelPara
         phase=phases.start(jax.random.uniform(k_exp, (n,)), params),
         queue=messaging.empty(n, q),
         key=k_run,
-        near=neighbours.lists(setting.position.astype(jnp.float32), params, config) if config.grid else None,
-        overflows=jnp.int32(0) if config.grid else None,
+        near=search.initial_lists(setting.position.astype(jnp.float32), params),
+        overflows=jnp.int32(0) if search.listed else None,
     )
 
 
 def step(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: Mechanism,
-         config: SimConfig, params: ModelParams, with_inputs: bool = False, policy: str = backend.AUTO):
+         config: SimConfig, params: ModelParams, with_inputs: bool = False, policy: str = backend.AUTO,
+         spatial: Spatial | None = None):
     """Advance a swarm (or a batch of swarms, batch axis last) by one step of config.dt.
 
     `t` is the 0-based step index; the step's random numbers are hashed from the run's
     key and `t` (cdmjax/swarm/rng.py). `setting` has the state's layout (pattern
     (G, G, *batch)); `mech_params` has a leading batch axis and is what the mechanism's
     `fn` takes (`Mechanism.prepared` of the runs' params). `policy`: the backend's forms
-    (cdmjax/swarm/backend.py; the same state whichever). Returns the new state (and,
-    when `with_inputs`, the (decided, inputs) of this step). Batches itself: refuses
+    (cdmjax/swarm/backend.py; the same state whichever); `spatial`: the neighbour search
+    the state was `reset` with (default Spatial()). Returns the new state (and, when
+    `with_inputs`, the (decided, inputs) of this step). Batches itself: refuses
     `jax.vmap` (`unbatched`).
     """
     state, t, setting, mech_params = unbatched((state, t, setting, mech_params))
-    return _step_at(state, t, setting, mech_params, mechanism, config, params, with_inputs, policy)
+    search = (spatial or Spatial()).search(config.n_robots)
+    return _step_at(state, t, setting, mech_params, mechanism, config, params, search, with_inputs, policy)
 
 
 def _step_at(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: Mechanism,
-             config: SimConfig, params: ModelParams, with_inputs: bool = False, policy: str = backend.AUTO):
-    """`step` (without its vmap guard: what the rollouts call)."""
+             config: SimConfig, params: ModelParams, search, with_inputs: bool = False, policy: str = backend.AUTO):
+    """`step` with its spatial layer's interface `search` (without the vmap guard: what the rollouts call)."""
     n = config.n_robots
     with backend.use(policy, t):
         u_motion, u_decision = rng.step_uniforms(state.key, t, n)
         words = _Words(lambda: rng.step_mechanism_words(state.key, t, n),
                        lambda robot, swarm: rng.mechanism_words_at(state.key, t, robot, swarm))
-        return _step(state, t, setting, mech_params, mechanism, config, params, u_motion, u_decision, words,
-                     with_inputs)
+        return _step(state, t, setting, mech_params, mechanism, config, params, search, u_motion, u_decision,
+                     words, with_inputs)
 
 
 @jax.custom_batching.custom_vmap
@@ -207,14 +219,15 @@ def _refuse_vmap(axis_size, in_batched, tree):
 
 def step_with_noise(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: Mechanism,
                     config: SimConfig, params: ModelParams, u_motion, u_decision, mech_keys,
-                    with_inputs: bool = False, policy: str = backend.AUTO):
+                    with_inputs: bool = False, policy: str = backend.AUTO, spatial: Spatial | None = None):
     """`step` with its random numbers given: (N, *batch) uniforms for motion and decision
     events, and (N, *batch, 2) raw PRNG keys of the robots' decisions."""
+    search = (spatial or Spatial()).search(config.n_robots)
     words = _Words(lambda: jnp.moveaxis(mech_keys, -1, 0),
                    lambda robot, swarm: jnp.moveaxis(mech_keys[robot, swarm], -1, 0))
     with backend.use(policy, t):
-        return _step(state, t, setting, mech_params, mechanism, config, params, u_motion, u_decision, words,
-                     with_inputs)
+        return _step(state, t, setting, mech_params, mechanism, config, params, search, u_motion, u_decision,
+                     words, with_inputs)
 
 
 class _Words(NamedTuple):
@@ -227,19 +240,22 @@ class _Words(NamedTuple):
 
 
 def _step(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: Mechanism, config: SimConfig,
-          params: ModelParams, u_motion, u_decision, words: _Words, with_inputs: bool = False):
+          params: ModelParams, search, u_motion, u_decision, words: _Words, with_inputs: bool = False):
     """One step of the model, in its order: sense, walk, move, ground, phase, broadcast,
-    decide, restart (`step_with_noise` with the decisions' keys as `_Words`)."""
+    decide, restart (`step_with_noise` with the decisions' keys as `_Words`; `search`,
+    the spatial layer's interface)."""
     if mechanism.memory is not None and state.memory is None:
         raise ValueError(f"mechanism {mechanism.name!r} keeps a memory: give the state one "
                          "(state.replace(memory=simulator.initial_memory(mechanism, mech_params, n_robots, batch)))")
-    walk, near, overflows = _sense(state, t, config, params)
+    walk, near, overflows = _sense(state, t, config, params, search)
     walk = motion.transition(walk, u_motion, state.body.heading, params, config)
-    walk, body = motion.act(walk, state.body, params, config, near)
+    walk, body, stale = motion.act(walk, state.body, params, config, near, search if search.listed else None)
+    if stale is not None:
+        overflows = overflows + stale
     g = sensors.ground(body.position, setting.pattern, params)
     phase, roles = phases.advance(state.phase, state.opinion, g, _due(t, config, config.ground_period), params,
                                   config)
-    queue, overflows = _broadcast(state, t, body, roles, mechanism, config, params, overflows)
+    queue, overflows = _broadcast(state, t, body, roles, mechanism, config, params, search, overflows)
     if mechanism.memory is None:
         decided, memory = _decisions(mechanism, roles.deciding, words, queue, g, state.opinion, state.phase.quality,
                                      mech_params, config.queue_size, config.decision_window), None
@@ -277,15 +293,16 @@ def _on_schedule(t, config: SimConfig, period: float, event, state):
     return jax.lax.cond(_due(t, config, period), event, lambda s: s, state)
 
 
-def _sense(state: SwarmState, t, config: SimConfig, params: ModelParams):
+def _sense(state: SwarmState, t, config: SimConfig, params: ModelParams, search):
     """The proximity sensors, polled every proximity_period (the reading held in between):
-    the walk with the new reading, the rays' neighbour lists and the overflow counts
-    (None without lists)."""
+    the walk with the new reading, the rays' neighbour lists (the spatial layer's query,
+    None without lists) and the overflow counts, with this poll's."""
     def poll(walk_near):
         walk, near, overflows = walk_near
         body = state.body
-        distance, detected, nearest, near = sensors.poll(body.position, body.heading, params, config,
-                                                         (body.sin_heading, body.cos_heading), near)
+        near = search.rays_lists(near, body.position, params)
+        distance, detected, nearest = sensors.proximity(body.position, body.heading, params,
+                                                        (body.sin_heading, body.cos_heading), near)
         if config.vector_avoidance:  # the reading is the pivot decision and its direction
             detected, nearest = sensors.vector_reading(distance, params)
         if near is not None:
@@ -296,38 +313,20 @@ def _sense(state: SwarmState, t, config: SimConfig, params: ModelParams):
 
 
 def _broadcast(state: SwarmState, t, body: motion.Body, roles: phases.Roles, mechanism: Mechanism,
-               config: SimConfig, params: ModelParams, overflows):
+               config: SimConfig, params: ModelParams, search, overflows):
     """The queues after this step's broadcast round (every broadcast_period, after the
     move): each sender's opinion (and, for a mechanism that uses them, its quality) to
-    every listener within comm_range; and the overflow counts, with this round's."""
+    every listener within comm_range, found by the spatial layer's query; and the
+    overflow counts, with this round's."""
     quality = state.phase.quality if mechanism.uses_quality else None
 
-    def round_(queue):
-        in_range = sensors.within_range(body.position, params.comm_range)
-        return messaging.deliver(queue, state.opinion, roles.sender, roles.listener, in_range,
-                                 refresh=config.refresh_known_sender, quality=quality)
-
-    if not config.grid:
-        return _on_schedule(t, config, config.broadcast_period, round_, state.queue), overflows
-
-    def grid_round(queue_overflows):  # the same round from the senders within range, found by a cell list
+    def round_(queue_overflows):
         queue, overflows = queue_overflows
-        found, overflow = neighbours.within(body.position, params.comm_range, params.arena_size,
-                                            neighbours.grid_cells(config.n_robots), config.comm_capacity,
-                                            roles.sender)
+        heard, overflow = search.hearing(body.position, params, roles.sender, roles.listener)
+        queue = messaging.receive(queue, state.opinion, heard, refresh=config.refresh_known_sender, quality=quality)
+        return queue, (overflows if overflow is None else overflows + overflow)
 
-        def all_pairs(queue):  # a few listeners at a time
-            return messaging.deliver_by_rows(queue, state.opinion, roles.sender, roles.listener, body.position,
-                                             params.comm_range, refresh=config.refresh_known_sender, quality=quality)
-
-        def from_cells(queue):
-            heard = jnp.where(roles.listener[:, None], found, config.n_robots)
-            return messaging.deliver_heard(queue, state.opinion, heard, refresh=config.refresh_known_sender,
-                                           quality=quality)
-
-        return jax.lax.cond(jnp.any(overflow), all_pairs, from_cells, queue), overflows + overflow
-
-    return _on_schedule(t, config, config.broadcast_period, grid_round, (state.queue, overflows))
+    return _on_schedule(t, config, config.broadcast_period, round_, (state.queue, overflows))
 
 
 def _decisions(mechanism: Mechanism, deciding, words: _Words, queue: messaging.Queue, g, o, own_quality,
@@ -557,7 +556,37 @@ def simulate(
     inputs = devices.pad_to((settings, keys, (mech_params, run_params)), b, padded)
     result = _simulate(mechanism, config, bool(early_stop), int(chunk_steps), execution, late_steps > 0, *inputs,
                        params, (jnp.int32(n_steps), jnp.int32(late_steps)))
-    return result if padded == b else jax.tree_util.tree_map(lambda x: x[:b], result)
+    result = result if padded == b else jax.tree_util.tree_map(lambda x: x[:b], result)
+
+    def again(spatial, idx):  # the runs idx (None: all) with another spatial layer
+        take = (lambda tree: tree) if idx is None else (lambda tree: jax.tree_util.tree_map(lambda x: x[idx], tree))
+        return simulate(mechanism, take(settings), take(keys), config, params, duration, take(mech_params),
+                        early_stop, chunk_steps, dataclasses.replace(execution, spatial=spatial), take(run_params),
+                        late_window)
+
+    return with_larger_capacities(result, execution.spatial, config.n_robots, again)
+
+
+def with_larger_capacities(result: RunResult, spatial: Spatial, n_robots: int, again) -> RunResult:
+    """`result` with the runs whose spatial layer overflowed (RunResult.neighbour_overflows)
+    replaced by `again(spatial', idx)`, the results of runs idx (None: all) with the
+    setting spatial': `Spatial.larger` (which overflows in turn are run again by it),
+    or, inside a trace (no host round trip), all pairs for the whole batch where any
+    run overflowed. A run's outcome does not depend on the batch it is in (tested), so
+    each is the outcome its own run without overflow, all pairs', gives; its
+    neighbour_overflows stay those of the first attempt."""
+    if not spatial.grid(n_robots):
+        return result
+    counts = result.neighbour_overflows
+    if isinstance(counts, jax.core.Tracer):
+        all_pairs = dataclasses.replace(spatial, method=ALL_PAIRS)
+        redone = jax.lax.cond(jnp.any(counts > 0), lambda: again(all_pairs, None), lambda: result)
+        return redone.replace(neighbour_overflows=counts)
+    idx = np.flatnonzero(np.asarray(counts) > 0)
+    if idx.size == 0:
+        return result
+    redone = again(spatial.larger(n_robots), idx)
+    return jax.tree_util.tree_map(lambda r, a: r.at[idx].set(a), result, redone).replace(neighbour_overflows=counts)
 
 
 def _unsure_before_launch(mechanism: Mechanism, mech_params, queue_max: int) -> np.ndarray | None:
@@ -644,13 +673,15 @@ def batch_last(tree):
     return jax.tree_util.tree_map(lambda x: jnp.moveaxis(x, 0, -1) if x.ndim > 1 else x, tree)
 
 
-def start(keys, settings, config, params, run_params=None):
+def start(keys, settings, config, params, run_params=None, spatial: Spatial | None = None):
     """Initial states and trackers of a batch, and its settings, in the kernel's layout
-    (`run_params`: per-run ModelParams fields, leading axis, as `simulate` takes them)."""
+    (`run_params`: per-run ModelParams fields, leading axis, as `simulate` takes them;
+    `spatial`: the neighbour search, default Spatial())."""
     if run_params:
-        states = jax.vmap(lambda k, s, rp: reset(k, s, config, params.replace(**rp)))(keys, settings, run_params)
+        states = jax.vmap(lambda k, s, rp: reset(k, s, config, params.replace(**rp), spatial))(keys, settings,
+                                                                                              run_params)
     else:
-        states = jax.vmap(lambda k, s: reset(k, s, config, params))(keys, settings)
+        states = jax.vmap(lambda k, s: reset(k, s, config, params, spatial))(keys, settings)
     states = batch_last(states.replace(key=None)).replace(key=states.key)
     return states, init_tracker(keys.shape[:1]), batch_last(settings)
 
@@ -669,9 +700,11 @@ def with_form(mechanism: Mechanism, mech_params, queue_max: int, run):
                         lambda: run(mechanism, prepared))
 
 
-def _advance(mechanism, config, params, settings, mech_params, with_inputs=False, policy=backend.AUTO):
+def _advance(mechanism, config, params, settings, mech_params, spatial, with_inputs=False, policy=backend.AUTO):
     """step of a batch with its mechanism's params as `fn` takes them (`with_form`)."""
-    return lambda state, t: _step_at(state, t, settings, mech_params, mechanism, config, params, with_inputs, policy)
+    search = spatial.search(config.n_robots)
+    return lambda state, t: _step_at(state, t, settings, mech_params, mechanism, config, params, search, with_inputs,
+                                     policy)
 
 
 @partial(jax.jit, static_argnums=(0, 1, 2, 3, 4, 5))
@@ -696,7 +729,7 @@ def _simulate(mechanism, config, early_stop, chunk_steps, execution, late, setti
     padded, n_blocks = batch_layout(b, execution)
     assert padded == b, (b, padded)  # simulate pads
     rollout = partial(_rollout, mechanism, config, early_stop, chunk_steps, params=params, lengths=lengths,
-                      late=late, policy=execution.policy)
+                      late=late, policy=execution.policy, spatial=execution.spatial)
     inputs = (settings, keys, per_run)
 
     def local(inputs):  # one device's runs, block after block (one rollout without a block size)
@@ -715,10 +748,10 @@ def _simulate(mechanism, config, early_stop, chunk_steps, execution, late, setti
 
 
 def _rollout(mechanism, config, early_stop, chunk_steps, settings, keys, per_run, params, lengths, late,
-             policy=backend.AUTO):
+             policy=backend.AUTO, spatial: Spatial = Spatial()):
     """One batched rollout from the initial states to the RunResult (traced inside `_simulate`)."""
     mech_params, run_params = per_run
-    states, trackers, settings = start(keys, settings, config, params, run_params)
+    states, trackers, settings = start(keys, settings, config, params, run_params, spatial)
     if run_params:  # (B,) values broadcast against the batch-last axis of every step array
         params = params.replace(**run_params)
     n_steps, late_steps = lengths
@@ -727,7 +760,7 @@ def _rollout(mechanism, config, early_stop, chunk_steps, settings, keys, per_run
     init_states, init_trackers = states, trackers
 
     def run(mechanism, mech_params):
-        advance = _advance(mechanism, config, params, settings, mech_params, policy=policy)
+        advance = _advance(mechanism, config, params, settings, mech_params, spatial, policy=policy)
         init = (init_states.replace(memory=initial_memory(mechanism, mech_params, config.n_robots, keys.shape[0])),
                 init_trackers)
 
@@ -789,26 +822,36 @@ def trajectory(
     params: ModelParams,
     duration: float,
     mech_params: Any = None,
+    execution: devices.Execution | None = None,
 ) -> tuple[Trace, RunResult]:
-    """Simulate ONE setting (unbatched) and return its per-step Trace and result."""
+    """Simulate ONE setting (unbatched) and return its per-step Trace and result
+    (`execution`: its backend policy and spatial layer; default: the process's)."""
     n_steps = config.n_steps(validate_duration(duration))
     batch = jax.tree_util.tree_map(lambda x: x[None], setting)
     mp = None if mech_params is None else jax.tree_util.tree_map(lambda x: x[None], mech_params)
-    policy = devices.default_execution().resolved().policy
-    run = lambda form, s, k, p, _: _trajectory(form, config, n_steps, policy, s, k, p, params)  # noqa: E731
+    execution = (execution or devices.default_execution()).resolved()
     unsure = _unsure_before_launch(mechanism, mp, config.queue_size)
-    trace, result = (run(mechanism, batch, key[None], mp, None) if unsure is None
-                     else by_form(mechanism, unsure, batch, key[None], mp, None, run))  # one run: one call
+    spatial, first = execution.spatial, None
+    while True:  # again with larger capacities while the run overflows its spatial layer's
+        run = lambda form, s, k, p, _, sp=spatial: _trajectory(form, config, n_steps, execution.policy, sp, s, k, p,  # noqa: E731
+                                                               params)
+        trace, result = (run(mechanism, batch, key[None], mp, None) if unsure is None
+                         else by_form(mechanism, unsure, batch, key[None], mp, None, run))  # one run: one call
+        first = result.neighbour_overflows if first is None else first
+        if not (spatial.grid(config.n_robots) and int(result.neighbour_overflows[0]) > 0):
+            break
+        spatial = spatial.larger(config.n_robots)
     return (jax.tree_util.tree_map(lambda x: x[..., 0], trace),
-            jax.tree_util.tree_map(lambda x: x[0], result))
+            jax.tree_util.tree_map(lambda x: x[0], result.replace(neighbour_overflows=first)))
 
 
-@partial(jax.jit, static_argnums=(0, 1, 2, 3))
-def _trajectory(mechanism, config, n_steps, policy, settings, keys, mech_params, params):
-    states, trackers, settings = start(keys, settings, config, params)
+@partial(jax.jit, static_argnums=(0, 1, 2, 3, 4))
+def _trajectory(mechanism, config, n_steps, policy, spatial, settings, keys, mech_params, params):
+    states, trackers, settings = start(keys, settings, config, params, spatial=spatial)
 
     def run(mechanism, mech_params):
-        advance = _advance(mechanism, config, params, settings, mech_params, with_inputs=True, policy=policy)
+        advance = _advance(mechanism, config, params, settings, mech_params, spatial, with_inputs=True,
+                           policy=policy)
         states0 = states.replace(memory=initial_memory(mechanism, mech_params, config.n_robots, keys.shape[0]))
 
         def body(carry, t):
