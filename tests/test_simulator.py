@@ -86,6 +86,40 @@ def test_early_stop_is_exact_when_a_wrong_consensus_is_left(preset):
     assert float(alone.steps[0]) * preset.config.dt >= float(full.correct_time[0])
 
 
+def test_compacted_early_stop_keeps_the_metrics_and_gives_each_run_its_own_stop(preset):
+    """Early stop by compaction (Execution.compact): the same T_N, E_N and opinions as the
+    block's early stop; each run's steps and final fraction are those of the run early-
+    stopped alone (its block then stops when it does), and the batch shrinks through
+    the ladder of bucket sizes on the way (24 runs, buckets [24, 16] here)."""
+    s, keys = settings_and_keys(preset, 24, rho=0.52)
+    mech = mechanisms.get("vm")
+    blocked = devices.Execution(block_size=8)
+    compact = devices.Execution(block_size=8, compact=True)
+    assert len(simulator.bucket_sizes(24, compact.resolved())) >= 2
+    plain = simulator.simulate(mech, s, keys, preset.config, preset.params, 150.0, early_stop=True, chunk_steps=100,
+                               execution=blocked)
+    got = simulator.simulate(mech, s, keys, preset.config, preset.params, 150.0, early_stop=True, chunk_steps=100,
+                             execution=compact)
+    for f in ("consensus_time", "correct_time", "exit", "consensus_opinion", "consensus_correct"):
+        np.testing.assert_array_equal(np.asarray(getattr(got, f)), np.asarray(getattr(plain, f)), err_msg=f)
+    steps = np.asarray(got.steps)
+    assert steps.min() < steps.max() == 3000  # runs left at their own chunks; some ran to the end
+    assert (steps % 100 == 0).all() and (steps <= np.asarray(plain.steps)).all()
+    for i in (int(np.argmin(steps)), int(np.argmax(steps)), 5):  # alone, a run's block stops when it does
+        alone = simulator.simulate(mech, jax.tree_util.tree_map(lambda x: x[i:i + 1], s), keys[i:i + 1],
+                                   preset.config, preset.params, 150.0, early_stop=True, chunk_steps=100,
+                                   execution=blocked)
+        assert int(alone.steps[0]) == steps[i]
+        assert float(alone.final_correct_fraction[0]) == float(got.final_correct_fraction[i])
+
+
+def test_the_bucket_ladder_of_compaction():
+    one = devices.Execution(block_size=256, shard=False).resolved()  # one device: worked by hand
+    # 1000 in 4 blocks of 250; then 250, 63 and 16 runs, and 8, the smallest share of a device
+    assert simulator.bucket_sizes(1000, one) == [1000, 250, 63, 16, 8]
+    assert simulator.bucket_sizes(5, one) == [8]
+
+
 def test_absorbed_needs_agreeing_queues(preset):
     s, keys = settings_and_keys(preset, 2)
     state = jax.vmap(lambda k, x: simulator.reset(k, x, preset.config, preset.params))(keys, s)
@@ -314,6 +348,14 @@ def test_execution_is_checked_and_read_from_the_environment(monkeypatch):
     monkeypatch.setenv("CDMJAX_BLOCK", "many")
     with pytest.raises(ValueError, match="CDMJAX_BLOCK"):
         devices.Execution.from_env()
+    monkeypatch.delenv("CDMJAX_BLOCK")
+    monkeypatch.setenv("CDMJAX_COMPACT", "1")
+    assert devices.Execution.from_env() == devices.Execution(compact=True)
+    monkeypatch.setenv("CDMJAX_COMPACT", "yes")
+    with pytest.raises(ValueError, match="CDMJAX_COMPACT"):
+        devices.Execution.from_env()
+    with pytest.raises(ValueError, match="compact"):
+        devices.Execution(compact="auto")
     assert devices.Execution().resolved().block_size == 256  # on a CPU
 
 

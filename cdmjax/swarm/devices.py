@@ -153,18 +153,28 @@ class Execution:
             "plain" on a GPU). The same results whichever.
         spatial: how robots find their neighbours (cdmjax/swarm/spatial.py: all pairs
             or cell lists, and the cell lists' capacities). The same results whichever.
+        compact: early stop by compaction (`simulate(..., early_stop=True)`): the batch
+            advances a chunk at a time, and the runs whose metrics are final leave it at
+            the end of their chunk, the others going on in buckets of fixed, smaller
+            sizes, so that a few slow runs no longer hold their whole block. The same T_N,
+            E_N and consensus opinions; RunResult.steps and final_correct_fraction are
+            then each run's own (at the end of the chunk it finished in) instead of its
+            block's. False (the default) stops each block once all its runs are final.
     """
 
     block_size: int | None | str = AUTO
     shard: bool = True
     policy: str = AUTO
     spatial: Spatial = Spatial()
+    compact: bool = False
 
     def __post_init__(self):
         b = self.block_size
         if not (b is None or b == AUTO or (isinstance(b, int) and not isinstance(b, bool) and b >= 1)):
             raise ValueError(f"block_size must be a positive int, None or {AUTO!r}; got {b!r}")
         backend.check(self.policy)  # a clear error for an unknown policy (before JAX starts)
+        if not isinstance(self.compact, bool):
+            raise ValueError(f"compact is True or False, got {self.compact!r}")
         if not isinstance(self.spatial, Spatial):
             raise TypeError(f"spatial must be a Spatial, got {type(self.spatial).__name__}")
 
@@ -182,17 +192,21 @@ class Execution:
 
     @classmethod
     def from_env(cls) -> "Execution":
-        """The execution that CDMJAX_BLOCK (n: blocks of n runs, 0: no blocks; unset: auto)
-        and CDMJAX_POLICY (cpu, plain; unset: auto) ask for."""
+        """The execution that CDMJAX_BLOCK (n: blocks of n runs, 0: no blocks; unset: auto),
+        CDMJAX_POLICY (cpu, plain; unset: auto) and CDMJAX_COMPACT (1: early stop by
+        compaction; unset or 0: not) ask for."""
         policy = backend.check(os.environ.get("CDMJAX_POLICY", "").strip() or AUTO)
+        compact = os.environ.get("CDMJAX_COMPACT", "").strip() or "0"
+        if compact not in ("0", "1"):
+            raise ValueError(f"CDMJAX_COMPACT must be 0 or 1, got {compact!r}")
         env = os.environ.get("CDMJAX_BLOCK")
         if env is None or env.strip() == "":
-            return cls(policy=policy)
+            return cls(policy=policy, compact=compact == "1")
         try:
             n = int(env)
         except ValueError:
             raise ValueError(f"CDMJAX_BLOCK must be an integer, got {env!r}") from None
-        return cls(block_size=n or None, policy=policy)
+        return cls(block_size=n or None, policy=policy, compact=compact == "1")
 
 
 _default = Execution()

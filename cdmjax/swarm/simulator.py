@@ -122,7 +122,8 @@ class RunResult:
         late_correct_fraction: that fraction averaged over the steps of the late window
             (simulate's `late_window`); without one, equal to final_correct_fraction.
         steps: steps simulated (smaller than the duration when stopped early: then the
-            steps of the runs simulated together with it, its device's share or block).
+            steps of the runs simulated together with it, its device's share or block;
+            with Execution.compact, the run's own).
         neighbour_overflows: the queries of the spatial layer at which the run's
             neighbour lists or cells may have missed a robot at the capacities it was
             first run with (cdmjax/swarm/spatial.py); such a run was run again with
@@ -526,7 +527,8 @@ def simulate(
         early_stop: stop once every run's T_N and E_N are final: each run has reached
             the correct consensus or, for an absorbing mechanism, an absorbed one
             (`absorbed`); the outcomes equal those without early stop (tested). See
-            RunResult.steps; the final state is then not the state at `duration`.
+            RunResult.steps; the final state is then not the state at `duration`. With
+            `execution.compact`, by compaction (`_compacted`; not inside a jit).
         chunk_steps: steps between early-stop checks.
         execution: blocks and devices (default: devices.default_execution()); any
             batch size works, padded here to the devices and blocks (`batch_layout`).
@@ -552,11 +554,16 @@ def simulate(
                                                            chunk_steps, execution, rp, late_window))
     execution = (execution or devices.default_execution()).resolved()
     b = keys.shape[0]
-    padded, _ = batch_layout(b, execution)
-    inputs = devices.pad_to((settings, keys, (mech_params, run_params)), b, padded)
-    result = _simulate(mechanism, config, bool(early_stop), int(chunk_steps), execution, late_steps > 0, *inputs,
-                       params, (jnp.int32(n_steps), jnp.int32(late_steps)))
-    result = result if padded == b else jax.tree_util.tree_map(lambda x: x[:b], result)
+    if early_stop and execution.compact and not _traced((settings, keys, mech_params, run_params)) \
+            and (mechanism.fallback is None or mech_params is None):
+        result = _compacted(mechanism, settings, keys, config, params, n_steps, mech_params, run_params,
+                            int(chunk_steps), execution)
+    else:
+        padded, _ = batch_layout(b, execution)
+        inputs = devices.pad_to((settings, keys, (mech_params, run_params)), b, padded)
+        result = _simulate(mechanism, config, bool(early_stop), int(chunk_steps), execution, late_steps > 0, *inputs,
+                           params, (jnp.int32(n_steps), jnp.int32(late_steps)))
+        result = result if padded == b else jax.tree_util.tree_map(lambda x: x[:b], result)
 
     def again(spatial, idx):  # the runs idx (None: all) with another spatial layer
         take = (lambda tree: tree) if idx is None else (lambda tree: jax.tree_util.tree_map(lambda x: x[idx], tree))
@@ -587,6 +594,11 @@ def with_larger_capacities(result: RunResult, spatial: Spatial, n_robots: int, a
         return result
     redone = again(spatial.larger(n_robots), idx)
     return jax.tree_util.tree_map(lambda r, a: r.at[idx].set(a), result, redone).replace(neighbour_overflows=counts)
+
+
+def _traced(tree) -> bool:
+    """Whether any leaf of `tree` is a tracer (a call inside someone's jit)."""
+    return any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(tree))
 
 
 def _unsure_before_launch(mechanism: Mechanism, mech_params, queue_max: int) -> np.ndarray | None:
@@ -730,14 +742,20 @@ def _simulate(mechanism, config, early_stop, chunk_steps, execution, late, setti
     assert padded == b, (b, padded)  # simulate pads
     rollout = partial(_rollout, mechanism, config, early_stop, chunk_steps, params=params, lengths=lengths,
                       late=late, policy=execution.policy, spatial=execution.spatial)
-    inputs = (settings, keys, per_run)
+    return _spread(lambda inputs: rollout(*inputs), (settings, keys, per_run), execution, n_blocks)
 
-    def local(inputs):  # one device's runs, block after block (one rollout without a block size)
+
+def _spread(fn, inputs, execution: devices.Execution, n_blocks: int | None):
+    """`fn` of a pytree `inputs` of runs (leading batch axis, already padded to
+    `batch_layout`'s size) to a pytree of results with that axis: each device's share
+    (`shard_map` over the batch mesh), block after block (`lax.map`; the whole share at
+    once without a block size)."""
+    def local(inputs):  # one device's runs
         if n_blocks is None:
-            return rollout(*inputs)
-        size = inputs[1].shape[0] // n_blocks
+            return fn(inputs)
+        size = jax.tree_util.tree_leaves(inputs)[0].shape[0] // n_blocks
         blocks = jax.tree_util.tree_map(lambda x: x.reshape((n_blocks, size) + x.shape[1:]), inputs)
-        out = jax.lax.map(lambda blk: rollout(*blk), blocks)
+        out = jax.lax.map(fn, blocks)
         return jax.tree_util.tree_map(lambda x: x.reshape((n_blocks * size,) + x.shape[2:]), out)
 
     if not execution.shard:
@@ -794,13 +812,150 @@ def _rollout(mechanism, config, early_stop, chunk_steps, settings, keys, per_run
     return with_form(mechanism, mech_params, config.queue_size, run)
 
 
+def bucket_sizes(batch: int, execution: devices.Execution) -> list[int]:
+    """The batch sizes early stop by compaction runs a batch of `batch` runs in, largest
+    first: its padded size, then a quarter of it at a time (each padded as
+    `batch_layout` pads), down to the smallest share of the devices. A fixed ladder of
+    sizes, so that each compiles once."""
+    sizes, runs = [], batch
+    while True:
+        size = batch_layout(runs, execution)[0]
+        if sizes and size >= sizes[-1]:
+            return sizes
+        sizes.append(size)
+        runs = -(-runs // 4)
+
+
+def _compacted(mechanism, settings, keys, config: SimConfig, params: ModelParams, n_steps: int, mech_params,
+               run_params, chunk_steps: int, execution: devices.Execution) -> RunResult:
+    """Early stop by compaction (Execution.compact): the batch's runs advance a chunk of
+    `chunk_steps` at a time; after each chunk the runs whose metrics are final
+    (`_finished`) or whose duration is over leave with their trackers and fraction
+    correct, and the others go on, gathered into the smallest of `bucket_sizes` that
+    holds them (padded by repeating the last). Each run's arithmetic is that of the
+    rollout (the step index stays shared, so the periodic events fall on the same steps);
+    steps and final fraction are those at the end of the run's own last chunk."""
+    b = keys.shape[0]
+    ladder = bucket_sizes(b, execution)
+    carry = _begin(mechanism, config, execution.spatial, *devices.pad_to((settings, keys, (mech_params, run_params)),
+                                                                         b, ladder[0]), params)
+    active = np.arange(b)  # the runs of the bucket's first entries
+    fields = {f: np.zeros(b, np.int32) for f in ("consensus_step", "consensus_opinion", "correct_step", "steps",
+                                                "overflows")}
+    final = np.zeros(b, np.float32)
+    t0 = 0
+    while True:
+        carry, trackers, done, frac = _chunk(mechanism, config, int(chunk_steps), execution, carry, params,
+                                             jnp.int32(t0), jnp.int32(n_steps))
+        t0 += chunk_steps
+        done, trackers, frac = jax.tree_util.tree_map(lambda x: np.asarray(x)[:active.size], (done, trackers, frac))
+        done = done | (t0 >= n_steps)  # at the end of the duration, every run is through
+        leave = active[done]
+        for f in ("consensus_step", "consensus_opinion", "correct_step"):
+            fields[f][leave] = getattr(trackers, f)[done]
+        fields["steps"][leave] = min(t0, n_steps)
+        fields["overflows"][leave] = np.zeros(done.sum(), np.int32) if carry.states.overflows is None else \
+            np.asarray(carry.states.overflows)[:active.size][done]
+        final[leave] = frac[done]
+        keep = np.flatnonzero(~done)
+        if keep.size == 0:
+            break
+        active = active[keep]
+        size = min(x for x in ladder if x >= keep.size)  # the smallest bucket that holds them
+        carry = _take(carry, jnp.asarray(np.concatenate([keep, np.repeat(keep[-1:], size - keep.size)])))
+    tracker = Tracker(*(jnp.asarray(fields[f]) for f in ("consensus_step", "consensus_opinion", "correct_step")),
+                      late_sum=jnp.zeros(b, jnp.float32))
+    return _finish(tracker, jnp.asarray(final), settings.dominant, jnp.asarray(fields["steps"]), config.dt,
+                   None if carry.states.overflows is None else jnp.asarray(fields["overflows"]))
+
+
+@struct.dataclass
+class _Carry:
+    """What a compacted batch carries from chunk to chunk, leading batch axis on every
+    leaf: the states (`_states_first`), trackers, settings and the runs' prepared
+    mechanism params and per-run model values."""
+
+    states: SwarmState
+    trackers: Tracker
+    settings: Setting
+    mech_params: Any
+    run_params: Any
+
+
+def _states_first(states: SwarmState) -> SwarmState:
+    """The kernel's states (batch axis last, keys first) with the batch axis first on every leaf."""
+    moved = jax.tree_util.tree_map(lambda x: jnp.moveaxis(x, -1, 0) if x.ndim > 1 else x, states.replace(key=None))
+    return moved.replace(key=states.key)
+
+
+def _states_last(states: SwarmState) -> SwarmState:
+    """`_states_first` undone."""
+    return batch_last(states.replace(key=None)).replace(key=states.key)
+
+
+@partial(jax.jit, static_argnums=(0, 1, 2))
+def _begin(mechanism, config, spatial, settings, keys, per_run, params) -> _Carry:
+    """The carry of a compacted batch at its start (`start`; the params prepared once)."""
+    mech_params, run_params = per_run
+    states, trackers, _ = start(keys, settings, config, params, run_params, spatial)
+    prepared = mechanism.prepared(mech_params, config.queue_size)
+    states = states.replace(memory=initial_memory(mechanism, prepared, config.n_robots, keys.shape[0]))
+    return _Carry(_states_first(states), trackers, settings, prepared, run_params)
+
+
+@jax.jit
+def _take(carry: _Carry, idx) -> _Carry:
+    """The runs `idx` of a carry."""
+    return jax.tree_util.tree_map(lambda x: x[idx], carry)
+
+
+@partial(jax.jit, static_argnums=(0, 1, 2, 3))
+def _chunk(mechanism, config, chunk_steps, execution, carry: _Carry, params, t0, n_steps):
+    """A compacted batch `chunk_steps` steps on from step t0 (none past n_steps): the new
+    carry, and each run's trackers, whether its metrics are final, and its fraction correct."""
+    b = jax.tree_util.tree_leaves(carry.trackers)[0].shape[0]
+    _, n_blocks = batch_layout(b, execution)
+
+    def block(carry: _Carry):
+        p = params.replace(**carry.run_params) if carry.run_params else params
+        settings = batch_last(carry.settings)
+        advance = _advance(mechanism, config, p, settings, carry.mech_params, execution.spatial,
+                           policy=execution.policy)
+
+        def guarded(c, t):
+            def body(c):
+                states, trackers = c
+                states = advance(states, t)
+                return states, track(trackers, states.opinion, settings.dominant, t + 1)
+            return jax.lax.cond(t < n_steps, body, lambda c: c, c), None
+
+        (states, trackers), _ = jax.lax.scan(guarded, (_states_last(carry.states), carry.trackers),
+                                             t0 + jnp.arange(chunk_steps))
+        done = _finished(trackers, states, mechanism.absorbing)
+        frac = jnp.mean(states.opinion == settings.dominant[None], axis=0)
+        return carry.replace(states=_states_first(states), trackers=trackers), trackers, done, frac
+
+    return _spread(block, carry, execution, n_blocks)
+
+
+@partial(jax.jit, static_argnums=(4,))
+def _finish(trackers, final, dominant, steps, dt, overflows):
+    """The RunResult of a compacted batch (`_result_of`)."""
+    return _result_of(trackers, final, dominant, steps, dt, None, overflows)
+
+
 def _results(trackers: Tracker, opinion, dominant, steps, dt, late_steps=None, overflows=None) -> RunResult:
     """RunResult of a batch from its trackers and final opinions (N, B); `late_steps`, the
     late window's length in steps (traced), None without one; `overflows`, the runs'
     neighbour overflow counts (None without the grid)."""
+    return _result_of(trackers, jnp.mean(opinion == dominant[None], axis=0), dominant, steps, dt, late_steps,
+                      overflows)
+
+
+def _result_of(trackers: Tracker, final, dominant, steps, dt, late_steps=None, overflows=None) -> RunResult:
+    """`_results` with the final fractions correct (B,) given."""
     reached = trackers.consensus_step >= 0
     exit_ = trackers.correct_step >= 0
-    final = jnp.mean(opinion == dominant[None], axis=0)
     return RunResult(
         consensus_time=jnp.where(reached, trackers.consensus_step * dt, jnp.nan),
         consensus_opinion=trackers.consensus_opinion,
