@@ -203,6 +203,68 @@ def step_cost(batch: int, mechanism: str = "hc2", preset: str = "paper", policy:
                 host_round_trips=host_round_trips(compiled.as_text()))
 
 
+# A step index of each event set of the paper's schedule (a poll every 3 steps, a ground
+# sample every 4, a broadcast round every 20): none, the poll, the ground sample, the
+# ground sample and the broadcast round.
+EVENT_STEPS = {"none": 1, "poll": 3, "ground": 4, "ground_and_round": 20}
+
+
+def step_events(robots: int, batch: int, method: str, preset: str = "paper", mechanism: str = "hc2",
+                steps: int = 50, repeats: int = REPEATS) -> dict:
+    """Where a step's time goes: the time of a step with each event set of EVENT_STEPS
+    (`steps` steps in one jitted loop, each from the same state 200 steps into the run,
+    at step indices of that event set, on one device, best of `repeats`), the time of a
+    rebuild of the rays' lists alone (cell lists), and how often the lists are rebuilt
+    (the share of the polls of those 200 steps that rebuilt them); each also per robot.
+    Swarms of `robots` in an arena grown to the paper's density, neighbour search
+    `method`."""
+    import jax.numpy as jnp
+
+    from cdmjax.swarm import neighbours
+
+    p = resized(get_preset(preset), robots)
+    spatial = Spatial(method)
+    execution = devices.Execution(shard=False, block_size=None, spatial=spatial).resolved()
+    settings = arena.make_settings(jax.random.PRNGKey(0), batch, 0.25, p.config, p.params)
+    keys = jax.random.split(jax.random.PRNGKey(1), batch)
+    states, _, st = simulator.start(keys, settings, p.config, p.params, spatial=spatial)
+    mech = mechanisms.get(mechanism)
+    one = jax.jit(lambda s, t: simulator.step(s, t, st, None, mech, p.config, p.params, policy=execution.policy,
+                                              spatial=spatial))
+    rebuilt = polls = 0
+    for t in range(200):
+        before = states.near
+        states = one(states, jnp.int32(t))
+        if t % p.config.every(p.config.proximity_period) == 0 and before is not None:
+            polls += 1
+            rebuilt += int(not np.array_equal(np.asarray(before.anchor), np.asarray(states.near.anchor)))
+    # The same state every time (its lists fresh: a poll's own cost, not a rebuild's), at
+    # steps of the same events (the schedule repeats every 60 steps), the whole new state
+    # consumed (a sum of every leaf, in every column alike), so that nothing is left out.
+    def consumed(state):
+        return sum(jnp.sum(x.astype(jnp.float32)) for x in jax.tree_util.tree_leaves(state.replace(key=None)))
+
+    loop = jax.jit(lambda s, t: jax.lax.fori_loop(
+        0, steps, lambda i, acc: acc + consumed(one(s, t + 60 * i)), jnp.float32(0)))
+    per_step = {}
+    for name, t in EVENT_STEPS.items():
+        wall, _ = time_best(lambda: jax.block_until_ready(loop(states, jnp.int32(t))), repeats)
+        per_step[name] = wall / steps
+    out = dict(robots=robots, batch=batch, neighbours=method, policy=execution.policy, mechanism=mechanism,
+               arena_m=float(p.params.arena_size), step_s=per_step,
+               step_ns_per_robot={k: v / (robots * batch) * 1e9 for k, v in per_step.items()})
+    if states.near is not None:
+        build = jax.jit(lambda pos: neighbours.build_grid(pos, neighbours.radius(p.params, spatial.skin),
+                                                         spatial.slots, p.params.arena_size,
+                                                         neighbours.grid_cells(robots), spatial.capacity))
+        wall, _ = time_best(lambda: jax.block_until_ready(build(states.body.position)), repeats)
+        out.update(rebuild_s=wall, rebuild_ns_per_robot=wall / (robots * batch) * 1e9,
+                   rebuilt_share_of_polls=rebuilt / max(polls, 1),
+                   # whether the timed polls kept the lists (else each rebuilt them)
+                   lists_fresh=bool(neighbours.fresh(states.near, states.body.position, 0.5 * spatial.skin)))
+    return out
+
+
 # HLO operations that move data between the device and the host, or call back into Python
 _HOST_OPS = re.compile(r"\b(?:infeed|outfeed|send|recv|send-done|recv-done)\(|custom_call_target=\"[^\"]*callback")
 

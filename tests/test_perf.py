@@ -142,3 +142,16 @@ def test_compare_speed_runs_the_throughput_command_in_both_checkouts(capsys):
                                "--populations", "", "--duration", "2", "--numpy-duration", "0", "--repeats", "1"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert list(out["ratio"]) == ["benchmark hc2 batch 64"] and out["ratio"]["benchmark hc2 batch 64"] > 0
+
+
+@pytest.mark.slow  # kernels of its own; a measurement helper of `throughput`
+def test_step_events_time_each_event_set_and_count_the_rebuilds():
+    """Where a step's time goes (`throughput --step-events`): a time per event set, per
+    robot-step by its definition; with cell lists also the rebuild and its share of polls."""
+    out = perf.step_events(20, 8, "grid", steps=2, repeats=1)
+    assert set(out["step_s"]) == set(perf.EVENT_STEPS) and out["neighbours"] == "grid"
+    for k, v in out["step_s"].items():
+        assert v > 0 and out["step_ns_per_robot"][k] == pytest.approx(v / (20 * 8) * 1e9)
+    assert out["rebuild_s"] > 0 and 0 < out["rebuilt_share_of_polls"] <= 1  # robots move: some polls rebuild
+    assert isinstance(out["lists_fresh"], bool)
+    assert "rebuild_s" not in perf.step_events(20, 8, "all_pairs", steps=2, repeats=1)

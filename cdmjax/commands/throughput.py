@@ -30,7 +30,7 @@ import jax
 from cdmjax.commands._flags import HelpFormatter, add_import, import_modules
 from cdmjax.config import PRESET_HELP, preset_flag
 from cdmjax.perf import (ALL_PAIRS_UP_TO, REPEATS, cpu_model, measure_benchmark, measure_evolution, measure_numpy, projection,
-                         step_cost)
+                         step_cost, step_events)
 
 
 def _unsure(row) -> str:
@@ -70,6 +70,11 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--step-cost", default="",
                     help="also print XLA's cost analysis of one unblocked step (flops and bytes per run) at these "
                          "batch sizes, under both backend policies, e.g. 1024,65536 (compiles only, runs nothing)")
+    ap.add_argument("--step-events", default="",
+                    help="also time one step with each event set (none, a poll, a ground sample, a ground sample "
+                         "and a broadcast round) and the rebuild of the rays' lists, per robot-step, on one "
+                         "device, at ROBOTS:SEARCH pairs, e.g. 20:all_pairs,1000:grid (arena grown to the "
+                         "density; batch --robots-batch)")
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     add_import(ap)
     return ap
@@ -113,6 +118,17 @@ def main(argv=None) -> int:
         say(rows[-1])
     costs = [step_cost(b, args.mechanism, args.preset, policy) for policy in ("plain", "cpu")
              for b in (int(x) for x in args.step_cost.split(",") if x.strip())]
+    events = []
+    for pair in (x.strip() for x in args.step_events.split(",") if x.strip()):
+        robots, _, how = pair.partition(":")
+        events.append(step_events(int(robots), args.robots_batch, how or "auto", args.preset, args.mechanism,
+                                  repeats=args.repeats))
+        if not args.json:
+            e = events[-1]
+            print(f"step events N{e['robots']} {e['neighbours']}: " + ", ".join(
+                f"{k} {v:.1f}" for k, v in e["step_ns_per_robot"].items()) + " ns per robot-step" + (
+                f"; rebuild {e['rebuild_ns_per_robot']:.1f} ns a robot, at {e['rebuilt_share_of_polls']:.0%} of "
+                "polls" if "rebuild_s" in e else ""), flush=True)
     if not args.json:
         for c in costs:
             print(f"step cost {c['policy']:>5} batch {c['batch']:>6}: {c['flops_per_run'] / 1e3:.1f} k flops, "
@@ -129,7 +145,8 @@ def main(argv=None) -> int:
         peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
         devices=[str(d) for d in jax.devices()], backend=jax.default_backend(), jax=jax.__version__,
         machine=platform.processor() or platform.machine(), cpu=cpu_model(),
-        projection=projection(bench_rate, evo_rate, args.preset), rows=rows, step_costs=costs)
+        projection=projection(bench_rate, evo_rate, args.preset), rows=rows, step_costs=costs,
+        step_events=events)
     if args.json:
         print(json.dumps(summary))
     else:
