@@ -357,7 +357,7 @@ LEGACY_MODEL_CHANGES = {"refresh_known_sender": False}
 
 
 # Fields of earlier records that said how the kernel computed, never what: the neighbour
-# search, now the spatial layer's setting (cdmjax/swarm/spatial.py, Execution.spatial).
+# search, which is the spatial layer's setting (cdmjax/swarm/spatial.py, Execution.spatial).
 # Not part of the model, so results and caches are shared with and without them.
 COMPUTATION_FIELDS = ("neighbours", "neighbour_slots", "neighbour_skin", "neighbour_capacity", "comm_capacity",
                       "comm_slots", "neighbour_cells", "neighbour_cell_capacity", "comm_cells",

@@ -125,7 +125,7 @@ def test_the_steps_shared_values_are_the_documented_six_and_the_step_reads_each(
     import importlib
     assert sorted(backend.SHARED) == ["cdmjax.swarm.neighbours.cell_candidates", "cdmjax.swarm.rng.step_uniforms",
                                       "cdmjax.swarm.sensors.ground", "cdmjax.swarm.sensors.ray_directions",
-                                      "cdmjax.swarm.sensors.robot_offsets", "cdmjax.swarm.sensors.within_range"]
+                                      "cdmjax.swarm.sensors.robot_offsets", "cdmjax.swarm.spatial.within_range"]
     table = backend.__doc__
     for name in ("the step's uniforms", "the ground readings", "the robots within communication range",
                  "the rays' directions", "the rays' offsets to every robot", "a cell list's candidates"):

@@ -185,11 +185,18 @@ def test_runs_that_overflow_run_again_with_larger_capacities_and_keep_their_firs
 
     out = simulator.with_larger_capacities(result([0.0, 1.0, 2.0, 3.0], [0, 4, 0, 1]), first, n, again)
     assert calls == [(first.larger(n), [1, 3]), (first.larger(n).larger(n), [1])]
-    assert first.larger(n) == Spatial("grid", slots=4, skin=0.2, capacity=6, comm_capacity=10)
+    assert first.larger(n) == Spatial("grid", slots=4, skin=0.1, capacity=6, comm_capacity=10)
     np.testing.assert_array_equal(np.asarray(out.consensus_time), [0.0, 10.0, 2.0, 33.0])
     np.testing.assert_array_equal(np.asarray(out.neighbour_overflows), [0, 4, 0, 1])
-    # all pairs at last (a row could hold the swarm), and never for a swarm without lists
+    # with early stop by blocks, every run again (one run's first attempt moved its block's stop)
+    calls.clear()
+    whole = simulator.with_larger_capacities(result([0.0, 1.0], [0, 4]), first, n,
+                                             lambda sp, idx: calls.append(idx) or result([5.0, 6.0], [0, 0]), True)
+    assert calls == [None] and np.asarray(whole.consensus_time).tolist() == [5.0, 6.0]
+    np.testing.assert_array_equal(np.asarray(whole.neighbour_overflows), [0, 4])
+    # all pairs at last (a row could hold the swarm, or past MAX_CAPACITY), never for a swarm without lists
     assert Spatial("grid", capacity=n).larger(n).method == "all_pairs"
+    assert Spatial("grid").larger(1000).larger(1000).method == "all_pairs"
     untouched = result([1.0], [3])
     assert simulator.with_larger_capacities(untouched, Spatial("all_pairs"), n, None) is untouched
 
@@ -207,6 +214,32 @@ def test_overflowing_runs_inside_a_jit_are_all_pairs_runs():
     for f in RESULT_FIELDS:
         np.testing.assert_array_equal(np.asarray(getattr(traced, f)), np.asarray(getattr(plain, f)), err_msg=f)
     assert np.asarray(traced.neighbour_overflows).all()
+    # the first attempt alone (lists of one slot) is not all pairs' run: the run again matters
+    ex = tiny.resolved()
+    padded, _ = simulator.batch_layout(8, ex)
+    first = simulator._simulate(m, p.config, False, 200, ex, False,
+                                *devices.pad_to((settings, keys, (None, None)), 8, padded), p.params,
+                                (jnp.int32(400), jnp.int32(0)))
+    assert not np.array_equal(np.asarray(first.final_correct_fraction)[:8], np.asarray(plain.final_correct_fraction))
+
+
+def test_lists_gone_stale_for_the_contacts_flag_their_run():
+    """The contact solver's query says, per run, where a robot moved beyond what the lists
+    hold for the contact distance (or the margin is negative): those runs run again."""
+    from cdmjax.swarm.spatial import CellList
+
+    params = get_preset("argos").params
+    pos = _positions(20, 3, 2.0, seed=3)
+    search = CellList(Spatial("grid"), 20)
+    near = search.initial_lists(pos, params)
+    margin = 0.5 * (float(neighbours.radius(params, 0.1)) - 2 * float(params.robot_radius))
+    _, stale = search.contact_lists(near, pos, params)
+    assert not np.asarray(stale).any()
+    moved = pos.at[4, 0, 1].add(1.01 * margin)  # one robot of run 1 beyond the margin
+    _, stale = search.contact_lists(near, moved, params)
+    assert np.asarray(stale).tolist() == [False, True, False]
+    _, stale = search.contact_lists(near, pos, params.replace(ray_range=0.0, robot_radius=0.2))  # margin < 0
+    assert np.asarray(stale).all()
 
 
 def test_the_grid_is_the_default_from_grid_from_robots_on():

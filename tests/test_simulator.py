@@ -86,11 +86,11 @@ def test_early_stop_is_exact_when_a_wrong_consensus_is_left(preset):
     assert float(alone.steps[0]) * preset.config.dt >= float(full.correct_time[0])
 
 
-def test_compacted_early_stop_keeps_the_metrics_and_gives_each_run_its_own_stop(preset):
+def test_compacted_early_stop_keeps_the_metrics_and_gives_each_run_its_own_stop(preset, monkeypatch):
     """Early stop by compaction (Execution.compact): the same T_N, E_N and opinions as the
     block's early stop; each run's steps and final fraction are those of the run early-
-    stopped alone (its block then stops when it does), and the batch shrinks through
-    the ladder of bucket sizes on the way (24 runs, buckets [24, 16] here)."""
+    stopped alone (its block then stops when it does), and the batch moves into the
+    ladder's smaller bucket on the way."""
     s, keys = settings_and_keys(preset, 24, rho=0.52)
     mech = mechanisms.get("vm")
     blocked = devices.Execution(block_size=8)
@@ -98,10 +98,13 @@ def test_compacted_early_stop_keeps_the_metrics_and_gives_each_run_its_own_stop(
     assert len(simulator.bucket_sizes(24, compact.resolved())) >= 2
     plain = simulator.simulate(mech, s, keys, preset.config, preset.params, 150.0, early_stop=True, chunk_steps=100,
                                execution=blocked)
+    take, buckets = simulator._take, []
+    monkeypatch.setattr(simulator, "_take", lambda carry, idx: buckets.append(len(idx)) or take(carry, idx))
     got = simulator.simulate(mech, s, keys, preset.config, preset.params, 150.0, early_stop=True, chunk_steps=100,
                              execution=compact)
     for f in ("consensus_time", "correct_time", "exit", "consensus_opinion", "consensus_correct"):
         np.testing.assert_array_equal(np.asarray(getattr(got, f)), np.asarray(getattr(plain, f)), err_msg=f)
+    assert min(buckets) < simulator.bucket_sizes(24, compact.resolved())[0]  # the batch did shrink
     steps = np.asarray(got.steps)
     assert steps.min() < steps.max() == 3000  # runs left at their own chunks; some ran to the end
     assert (steps % 100 == 0).all() and (steps <= np.asarray(plain.steps)).all()

@@ -3,8 +3,9 @@
 
 Importing this package reads the execution environment once: it splits a CPU host into
 one XLA device per core before JAX starts (cdmjax.swarm.devices.use_host_cores;
-CDMJAX_HOST_DEVICES=1 keeps a single device), and makes CDMJAX_BLOCK's block size the
-process's default Execution. Results do not depend on either. With
+CDMJAX_HOST_DEVICES=1 keeps a single device), and makes the Execution that CDMJAX_BLOCK,
+CDMJAX_POLICY and CDMJAX_COMPACT ask for the process's default (Execution.from_env).
+Results do not depend on them (CDMJAX_COMPACT gives early-stopped runs their own steps). With
 CDMJAX_NUM_PROCESSES > 1 (and CDMJAX_COORDINATOR, CDMJAX_PROCESS_ID) it first joins a
 multi-process run (devices.init_distributed_from_env; `python -m experiments.launch`
 starts one on this host); process 0 alone writes the results.

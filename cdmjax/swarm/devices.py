@@ -9,7 +9,9 @@ host into one XLA device per core.
 
 How a batch is run (block size, whether to spread it over the devices) is an explicit,
 static `Execution`, passed to `simulate` and everything above it; it never changes a
-result. The environment variables CDMJAX_BLOCK and CDMJAX_HOST_DEVICES are read once, at
+result (but for early stop by compaction, which gives each run its own `steps` and
+final fraction). The environment variables CDMJAX_BLOCK, CDMJAX_POLICY, CDMJAX_COMPACT
+and CDMJAX_HOST_DEVICES are read once, at
 the command boundary (`cdmjax/commands/__init__.py`), never while tracing.
 
 Several hosts: start every process with `jax.distributed.initialize(coordinator,
@@ -156,7 +158,7 @@ class Execution:
         compact: early stop by compaction (`simulate(..., early_stop=True)`): the batch
             advances a chunk at a time, and the runs whose metrics are final leave it at
             the end of their chunk, the others going on in buckets of fixed, smaller
-            sizes, so that a few slow runs no longer hold their whole block. The same T_N,
+            sizes, so that a few slow runs do not hold their whole block. The same T_N,
             E_N and consensus opinions; RunResult.steps and final_correct_fraction are
             then each run's own (at the end of the chunk it finished in) instead of its
             block's. False (the default) stops each block once all its runs are final.

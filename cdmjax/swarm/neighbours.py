@@ -167,6 +167,17 @@ def build_grid(position: jnp.ndarray, radius, slots: int, arena_size, max_cells:
                 valid=(m < n_close[:, None]).reshape((n, slots) + batch), anchor=position, overflow=overflow)
 
 
+def pair_offsets(position: jnp.ndarray):
+    """(rx, ry), each (N, N, *batch): centre of robot j relative to robot i, position (N, 2, *batch)."""
+    return (position[None, :, 0] - position[:, None, 0], position[None, :, 1] - position[:, None, 1])
+
+
+def pairwise_sq_distance(position: jnp.ndarray) -> jnp.ndarray:
+    """(N, N, *batch) squared centre distances of position (N, 2, *batch)."""
+    rx, ry = pair_offsets(position)
+    return rx * rx + ry * ry
+
+
 def ray_reach(params):
     """How far from a robot's centre another robot's centre can be for a ray to hit it."""
     return params.ray_range + params.robot_radius
@@ -182,7 +193,7 @@ def fresh_runs(near: Near, position: jnp.ndarray, margin) -> jnp.ndarray:
     were built; with margin (list radius - d) / 2 the lists still hold every pair within
     d (d = ray_reach: margin skin / 2)."""
     d = position - near.anchor
-    return jnp.all(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] <= margin ** 2, axis=0)
+    return jnp.all(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] <= margin ** 2, axis=0) & (margin >= 0)
 
 
 def fresh(near: Near, position: jnp.ndarray, margin) -> jnp.ndarray:

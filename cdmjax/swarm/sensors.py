@@ -9,6 +9,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from cdmjax.swarm import backend, neighbours
+from cdmjax.swarm.neighbours import pair_offsets, pairwise_sq_distance  # noqa: F401  (sensors' API too)
 from cdmjax.config import ModelParams
 from cdmjax.swarm.layout import off_diagonal, trailing
 from cdmjax.swarm.numerics import sincos
@@ -151,18 +152,3 @@ def ground(position: jnp.ndarray, pattern: jnp.ndarray, params: ModelParams) -> 
     return backend.tiles(pattern, idx[:, 0], idx[:, 1])
 
 
-def pair_offsets(position: jnp.ndarray):
-    """(rx, ry), each (N, N, *batch): centre of robot j relative to robot i, position (N, 2, *batch)."""
-    return (position[None, :, 0] - position[:, None, 0], position[None, :, 1] - position[:, None, 1])
-
-
-def pairwise_sq_distance(position: jnp.ndarray) -> jnp.ndarray:
-    """(N, N, *batch) squared centre distances of position (N, 2, *batch)."""
-    rx, ry = pair_offsets(position)
-    return rx * rx + ry * ry
-
-
-@backend.shared()
-def within_range(position: jnp.ndarray, radius) -> jnp.ndarray:
-    """(N, N, *batch) bool: robot j's centre within `radius` of robot i's."""
-    return pairwise_sq_distance(position) <= radius**2

@@ -59,9 +59,9 @@ class SwarmState:
             step index, cdmjax/swarm/rng.py).
         near: the rays' and the contacts' neighbour lists (neighbours.Near) where the
             spatial layer keeps them (cdmjax/swarm/spatial.py), else None.
-        overflows: (*batch) int32, the queries of the spatial layer (polls, contact
-            passes, broadcast rounds) at which the swarm's lists or cells may have
-            missed a robot (with lists; else None).
+        overflows: (*batch) int32, the queries of the spatial layer at which the swarm's
+            lists or cells may have missed a robot: polls, broadcast rounds, and steps
+            whose contact passes found the lists stale (with lists; else None).
         memory: the mechanism's per-robot memory (Mechanism.memory; `initial_memory`),
             each leaf (N, *leaf, *batch); None for a mechanism without one.
     """
@@ -554,7 +554,7 @@ def simulate(
                                                            chunk_steps, execution, rp, late_window))
     execution = (execution or devices.default_execution()).resolved()
     b = keys.shape[0]
-    if early_stop and execution.compact and not _traced((settings, keys, mech_params, run_params)) \
+    if early_stop and execution.compact and not _traced((settings, keys, mech_params, run_params, params)) \
             and (mechanism.fallback is None or mech_params is None):
         result = _compacted(mechanism, settings, keys, config, params, n_steps, mech_params, run_params,
                             int(chunk_steps), execution)
@@ -571,17 +571,21 @@ def simulate(
                         early_stop, chunk_steps, dataclasses.replace(execution, spatial=spatial), take(run_params),
                         late_window)
 
-    return with_larger_capacities(result, execution.spatial, config.n_robots, again)
+    # a block's early stop waits for its slowest run, so one run's first attempt could move
+    # the others' steps and final fractions: with early stop by blocks, all runs again
+    whole = early_stop and not (execution.compact and not _traced((settings, keys, mech_params, run_params, params)))
+    return with_larger_capacities(result, execution.spatial, config.n_robots, again, whole)
 
 
-def with_larger_capacities(result: RunResult, spatial: Spatial, n_robots: int, again) -> RunResult:
+def with_larger_capacities(result: RunResult, spatial: Spatial, n_robots: int, again, whole: bool = False
+                           ) -> RunResult:
     """`result` with the runs whose spatial layer overflowed (RunResult.neighbour_overflows)
-    replaced by `again(spatial', idx)`, the results of runs idx (None: all) with the
-    setting spatial': `Spatial.larger` (which overflows in turn are run again by it),
-    or, inside a trace (no host round trip), all pairs for the whole batch where any
-    run overflowed. A run's outcome does not depend on the batch it is in (tested), so
-    each is the outcome its own run without overflow, all pairs', gives; its
-    neighbour_overflows stay those of the first attempt."""
+    replaced by `again(spatial', idx)`, the results of runs idx (None: all; all of them
+    where `whole`) with the setting spatial': `Spatial.larger` (which overflows in turn
+    are run again by it), or, inside a trace (no host round trip), all pairs for the
+    whole batch where any run overflowed. A run's outcome does not depend on the batch
+    it is in (tested), so each is the outcome its own run without overflow, all pairs',
+    gives; its neighbour_overflows stay those of the first attempt."""
     if not spatial.grid(n_robots):
         return result
     counts = result.neighbour_overflows
@@ -592,6 +596,8 @@ def with_larger_capacities(result: RunResult, spatial: Spatial, n_robots: int, a
     idx = np.flatnonzero(np.asarray(counts) > 0)
     if idx.size == 0:
         return result
+    if whole:
+        return again(spatial.larger(n_robots), None).replace(neighbour_overflows=counts)
     redone = again(spatial.larger(n_robots), idx)
     return jax.tree_util.tree_map(lambda r, a: r.at[idx].set(a), result, redone).replace(neighbour_overflows=counts)
 
@@ -986,16 +992,23 @@ def trajectory(
     mp = None if mech_params is None else jax.tree_util.tree_map(lambda x: x[None], mech_params)
     execution = (execution or devices.default_execution()).resolved()
     unsure = _unsure_before_launch(mechanism, mp, config.queue_size)
-    spatial, first = execution.spatial, None
-    while True:  # again with larger capacities while the run overflows its spatial layer's
-        run = lambda form, s, k, p, _, sp=spatial: _trajectory(form, config, n_steps, execution.policy, sp, s, k, p,  # noqa: E731
-                                                               params)
-        trace, result = (run(mechanism, batch, key[None], mp, None) if unsure is None
-                         else by_form(mechanism, unsure, batch, key[None], mp, None, run))  # one run: one call
-        first = result.neighbour_overflows if first is None else first
-        if not (spatial.grid(config.n_robots) and int(result.neighbour_overflows[0]) > 0):
-            break
-        spatial = spatial.larger(config.n_robots)
+
+    def call(spatial):  # the run with the spatial layer `spatial`
+        run = lambda form, s, k, p, _: _trajectory(form, config, n_steps, execution.policy, spatial, s, k, p,  # noqa: E731
+                                                   params)
+        return (run(mechanism, batch, key[None], mp, None) if unsure is None
+                else by_form(mechanism, unsure, batch, key[None], mp, None, run))  # one run: one call
+
+    spatial = execution.spatial
+    trace, result = call(spatial)
+    first = result.neighbour_overflows
+    if spatial.grid(config.n_robots) and isinstance(first, jax.core.Tracer):  # inside a jit: all pairs if it overflowed
+        all_pairs = dataclasses.replace(spatial, method=ALL_PAIRS)
+        trace, result = jax.lax.cond(jnp.any(first > 0), lambda: call(all_pairs), lambda: (trace, result))
+    else:
+        while spatial.grid(config.n_robots) and int(result.neighbour_overflows[0]) > 0:  # again, larger
+            spatial = spatial.larger(config.n_robots)
+            trace, result = call(spatial)
     return (jax.tree_util.tree_map(lambda x: x[..., 0], trace),
             jax.tree_util.tree_map(lambda x: x[0], result.replace(neighbour_overflows=first)))
 

@@ -26,13 +26,17 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-from cdmjax.swarm import messaging, neighbours, sensors
+# No import that builds JAX arrays (cdmjax.config, the sensors): `devices` imports this
+# module, and the commands split the CPU into devices before JAX's backend starts.
+from cdmjax.swarm import backend, messaging, neighbours
 
 AUTO, ALL_PAIRS, GRID = "auto", "all_pairs", "grid"
 METHODS = (AUTO, ALL_PAIRS, GRID)
 # From this swarm size on, "auto" is the cell list (docs/devices.md: all pairs are about
 # as fast at 100 robots and slower at 200).
 GRID_FROM = 150
+# The largest capacity a run that overflowed is run again with before all pairs.
+MAX_CAPACITY = 64
 
 
 @dataclasses.dataclass(frozen=True)
@@ -73,12 +77,21 @@ class Spatial:
         return CellList(self, n_robots) if self.grid(n_robots) else AllPairs()
 
     def larger(self, n_robots: int) -> "Spatial":
-        """The setting a run that overflowed runs again with: the capacities and the skin
-        doubled, all pairs once a row could hold the whole swarm."""
-        if not self.grid(n_robots) or self.capacity >= n_robots:
+        """The setting a run that overflowed runs again with: the capacities doubled while
+        they stay within MAX_CAPACITY and a row of three cells could not hold the whole
+        swarm; else all pairs (which also cures what no capacity does: a cell narrower
+        than the radius, lists gone stale for the contacts)."""
+        doubled = 2 * max(self.capacity, self.comm_capacity)
+        if not self.grid(n_robots) or doubled > MAX_CAPACITY or 3 * doubled >= n_robots:
             return dataclasses.replace(self, method=ALL_PAIRS)
-        return dataclasses.replace(self, method=GRID, slots=min(2 * self.slots, n_robots - 1), skin=2 * self.skin,
+        return dataclasses.replace(self, method=GRID, slots=min(2 * self.slots, n_robots - 1),
                                    capacity=2 * self.capacity, comm_capacity=2 * self.comm_capacity)
+
+
+@backend.shared()
+def within_range(position: jnp.ndarray, radius) -> jnp.ndarray:
+    """(N, N, *batch) bool: robot j's centre within `radius` of robot i's."""
+    return neighbours.pairwise_sq_distance(position) <= radius**2
 
 
 class AllPairs:
@@ -100,8 +113,7 @@ class AllPairs:
 
     def hearing(self, position, params, sender, listener):
         """(who hears whom in this round, overflow): the (N, N, *batch) mask, no overflow."""
-        in_range = sensors.within_range(position, params.comm_range)
-        return messaging.Heard(mask=messaging.heard_mask(sender, listener, in_range)), None
+        return messaging.Heard(mask=messaging.heard_mask(sender, listener, within_range(position, params.comm_range))), None
 
 
 @dataclasses.dataclass(frozen=True)
