@@ -223,7 +223,7 @@ def step_events(robots: int, batch: int, method: str, preset: str = "paper", mec
     from cdmjax.swarm import neighbours
 
     p = resized(get_preset(preset), robots)
-    schedule = tuple(p.config.every(x) for x in ("proximity_period", "ground_period", "broadcast_period"))
+    schedule = tuple(steps for _, steps in p.config.periods().values())
     if schedule != (3, 4, 20):
         raise ValueError(f"step_events times the paper's schedule (a poll every 3 steps, a ground sample every 4, "
                          f"a round every 20); preset {preset!r} has {schedule}")
