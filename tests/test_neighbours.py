@@ -196,7 +196,9 @@ def test_runs_that_overflow_run_again_with_larger_capacities_and_keep_their_firs
     np.testing.assert_array_equal(np.asarray(whole.neighbour_overflows), [0, 4])
     # all pairs at last (a row could hold the swarm, or past MAX_CAPACITY), never for a swarm without lists
     assert Spatial("grid", capacity=n).larger(n).method == "all_pairs"
-    assert Spatial("grid").larger(1000).larger(1000).method == "all_pairs"
+    assert Spatial("grid").larger(1000) == Spatial("grid", slots=16, capacity=32, comm_capacity=64)
+    assert Spatial("grid").larger(1000).larger(1000).method == "all_pairs"  # past MAX_CAPACITY
+    assert Spatial("grid").larger(150).method == "all_pairs"  # 3 x 64 candidates hold the swarm
     untouched = result([1.0], [3])
     assert simulator.with_larger_capacities(untouched, Spatial("all_pairs"), n, None) is untouched
 
@@ -223,9 +225,38 @@ def test_overflowing_runs_inside_a_jit_are_all_pairs_runs():
     assert not np.array_equal(np.asarray(first.final_correct_fraction)[:8], np.asarray(plain.final_correct_fraction))
 
 
+def test_with_early_stop_by_blocks_an_overflow_reruns_the_whole_call(monkeypatch):
+    """A block's early stop waits for its slowest run, so a run's first attempt could move
+    the others' steps: `simulate` asks for the whole call again then, and only then (not
+    without early stop, not with compaction); the whole call again is all pairs' call,
+    every field (lists and rows of 4 overflow in every run here)."""
+    p = get_preset("paper")
+    settings = arena.make_settings(jax.random.PRNGKey(6), 16, 0.52, p.config, p.params)
+    keys = jax.random.split(jax.random.PRNGKey(7), 16)
+    m = mechanisms.get("hc2")
+    small = devices.Execution(block_size=8, spatial=Spatial("grid", slots=4, capacity=4, comm_capacity=4))
+    asked, rerun = [], simulator.with_larger_capacities
+    monkeypatch.setattr(simulator, "with_larger_capacities",
+                        lambda r, sp, n, again, whole=False: asked.append(whole) or rerun(r, sp, n, again, whole))
+    got = simulate(m, settings, keys, p.config, p.params, 100.0, early_stop=True, chunk_steps=100, execution=small)
+    assert asked[0] is True
+    asked.clear()
+    two = jax.tree_util.tree_map(lambda x: x[:2], settings), keys[:2]
+    simulate(m, *two, p.config, p.params, 10.0, execution=devices.Execution(block_size=8, spatial=Spatial("grid")))
+    simulate(m, *two, p.config, p.params, 10.0, early_stop=True,
+             execution=devices.Execution(block_size=8, spatial=Spatial("grid"), compact=True))
+    assert asked == [False, False]  # without early stop, or by compaction: each run alone
+    want = simulate(m, settings, keys, p.config, p.params, 100.0, early_stop=True, chunk_steps=100,
+                    execution=devices.Execution(block_size=8, spatial=Spatial("all_pairs")))
+    for f in RESULT_FIELDS + ("late_correct_fraction",):
+        np.testing.assert_array_equal(np.asarray(getattr(got, f)), np.asarray(getattr(want, f)), err_msg=f)
+    assert np.asarray(got.neighbour_overflows).all()
+
+
 def test_lists_gone_stale_for_the_contacts_flag_their_run():
     """The contact solver's query says, per run, where a robot moved beyond what the lists
-    hold for the contact distance (or the margin is negative): those runs run again."""
+    hold for the contact distance (or the margin is negative): the step counts it as an
+    overflow of that run."""
     from cdmjax.swarm.spatial import CellList
 
     params = get_preset("argos").params

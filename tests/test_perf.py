@@ -144,6 +144,11 @@ def test_compare_speed_runs_the_throughput_command_in_both_checkouts(capsys):
     assert list(out["ratio"]) == ["benchmark hc2 batch 64"] and out["ratio"]["benchmark hc2 batch 64"] > 0
 
 
+def test_step_events_refuse_a_schedule_they_do_not_time():
+    with pytest.raises(ValueError, match="schedule"):
+        perf.step_events(20, 8, "grid", preset="argos")
+
+
 @pytest.mark.slow  # kernels of its own; a measurement helper of `throughput`
 def test_step_events_time_each_event_set_and_count_the_rebuilds():
     """Where a step's time goes (`throughput --step-events`): a time per event set, per

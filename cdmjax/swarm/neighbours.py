@@ -191,7 +191,7 @@ def radius(params, skin):
 def fresh_runs(near: Near, position: jnp.ndarray, margin) -> jnp.ndarray:
     """(*batch) bool: no robot of the swarm has moved more than `margin` since its lists
     were built; with margin (list radius - d) / 2 the lists still hold every pair within
-    d (d = ray_reach: margin skin / 2)."""
+    d (d = ray_reach: margin skin / 2); False for every swarm where margin < 0."""
     d = position - near.anchor
     return jnp.all(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] <= margin ** 2, axis=0) & (margin >= 0)
 

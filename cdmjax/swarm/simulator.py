@@ -554,8 +554,9 @@ def simulate(
                                                            chunk_steps, execution, rp, late_window))
     execution = (execution or devices.default_execution()).resolved()
     b = keys.shape[0]
-    if early_stop and execution.compact and not _traced((settings, keys, mech_params, run_params, params)) \
-            and (mechanism.fallback is None or mech_params is None):
+    compacted = early_stop and execution.compact and not _traced((settings, keys, mech_params, run_params, params)) \
+        and (mechanism.fallback is None or mech_params is None)
+    if compacted:
         result = _compacted(mechanism, settings, keys, config, params, n_steps, mech_params, run_params,
                             int(chunk_steps), execution)
     else:
@@ -573,8 +574,7 @@ def simulate(
 
     # a block's early stop waits for its slowest run, so one run's first attempt could move
     # the others' steps and final fractions: with early stop by blocks, all runs again
-    whole = early_stop and not (execution.compact and not _traced((settings, keys, mech_params, run_params, params)))
-    return with_larger_capacities(result, execution.spatial, config.n_robots, again, whole)
+    return with_larger_capacities(result, execution.spatial, config.n_robots, again, early_stop and not compacted)
 
 
 def with_larger_capacities(result: RunResult, spatial: Spatial, n_robots: int, again, whole: bool = False

@@ -78,9 +78,10 @@ class Spatial:
 
     def larger(self, n_robots: int) -> "Spatial":
         """The setting a run that overflowed runs again with: the capacities doubled while
-        they stay within MAX_CAPACITY and a row of three cells could not hold the whole
-        swarm; else all pairs (which also cures what no capacity does: a cell narrower
-        than the radius, lists gone stale for the contacts)."""
+        the larger stays within MAX_CAPACITY and the three rows of cells around a robot
+        (3 capacity candidates) could not hold the whole swarm; else all pairs (which
+        also cures what no capacity does: a cell narrower than the radius, lists gone
+        stale for the contacts)."""
         doubled = 2 * max(self.capacity, self.comm_capacity)
         if not self.grid(n_robots) or doubled > MAX_CAPACITY or 3 * doubled >= n_robots:
             return dataclasses.replace(self, method=ALL_PAIRS)
