@@ -203,6 +203,7 @@ def test_runs_that_overflow_run_again_with_larger_capacities_and_keep_their_firs
     assert simulator.with_larger_capacities(untouched, Spatial("all_pairs"), n, None) is untouched
 
 
+@pytest.mark.slow  # kernels of its own: the worked case above checks the logic in the default run
 def test_overflowing_runs_inside_a_jit_are_all_pairs_runs():
     """Traced (a fitness kernel's case: no host round trip), a batch where a run overflows
     is run again by all pairs: the outcomes of all pairs."""
@@ -225,6 +226,7 @@ def test_overflowing_runs_inside_a_jit_are_all_pairs_runs():
     assert not np.array_equal(np.asarray(first.final_correct_fraction)[:8], np.asarray(plain.final_correct_fraction))
 
 
+@pytest.mark.slow  # kernels of its own: the worked case above checks the logic in the default run
 def test_with_early_stop_by_blocks_an_overflow_reruns_the_whole_call(monkeypatch):
     """A block's early stop waits for its slowest run, so a run's first attempt could move
     the others' steps: `simulate` asks for the whole call again then, and only then (not
