@@ -239,7 +239,7 @@ def step_events(robots: int, batch: int, method: str, preset: str = "paper", mec
     for t in range(200):
         before = states.near
         states = one(states, jnp.int32(t))
-        if t % p.config.every(p.config.proximity_period) == 0 and before is not None:
+        if t % schedule[0] == 0 and before is not None:
             polls += 1
             rebuilt += int(not np.array_equal(np.asarray(before.anchor), np.asarray(states.near.anchor)))
     # The same state every time (its lists fresh: a poll's own cost, not a rebuild's), at
@@ -258,9 +258,7 @@ def step_events(robots: int, batch: int, method: str, preset: str = "paper", mec
                arena_m=float(p.params.arena_size), step_s=per_step,
                step_ns_per_robot={k: v / (robots * batch) * 1e9 for k, v in per_step.items()})
     if states.near is not None:
-        build = jax.jit(lambda pos: neighbours.build_grid(pos, neighbours.radius(p.params, spatial.skin),
-                                                         spatial.slots, p.params.arena_size,
-                                                         neighbours.grid_cells(robots), spatial.capacity))
+        build = jax.jit(lambda pos: spatial.search(robots).initial_lists(pos, p.params))
         wall, _ = time_best(lambda: jax.block_until_ready(build(states.body.position)), repeats)
         out.update(rebuild_s=wall, rebuild_ns_per_robot=wall / (robots * batch) * 1e9,
                    rebuilt_share_of_polls=rebuilt / max(polls, 1),

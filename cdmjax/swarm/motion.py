@@ -117,8 +117,8 @@ def act(walk: Walk, body: Body, params: ModelParams, config: SimConfig, near=Non
 
     The contact solver (body_model "contact") finds the pairs in contact by the spatial
     layer's query (`search.contact_lists` of the rays' lists `near`; every pair without
-    a `search`); `stale`, (*batch) bool or None, says where the lists may have missed a
-    pair (the spatial layer then runs that swarm again)."""
+    a `search`); `stale`, (*batch) bool, or None without lists, says where the lists may
+    have missed a pair (the spatial layer then runs that swarm again)."""
     dt = config.dt
     motion, heading = walk.mode, body.heading
     straight = motion == STRAIGHT
@@ -155,7 +155,7 @@ def act(walk: Walk, body: Body, params: ModelParams, config: SimConfig, near=Non
         for _ in range(config.contact_passes):
             lists, missed = (None, None) if search is None else search.contact_lists(near, position, params)
             position = resolve_contacts(position, params, lists)
-            stale = missed if stale is None or missed is None else stale | missed
+            stale = missed if stale is None else stale | missed
     return walk, Body(position, heading, sin_h, cos_h), stale
 
 

@@ -145,7 +145,7 @@ def reset(key: jax.Array, setting: Setting, config: SimConfig, params: ModelPara
           spatial: Spatial | None = None) -> SwarmState:
     """Initial state of one swarm: straight motion, exploring, empty queues (and the
     neighbour lists of the spatial layer `spatial`, default Spatial(), if it keeps any)."""
-    search = (spatial or Spatial()).search(config.n_robots)
+    search = _search(spatial, config)
     n, q = config.n_robots, config.queue_size
     k_run, k_str, k_exp = jax.random.split(key, 3)
     zeros = jnp.zeros((n,), jnp.float32)
@@ -171,6 +171,11 @@ def reset(key: jax.Array, setting: Setting, config: SimConfig, params: ModelPara
     )
 
 
+def _search(spatial: Spatial | None, config: SimConfig):
+    """The spatial layer's interface for a swarm of config.n_robots (`spatial`, default Spatial())."""
+    return (spatial or Spatial()).search(config.n_robots)
+
+
 def step(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: Mechanism,
          config: SimConfig, params: ModelParams, with_inputs: bool = False, policy: str = backend.AUTO,
          spatial: Spatial | None = None):
@@ -186,7 +191,7 @@ def step(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: Me
     `jax.vmap` (`unbatched`).
     """
     state, t, setting, mech_params = unbatched((state, t, setting, mech_params))
-    search = (spatial or Spatial()).search(config.n_robots)
+    search = _search(spatial, config)
     return _step_at(state, t, setting, mech_params, mechanism, config, params, search, with_inputs, policy)
 
 
@@ -223,7 +228,7 @@ def step_with_noise(state: SwarmState, t, setting: Setting, mech_params: Any, me
                     with_inputs: bool = False, policy: str = backend.AUTO, spatial: Spatial | None = None):
     """`step` with its random numbers given: (N, *batch) uniforms for motion and decision
     events, and (N, *batch, 2) raw PRNG keys of the robots' decisions."""
-    search = (spatial or Spatial()).search(config.n_robots)
+    search = _search(spatial, config)
     words = _Words(lambda: jnp.moveaxis(mech_keys, -1, 0),
                    lambda robot, swarm: jnp.moveaxis(mech_keys[robot, swarm], -1, 0))
     with backend.use(policy, t):
@@ -250,7 +255,7 @@ def _step(state: SwarmState, t, setting: Setting, mech_params: Any, mechanism: M
                          "(state.replace(memory=simulator.initial_memory(mechanism, mech_params, n_robots, batch)))")
     walk, near, overflows = _sense(state, t, config, params, search)
     walk = motion.transition(walk, u_motion, state.body.heading, params, config)
-    walk, body, stale = motion.act(walk, state.body, params, config, near, search if search.listed else None)
+    walk, body, stale = motion.act(walk, state.body, params, config, near, search)
     if stale is not None:
         overflows = overflows + stale
     g = sensors.ground(body.position, setting.pattern, params)
@@ -567,10 +572,10 @@ def simulate(
         result = result if padded == b else jax.tree_util.tree_map(lambda x: x[:b], result)
 
     def again(spatial, idx):  # the runs idx (None: all) with another spatial layer
-        take = (lambda tree: tree) if idx is None else (lambda tree: jax.tree_util.tree_map(lambda x: x[idx], tree))
-        return simulate(mechanism, take(settings), take(keys), config, params, duration, take(mech_params),
-                        early_stop, chunk_steps, dataclasses.replace(execution, spatial=spatial), take(run_params),
-                        late_window)
+        s, k, mp, rp = (settings, keys, mech_params, run_params) if idx is None else _runs_at(
+            (settings, keys, mech_params, run_params), idx)
+        return simulate(mechanism, s, k, config, params, duration, mp, early_stop, chunk_steps,
+                        dataclasses.replace(execution, spatial=spatial), rp, late_window)
 
     # a block's early stop waits for its slowest run, so one run's first attempt could move
     # the others' steps and final fractions: with early stop by blocks, all runs again
@@ -586,20 +591,35 @@ def with_larger_capacities(result: RunResult, spatial: Spatial, n_robots: int, a
     whole batch where any run overflowed. A run's outcome does not depend on the batch
     it is in (tested), so each is the outcome its own run without overflow, all pairs',
     gives; its neighbour_overflows stay those of the first attempt."""
-    if not spatial.grid(n_robots):
-        return result
     counts = result.neighbour_overflows
+    redone = _rerun(result, counts, spatial, n_robots, again, whole)
+    return result if redone is result else redone.replace(neighbour_overflows=counts)
+
+
+def _rerun(out, counts, spatial: Spatial, n_robots: int, again, whole: bool):
+    """`with_larger_capacities` of any pytree `out` of runs (leading batch axis, or
+    `whole`), `counts` (B,) the runs' overflows: `out` itself where none overflowed."""
+    if not spatial.grid(n_robots):
+        return out
     if isinstance(counts, jax.core.Tracer):
         all_pairs = dataclasses.replace(spatial, method=ALL_PAIRS)
-        redone = jax.lax.cond(jnp.any(counts > 0), lambda: again(all_pairs, None), lambda: result)
-        return redone.replace(neighbour_overflows=counts)
+        return jax.lax.cond(jnp.any(counts > 0), lambda: again(all_pairs, None), lambda: out)
     idx = np.flatnonzero(np.asarray(counts) > 0)
     if idx.size == 0:
-        return result
+        return out
     if whole:
-        return again(spatial.larger(n_robots), None).replace(neighbour_overflows=counts)
-    redone = again(spatial.larger(n_robots), idx)
-    return jax.tree_util.tree_map(lambda r, a: r.at[idx].set(a), result, redone).replace(neighbour_overflows=counts)
+        return again(spatial.larger(n_robots), None)
+    return _put_runs(out, idx, again(spatial.larger(n_robots), idx))
+
+
+def _runs_at(tree, idx):
+    """The runs `idx` of a pytree whose leaves have a leading batch axis."""
+    return jax.tree_util.tree_map(lambda x: x[idx], tree)
+
+
+def _put_runs(result, idx, redone):
+    """`result` with its runs `idx` replaced by those of `redone`."""
+    return jax.tree_util.tree_map(lambda r, a: r.at[idx].set(a), result, redone)
 
 
 def _traced(tree) -> bool:
@@ -612,8 +632,7 @@ def _unsure_before_launch(mechanism: Mechanism, mech_params, queue_max: int) -> 
     whose params are known before launch; None otherwise (no fallback, no params, or
     params traced: inside a jit, where `with_form` chooses at run time; known params
     closed over inside a trace of one's own come out of the check traced)."""
-    leaves = jax.tree_util.tree_leaves(mech_params)
-    if mechanism.fallback is None or not leaves or any(isinstance(x, jax.core.Tracer) for x in leaves):
+    if mechanism.fallback is None or not jax.tree_util.tree_leaves(mech_params) or _traced(mech_params):
         return None
     unsure = unsure_of(mechanism, mech_params, queue_max)
     return None if isinstance(unsure, jax.core.Tracer) else np.asarray(unsure)
@@ -633,9 +652,7 @@ def by_form(mechanism: Mechanism, unsure: np.ndarray, settings, keys, mech_param
     if not unsure.any():
         return result
     idx = np.flatnonzero(unsure)
-    take = lambda tree: jax.tree_util.tree_map(lambda x: x[idx], tree)  # noqa: E731
-    again = run(mechanism.fallback, take(settings), keys[idx], take(mech_params), take(run_params))
-    return jax.tree_util.tree_map(lambda r, a: r.at[idx].set(a), result, again)
+    return _put_runs(result, idx, run(mechanism.fallback, *_runs_at((settings, keys, mech_params, run_params), idx)))
 
 
 MIN_RUNS_PER_DEVICE = 8
@@ -700,8 +717,7 @@ def start(keys, settings, config, params, run_params=None, spatial: Spatial | No
                                                                                               run_params)
     else:
         states = jax.vmap(lambda k, s: reset(k, s, config, params, spatial))(keys, settings)
-    states = batch_last(states.replace(key=None)).replace(key=states.key)
-    return states, init_tracker(keys.shape[:1]), batch_last(settings)
+    return _states_last(states), init_tracker(keys.shape[:1]), batch_last(settings)
 
 
 def with_form(mechanism: Mechanism, mech_params, queue_max: int, run):
@@ -788,27 +804,18 @@ def _rollout(mechanism, config, early_stop, chunk_steps, settings, keys, per_run
         init = (init_states.replace(memory=initial_memory(mechanism, mech_params, config.n_robots, keys.shape[0])),
                 init_trackers)
 
-        def body(t, carry):
-            states, trackers = carry
-            states = advance(states, t)
-            return states, track(trackers, states.opinion, settings.dominant, t + 1, late_after)
-
+        body = _tracked(advance, settings.dominant, late_after)
         if not early_stop:
             states, trackers = jax.lax.fori_loop(0, n_steps, body, init)
             steps = jnp.full(keys.shape[:1], n_steps, jnp.int32)
         else:
-            def guarded(carry, t):
-                return jax.lax.cond(t < n_steps, lambda c: body(t, c), lambda c: c, carry), None
-
             def cond(c):
                 t0, states, trackers = c
                 return (t0 < n_steps) & ~jnp.all(_finished(trackers, states, mechanism.absorbing))
 
             def chunk_body(c):
                 t0, states, trackers = c
-                # a chunk running past the end steps no further (guarded)
-                (states, trackers), _ = jax.lax.scan(guarded, (states, trackers), t0 + jnp.arange(chunk_steps))
-                return t0 + chunk_steps, states, trackers
+                return t0 + chunk_steps, *_chunk_of(body, (states, trackers), t0, chunk_steps, n_steps)
 
             t_end, states, trackers = jax.lax.while_loop(cond, chunk_body, (jnp.int32(0), *init))
             steps = jnp.full(keys.shape[:1], jnp.minimum(t_end, n_steps), jnp.int32)
@@ -816,6 +823,22 @@ def _rollout(mechanism, config, early_stop, chunk_steps, settings, keys, per_run
         return _results(trackers, states.opinion, settings.dominant, steps, config.dt, late_steps, states.overflows)
 
     return with_form(mechanism, mech_params, config.queue_size, run)
+
+
+def _tracked(advance, dominant, late_after=None):
+    """`body(t, (states, trackers))`: the batch one step on from step t, its metrics tracked."""
+    def body(t, carry):
+        states, trackers = carry
+        states = advance(states, t)
+        return states, track(trackers, states.opinion, dominant, t + 1, late_after)
+    return body
+
+
+def _chunk_of(body, carry, t0, chunk_steps: int, n_steps):
+    """`carry` after the `chunk_steps` steps of `body` from step t0 (none past n_steps)."""
+    def guarded(carry, t):
+        return jax.lax.cond(t < n_steps, lambda c: body(t, c), lambda c: c, carry), None
+    return jax.lax.scan(guarded, carry, t0 + jnp.arange(chunk_steps))[0]
 
 
 def bucket_sizes(batch: int, execution: devices.Execution) -> list[int]:
@@ -860,8 +883,8 @@ def _compacted(mechanism, settings, keys, config: SimConfig, params: ModelParams
         for f in ("consensus_step", "consensus_opinion", "correct_step"):
             fields[f][leave] = getattr(trackers, f)[done]
         fields["steps"][leave] = min(t0, n_steps)
-        fields["overflows"][leave] = np.zeros(done.sum(), np.int32) if carry.states.overflows is None else \
-            np.asarray(carry.states.overflows)[:active.size][done]
+        if carry.states.overflows is not None:
+            fields["overflows"][leave] = np.asarray(carry.states.overflows)[:active.size][done]
         final[leave] = frac[done]
         keep = np.flatnonzero(~done)
         if keep.size == 0:
@@ -889,13 +912,14 @@ class _Carry:
 
 
 def _states_first(states: SwarmState) -> SwarmState:
-    """The kernel's states (batch axis last, keys first) with the batch axis first on every leaf."""
+    """The kernel's states (batch axis last, keys first) with the batch axis first on every leaf
+    (`vmap`'s layout)."""
     moved = jax.tree_util.tree_map(lambda x: jnp.moveaxis(x, -1, 0) if x.ndim > 1 else x, states.replace(key=None))
     return moved.replace(key=states.key)
 
 
 def _states_last(states: SwarmState) -> SwarmState:
-    """`_states_first` undone."""
+    """`_states_first` undone: the kernel's layout, the keys' batch axis kept first."""
     return batch_last(states.replace(key=None)).replace(key=states.key)
 
 
@@ -909,10 +933,7 @@ def _begin(mechanism, config, spatial, settings, keys, per_run, params) -> _Carr
     return _Carry(_states_first(states), trackers, settings, prepared, run_params)
 
 
-@jax.jit
-def _take(carry: _Carry, idx) -> _Carry:
-    """The runs `idx` of a carry."""
-    return jax.tree_util.tree_map(lambda x: x[idx], carry)
+_take = jax.jit(_runs_at)  # the runs idx of a compacted batch's carry
 
 
 @partial(jax.jit, static_argnums=(0, 1, 2, 3))
@@ -928,15 +949,8 @@ def _chunk(mechanism, config, chunk_steps, execution, carry: _Carry, params, t0,
         advance = _advance(mechanism, config, p, settings, carry.mech_params, execution.spatial,
                            policy=execution.policy)
 
-        def guarded(c, t):
-            def body(c):
-                states, trackers = c
-                states = advance(states, t)
-                return states, track(trackers, states.opinion, settings.dominant, t + 1)
-            return jax.lax.cond(t < n_steps, body, lambda c: c, c), None
-
-        (states, trackers), _ = jax.lax.scan(guarded, (_states_last(carry.states), carry.trackers),
-                                             t0 + jnp.arange(chunk_steps))
+        states, trackers = _chunk_of(_tracked(advance, settings.dominant), (_states_last(carry.states), carry.trackers),
+                                     t0, chunk_steps, n_steps)
         done = _finished(trackers, states, mechanism.absorbing)
         frac = jnp.mean(states.opinion == settings.dominant[None], axis=0)
         return carry.replace(states=_states_first(states), trackers=trackers), trackers, done, frac
@@ -999,18 +1013,15 @@ def trajectory(
         return (run(mechanism, batch, key[None], mp, None) if unsure is None
                 else by_form(mechanism, unsure, batch, key[None], mp, None, run))  # one run: one call
 
-    spatial = execution.spatial
-    trace, result = call(spatial)
-    first = result.neighbour_overflows
-    if spatial.grid(config.n_robots) and isinstance(first, jax.core.Tracer):  # inside a jit: all pairs if it overflowed
-        all_pairs = dataclasses.replace(spatial, method=ALL_PAIRS)
-        trace, result = jax.lax.cond(jnp.any(first > 0), lambda: call(all_pairs), lambda: (trace, result))
-    else:
-        while spatial.grid(config.n_robots) and int(result.neighbour_overflows[0]) > 0:  # again, larger
-            spatial = spatial.larger(config.n_robots)
-            trace, result = call(spatial)
+    def with_spatial(spatial, _=None):  # the run, again with larger capacities while it overflows
+        out = call(spatial)
+        return _rerun(out, out[1].neighbour_overflows, spatial, config.n_robots, with_spatial, whole=True)
+
+    first = call(execution.spatial)
+    counts = first[1].neighbour_overflows  # the first attempt's, kept
+    trace, result = _rerun(first, counts, execution.spatial, config.n_robots, with_spatial, whole=True)
     return (jax.tree_util.tree_map(lambda x: x[..., 0], trace),
-            jax.tree_util.tree_map(lambda x: x[0], result.replace(neighbour_overflows=first)))
+            jax.tree_util.tree_map(lambda x: x[0], result.replace(neighbour_overflows=counts)))
 
 
 @partial(jax.jit, static_argnums=(0, 1, 2, 3, 4))
